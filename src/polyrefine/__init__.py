@@ -1,0 +1,14 @@
+"""polyrefine: shape-aware refinement of 2D polygonal meshes.
+
+Refine polygonal meshes with strategies driven by a convolutional neural
+network (Antonietti & Manuzzi, J. Comput. Phys. 2022), measure their quality,
+and solve PDEs on them with the lowest-order Virtual Element Method and
+polygonal Discontinuous Galerkin.
+"""
+
+__version__ = "0.1.0"
+
+from . import geometry
+from .mesh import PolyMesh
+
+__all__ = ["PolyMesh", "geometry", "__version__"]

@@ -1,0 +1,378 @@
+"""Vectorized geometry of many polygons at once.
+
+Every function works on *ragged* polygon data: the vertex coordinates of all
+polygons concatenated, ``xy`` of shape ``(n_idx, 2)``, and ``offsets`` of
+shape ``(n_polygons + 1,)`` so that polygon ``i`` owns the rows
+``xy[offsets[i]:offsets[i + 1]]``. Use :func:`ragged` to get that form from a
+:class:`~polyrefine.mesh.PolyMesh` or from a list of ``(k, 2)`` arrays.
+Per-polygon sums use ``np.add.reduceat``; no Python loop runs per polygon
+except in :func:`diameter` and :func:`is_simple`, which loop over the (few)
+distinct vertex counts only.
+
+Polygons are expected counter-clockwise; :func:`signed_area` tells the
+orientation.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = [
+    "ragged",
+    "next_index",
+    "cell_index",
+    "signed_area",
+    "area",
+    "centroid",
+    "vertex_mean",
+    "perimeter",
+    "edge_lengths",
+    "diameter",
+    "interior_angles",
+    "is_convex",
+    "is_simple",
+    "points_in_polygons",
+    "point_in_polygon",
+    "bounding_boxes",
+]
+
+
+def ragged(polygons):
+    """Return ``(xy, offsets)`` for a mesh, a list of polygons or a ragged pair.
+
+    Parameters
+    ----------
+    polygons : PolyMesh, sequence of ndarray of shape (k, 2), or tuple (xy, offsets)
+
+    Returns
+    -------
+    xy : ndarray of shape (n_idx, 2), float64
+    offsets : ndarray of shape (n_polygons + 1,), int64
+    """
+    if hasattr(polygons, "connectivity") and hasattr(polygons, "offsets"):
+        return polygons.points[polygons.connectivity], polygons.offsets
+    if isinstance(polygons, tuple) and len(polygons) == 2 and np.ndim(polygons[1]) == 1 and np.ndim(polygons[0]) == 2:
+        xy = np.asarray(polygons[0], dtype=np.float64)
+        offsets = np.asarray(polygons[1], dtype=np.int64)
+        return xy, offsets
+    polys = [np.asarray(p, dtype=np.float64).reshape(-1, 2) for p in polygons]
+    sizes = np.array([len(p) for p in polys], dtype=np.int64)
+    offsets = np.zeros(len(polys) + 1, dtype=np.int64)
+    np.cumsum(sizes, out=offsets[1:])
+    xy = np.concatenate(polys) if polys else np.zeros((0, 2))
+    return xy, offsets
+
+
+def cell_index(offsets):
+    """Index of the polygon owning each ragged entry, shape ``(n_idx,)``."""
+    offsets = np.asarray(offsets, dtype=np.int64)
+    return np.repeat(np.arange(len(offsets) - 1), np.diff(offsets))
+
+
+def next_index(offsets):
+    """For each ragged entry, the index of the next vertex of its polygon (cyclic)."""
+    offsets = np.asarray(offsets, dtype=np.int64)
+    n_idx = int(offsets[-1])
+    nxt = np.arange(1, n_idx + 1, dtype=np.int64)
+    sizes = np.diff(offsets)
+    nonempty = sizes > 0
+    nxt[offsets[1:][nonempty] - 1] = offsets[:-1][nonempty]
+    return nxt
+
+
+def prev_index(offsets):
+    """For each ragged entry, the index of the previous vertex of its polygon (cyclic)."""
+    offsets = np.asarray(offsets, dtype=np.int64)
+    n_idx = int(offsets[-1])
+    prv = np.arange(-1, n_idx - 1, dtype=np.int64)
+    sizes = np.diff(offsets)
+    nonempty = sizes > 0
+    prv[offsets[:-1][nonempty]] = offsets[1:][nonempty] - 1
+    return prv
+
+
+def _segment_sum(values, offsets):
+    """Sum ``values`` (ragged, first axis) per polygon; empty polygons give 0."""
+    offsets = np.asarray(offsets, dtype=np.int64)
+    n = len(offsets) - 1
+    out_shape = (n,) + values.shape[1:]
+    if values.shape[0] == 0:
+        return np.zeros(out_shape)
+    starts = offsets[:-1]
+    nonempty = starts < offsets[1:]
+    out = np.zeros(out_shape)
+    out[nonempty] = np.add.reduceat(values, starts[nonempty], axis=0)
+    return out
+
+
+def _local(xy, offsets):
+    """Coordinates relative to each polygon's first vertex (reduces cancellation)."""
+    first = np.repeat(xy[offsets[:-1]], np.diff(offsets), axis=0) if len(xy) else xy
+    return xy - first
+
+
+def _cross_terms(xy, offsets):
+    loc = _local(xy, offsets)
+    nxt = next_index(offsets)
+    x0, y0 = loc[:, 0], loc[:, 1]
+    x1, y1 = loc[nxt, 0], loc[nxt, 1]
+    return loc, nxt, x0 * y1 - x1 * y0
+
+
+def signed_area(xy, offsets=None):
+    """Signed area (shoelace) of each polygon, positive if counter-clockwise.
+
+    Parameters
+    ----------
+    xy : ndarray of shape (n_idx, 2), or anything accepted by :func:`ragged`
+    offsets : ndarray of shape (n_polygons + 1,), optional
+
+    Returns
+    -------
+    ndarray of shape (n_polygons,)
+
+    Examples
+    --------
+    >>> signed_area([[[0, 0], [1, 0], [1, 1], [0, 1]]])
+    array([1.])
+    """
+    xy, offsets = _args(xy, offsets)
+    _, _, cross = _cross_terms(xy, offsets)
+    return 0.5 * _segment_sum(cross, offsets)
+
+
+def area(xy, offsets=None):
+    """Absolute area of each polygon, shape ``(n_polygons,)``."""
+    return np.abs(signed_area(xy, offsets))
+
+
+def centroid(xy, offsets=None):
+    """Area centroid of each polygon, shape ``(n_polygons, 2)``.
+
+    Degenerate (zero-area) polygons get their vertex mean.
+    """
+    xy, offsets = _args(xy, offsets)
+    loc, nxt, cross = _cross_terms(xy, offsets)
+    a = 0.5 * _segment_sum(cross, offsets)
+    cx = _segment_sum((loc[:, 0] + loc[nxt, 0]) * cross, offsets)
+    cy = _segment_sum((loc[:, 1] + loc[nxt, 1]) * cross, offsets)
+    out = vertex_mean(xy, offsets)
+    ok = np.abs(a) > 0
+    base = xy[offsets[:-1][ok]]
+    out[ok, 0] = base[:, 0] + cx[ok] / (6.0 * a[ok])
+    out[ok, 1] = base[:, 1] + cy[ok] / (6.0 * a[ok])
+    return out
+
+
+def vertex_mean(xy, offsets=None):
+    """Mean of the vertices of each polygon (the paper's literal centre), ``(n_polygons, 2)``."""
+    xy, offsets = _args(xy, offsets)
+    sizes = np.diff(offsets)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return _segment_sum(xy, offsets) / sizes[:, None]
+
+
+def edge_lengths(xy, offsets=None):
+    """Length of each edge, ragged ``(n_idx,)``: entry k is the edge from vertex k to the next."""
+    xy, offsets = _args(xy, offsets)
+    nxt = next_index(offsets)
+    return np.hypot(*(xy[nxt] - xy).T)
+
+
+def perimeter(xy, offsets=None):
+    """Perimeter of each polygon, shape ``(n_polygons,)``."""
+    xy, offsets = _args(xy, offsets)
+    return _segment_sum(edge_lengths(xy, offsets), offsets)
+
+
+def _by_size(offsets):
+    """Yield ``(k, polygon indices, (m, k) ragged index matrix)`` per distinct vertex count k."""
+    sizes = np.diff(offsets)
+    for k in np.unique(sizes):
+        ids = np.flatnonzero(sizes == k)
+        yield int(k), ids, offsets[ids][:, None] + np.arange(k)
+
+
+def diameter(xy, offsets=None):
+    """Largest distance between two vertices of each polygon, shape ``(n_polygons,)``.
+
+    Batched by vertex count (the loop runs over distinct counts, not polygons).
+    """
+    xy, offsets = _args(xy, offsets)
+    out = np.zeros(len(offsets) - 1)
+    for k, ids, idx in _by_size(offsets):
+        if k < 2:
+            continue
+        # chunk so that m * k * k stays bounded in memory
+        chunk = max(1, 4_000_000 // (k * k))
+        for s in range(0, len(ids), chunk):
+            p = xy[idx[s : s + chunk]]  # (m, k, 2)
+            d = p[:, :, None, :] - p[:, None, :, :]
+            out[ids[s : s + chunk]] = np.sqrt((d**2).sum(-1).max(axis=(1, 2)))
+    return out
+
+
+def interior_angles(xy, offsets=None):
+    """Interior angle at each vertex in radians, ragged ``(n_idx,)``, in (0, 2 pi).
+
+    Reflex vertices of counter-clockwise polygons get angles above pi; an
+    aligned (hanging) vertex gets exactly pi.
+    """
+    xy, offsets = _args(xy, offsets)
+    nxt = next_index(offsets)
+    prv = prev_index(offsets)
+    a = xy[prv] - xy  # to previous
+    b = xy[nxt] - xy  # to next
+    cross = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+    dot = (a * b).sum(1)
+    # angle swept counter-clockwise from b to a is the interior angle of a CCW polygon
+    ang = np.arctan2(-cross, dot)
+    return np.mod(ang, 2 * np.pi)
+
+
+def is_convex(xy, offsets=None, tol=1e-12):
+    """Whether each (counter-clockwise) polygon is convex; aligned vertices allowed.
+
+    Returns
+    -------
+    ndarray of shape (n_polygons,), bool
+    """
+    xy, offsets = _args(xy, offsets)
+    nxt = next_index(offsets)
+    prv = prev_index(offsets)
+    a = xy - xy[prv]
+    b = xy[nxt] - xy
+    cross = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+    scale = np.hypot(*a.T) * np.hypot(*b.T)
+    bad = (cross < -tol * scale).astype(np.float64)
+    return _segment_sum(bad, offsets) == 0
+
+
+def is_simple(xy, offsets=None):
+    """Whether each polygon's boundary is simple (no two non-adjacent edges touch).
+
+    Exact orientation tests on all pairs of edges, batched by vertex count.
+
+    Returns
+    -------
+    ndarray of shape (n_polygons,), bool
+    """
+    xy, offsets = _args(xy, offsets)
+    out = np.ones(len(offsets) - 1, dtype=bool)
+    for k, ids, idx in _by_size(offsets):
+        if k < 3:
+            out[ids] = False
+            continue
+        i, j = np.triu_indices(k, 1)
+        adjacent = (j == i + 1) | ((i == 0) & (j == k - 1))
+        i, j = i[~adjacent], j[~adjacent]
+        # also forbid repeated vertices: adjacent edges sharing a vertex overlap only if collinear back-tracking
+        chunk = max(1, 2_000_000 // max(1, len(i)))
+        for s in range(0, len(ids), chunk):
+            p = xy[idx[s : s + chunk]]  # (m, k, 2)
+            q = np.roll(p, -1, axis=1)
+            hit = np.zeros(len(p), dtype=bool)
+            if len(i):
+                hit |= _segments_intersect(p[:, i], q[:, i], p[:, j], q[:, j]).any(axis=1)
+            # back-tracking spikes: consecutive edges pointing in opposite directions
+            a = q - p
+            b = np.roll(a, -1, axis=1)
+            cross = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+            dot = (a * b).sum(-1)
+            hit |= ((cross == 0) & (dot < 0)).any(axis=1)
+            hit |= (a == 0).all(-1).any(axis=1)
+            out[ids[s : s + chunk]] = ~hit
+    return out
+
+
+def _orient(a, b, c):
+    return np.sign((b[..., 0] - a[..., 0]) * (c[..., 1] - a[..., 1]) - (b[..., 1] - a[..., 1]) * (c[..., 0] - a[..., 0]))
+
+
+def _on_segment(a, b, c):
+    """c (collinear with a-b) lies within the bounding box of a-b."""
+    return (
+        (np.minimum(a[..., 0], b[..., 0]) <= c[..., 0])
+        & (c[..., 0] <= np.maximum(a[..., 0], b[..., 0]))
+        & (np.minimum(a[..., 1], b[..., 1]) <= c[..., 1])
+        & (c[..., 1] <= np.maximum(a[..., 1], b[..., 1]))
+    )
+
+
+def _segments_intersect(p1, p2, p3, p4):
+    """Closed segments p1-p2 and p3-p4 intersect (touching counts)."""
+    d1 = _orient(p3, p4, p1)
+    d2 = _orient(p3, p4, p2)
+    d3 = _orient(p1, p2, p3)
+    d4 = _orient(p1, p2, p4)
+    proper = (d1 * d2 < 0) & (d3 * d4 < 0)
+    touch = (
+        ((d1 == 0) & _on_segment(p3, p4, p1))
+        | ((d2 == 0) & _on_segment(p3, p4, p2))
+        | ((d3 == 0) & _on_segment(p1, p2, p3))
+        | ((d4 == 0) & _on_segment(p1, p2, p4))
+    )
+    return proper | touch
+
+
+def points_in_polygons(points, xy, offsets=None, which=None):
+    """Even-odd point-in-polygon test, one point per polygon (or per ``which``).
+
+    Parameters
+    ----------
+    points : ndarray of shape (m, 2)
+    xy, offsets : ragged polygons (see module docstring)
+    which : ndarray of shape (m,), int, optional
+        Polygon tested for each point; default ``arange(m)`` (then m must
+        equal the number of polygons).
+
+    Returns
+    -------
+    ndarray of shape (m,), bool
+        True for points strictly inside; points on the boundary may go either way.
+    """
+    xy, offsets = _args(xy, offsets)
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    which = np.arange(len(points)) if which is None else np.asarray(which, dtype=np.int64)
+    sizes = np.diff(offsets)[which]
+    # expand: one row per (point, edge of its polygon)
+    rep = np.repeat(np.arange(len(points)), sizes)
+    starts = np.repeat(offsets[which], sizes)
+    local = np.arange(len(rep)) - np.repeat(np.cumsum(sizes) - sizes, sizes)
+    k = starts + local
+    nxt = next_index(offsets)[k]
+    a, b = xy[k], xy[nxt]
+    px, py = points[rep, 0], points[rep, 1]
+    cond = (a[:, 1] > py) != (b[:, 1] > py)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        xint = a[:, 0] + (py - a[:, 1]) * (b[:, 0] - a[:, 0]) / (b[:, 1] - a[:, 1])
+    crossing = cond & (px < xint)
+    counts = np.bincount(rep, weights=crossing.astype(np.float64), minlength=len(points))
+    return (counts.astype(np.int64) % 2) == 1
+
+
+def point_in_polygon(points, polygon):
+    """Even-odd test of many points against one polygon ``(k, 2)``; returns ``(m,)`` bool."""
+    polygon = np.asarray(polygon, dtype=np.float64)
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    offsets = np.array([0, len(polygon)])
+    return points_in_polygons(points, polygon, offsets, which=np.zeros(len(points), dtype=np.int64))
+
+
+def bounding_boxes(xy, offsets=None):
+    """Axis-aligned bounding box of each polygon: ``(n_polygons, 4)`` as xmin, ymin, xmax, ymax."""
+    xy, offsets = _args(xy, offsets)
+    n = len(offsets) - 1
+    out = np.full((n, 4), np.nan)
+    starts = offsets[:-1]
+    ok = starts < offsets[1:]
+    if len(xy):
+        out[ok, 0:2] = np.minimum.reduceat(xy, starts[ok], axis=0)
+        out[ok, 2:4] = np.maximum.reduceat(xy, starts[ok], axis=0)
+    return out
+
+
+def _args(xy, offsets):
+    if offsets is None:
+        return ragged(xy)
+    return np.asarray(xy, dtype=np.float64), np.asarray(offsets, dtype=np.int64)
