@@ -1,0 +1,254 @@
+"""Polygons to binary images (paper section 2, DESIGN 4.1).
+
+Each polygon is scaled and translated into the unit box keeping its aspect
+ratio (the longest side of its bounding box becomes 1 and the box is centred),
+and the centres of a ``size x size`` pixel grid are tested with the even-odd
+rule. The same function serves training (:mod:`polyrefine.train`) and
+inference (:mod:`polyrefine.classify`), so both see identical images.
+
+Image convention (the only place in polyrefine that uses (row, col)): pixel
+``image[r, c]`` has its centre at ``x = (c + 0.5) / size`` and
+``y = 1 - (r + 0.5) / size`` in the normalized unit box, i.e. row 0 is the top
+of the picture, as in every image library.
+
+Algorithm: scan-line parity, batched over polygons. For every edge the rows
+whose centre line it crosses follow from its y-range (half-open rule
+``min(y0, y1) <= y_c < max(y0, y1)``, so horizontal edges and vertices on a
+scan line are counted consistently). Each crossing toggles every pixel of its
+row to the left of it; the toggles are gathered with one ``np.bincount`` per
+batch and turned into the image by a cumulative XOR along the rows. The work
+is proportional to the number of crossings plus the number of pixels, with no
+Python loop per polygon.
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+
+__all__ = ["rasterize", "as_ragged", "normalize"]
+
+#: Polygons rasterized per internal batch; bounds the temporary memory to
+#: about ``_BATCH * size * (size + 1) * 8`` bytes (35 MB at size 64).
+_BATCH = 1024
+
+
+def _threads():
+    """Worker threads: ``POLYREFINE_THREADS`` if set, else the usable CPU count (at most 4)."""
+    env = os.environ.get("POLYREFINE_THREADS")
+    if env:
+        return max(1, int(env))
+    try:
+        return max(1, min(4, len(os.sched_getaffinity(0))))
+    except AttributeError:  # pragma: no cover - non-Linux
+        return max(1, min(4, os.cpu_count() or 1))
+
+
+def as_ragged(polygons):
+    """Ragged form ``(xy, offsets)`` of a batch of polygons.
+
+    Parameters
+    ----------
+    polygons : sequence of array_like of shape (k_i, 2), ndarray of shape (n, k, 2), \
+object with a ``polygons()`` method (e.g. :class:`~polyrefine.mesh.PolyMesh`), \
+or tuple ``(xy, offsets)``
+        The polygons; vertex order is kept as given.
+
+    Returns
+    -------
+    xy : ndarray of shape (n_idx, 2), float64
+        All vertices, polygon after polygon.
+    offsets : ndarray of shape (n + 1,), int64
+        Polygon ``i`` owns ``xy[offsets[i]:offsets[i + 1]]``.
+
+    Raises
+    ------
+    ValueError
+        If a polygon is not an array of shape (k, 2) with k >= 3 and finite values.
+    """
+    if hasattr(polygons, "polygons") and callable(polygons.polygons):
+        polygons = polygons.polygons()
+    if isinstance(polygons, tuple) and len(polygons) == 2 and np.ndim(polygons[1]) == 1 and np.ndim(polygons[0]) == 2:
+        xy = np.ascontiguousarray(polygons[0], dtype=np.float64)
+        offsets = np.asarray(polygons[1], dtype=np.int64)
+        if xy.shape[1] != 2 or offsets[0] != 0 or offsets[-1] != len(xy) or np.any(np.diff(offsets) < 3):
+            raise ValueError("ragged polygons: need xy of shape (n_idx, 2) and offsets from 0 to n_idx with >= 3 vertices each")
+    elif isinstance(polygons, np.ndarray) and polygons.ndim == 3:
+        if polygons.shape[2] != 2 or polygons.shape[1] < 3:
+            raise ValueError(f"polygon array must have shape (n, k >= 3, 2), got {polygons.shape}")
+        n, k = polygons.shape[:2]
+        xy = np.ascontiguousarray(polygons, dtype=np.float64).reshape(-1, 2)
+        offsets = np.arange(n + 1, dtype=np.int64) * k
+    else:
+        polys = []
+        for i, p in enumerate(polygons):
+            a = np.asarray(p, dtype=np.float64)
+            if a.ndim != 2 or a.shape[1] != 2 or a.shape[0] < 3:
+                raise ValueError(f"polygon {i} must be an array of shape (k >= 3, 2), got shape {a.shape}")
+            polys.append(a)
+        sizes = np.fromiter((len(p) for p in polys), dtype=np.int64, count=len(polys))
+        offsets = np.zeros(len(polys) + 1, dtype=np.int64)
+        np.cumsum(sizes, out=offsets[1:])
+        xy = np.concatenate(polys) if polys else np.zeros((0, 2))
+    if not np.all(np.isfinite(xy)):
+        bad = int(np.searchsorted(offsets, np.flatnonzero(~np.isfinite(xy).all(axis=1))[0], side="right") - 1)
+        raise ValueError(f"polygon {bad} has a non-finite coordinate")
+    return xy, offsets
+
+
+def normalize(xy, offsets):
+    """Map each polygon into the unit box, keeping its aspect ratio.
+
+    The longest side of the bounding box becomes 1 and the box is centred in
+    ``[0, 1]^2``.
+
+    Parameters
+    ----------
+    xy : ndarray of shape (n_idx, 2)
+    offsets : ndarray of shape (n + 1,)
+
+    Returns
+    -------
+    ndarray of shape (n_idx, 2)
+        Normalized coordinates.
+
+    Raises
+    ------
+    ValueError
+        If a polygon has a bounding box of zero extent.
+    """
+    n = len(offsets) - 1
+    if n == 0:
+        return xy.copy()
+    starts = offsets[:-1]
+    lo = np.minimum.reduceat(xy, starts, axis=0)
+    hi = np.maximum.reduceat(xy, starts, axis=0)
+    ext = hi - lo
+    longest = ext.max(axis=1)
+    if np.any(longest <= 0):
+        raise ValueError(f"polygon {int(np.argmin(longest))} is degenerate (zero-size bounding box)")
+    scale = 1.0 / longest
+    shift = 0.5 * (1.0 - ext * scale[:, None]) - lo * scale[:, None]
+    sizes = np.diff(offsets)
+    return xy * np.repeat(scale, sizes)[:, None] + np.repeat(shift, sizes, axis=0)
+
+
+def _toggle(buf, flat, owner):
+    """XOR 1 into ``buf[flat]`` counting repeated indices (parity of their count).
+
+    Plain fancy assignment keeps one write per repeated index; a scatter of
+    entry numbers tells which entries "won", and the losers (rare: two scan
+    crossings in the same pixel) are toggled again, level by level.
+    """
+    while flat.size:
+        ar = np.arange(flat.size, dtype=np.int32)
+        owner[flat] = ar
+        won = owner[flat] == ar
+        buf[flat[won]] ^= 1
+        flat = flat[~won]
+
+
+def _rasterize_ragged(xy, offsets, size, out, buf, owner):
+    """Rasterize normalized ragged polygons into ``out`` of shape (n, size, size).
+
+    ``buf`` (uint8) and ``owner`` (int32) are scratch arrays of at least
+    ``n * (size + 1) * size`` entries, reused across batches so that their
+    pages are touched once.
+    """
+    n = len(offsets) - 1
+    sizes = np.diff(offsets)
+    nxt = np.arange(1, len(xy) + 1)
+    nxt[offsets[1:] - 1] = offsets[:-1]
+    # pixel units: X along columns, Y along rows (row 0 at the top)
+    X0 = xy[:, 0] * size
+    Y0 = (1.0 - xy[:, 1]) * size
+    X1 = X0[nxt]
+    Y1 = Y0[nxt]
+    # vertical scan lines through the column centres c + 0.5 with the
+    # half-open rule xlo <= c + 0.5 < xhi (vertical edges cross none)
+    c0 = np.clip(np.ceil(np.minimum(X0, X1) - 0.5), 0, size).astype(np.int64)
+    c1 = np.clip(np.ceil(np.maximum(X0, X1) - 0.5), 0, size).astype(np.int64)
+    count = c1 - c0
+    edge = np.repeat(np.arange(len(xy)), count)
+    first = np.cumsum(count) - count
+    col = np.arange(len(edge)) - np.repeat(first, count) + c0[edge]
+    e0x, e0y = X0[edge], Y0[edge]
+    # count > 0 implies X1 != X0 for that edge
+    yc = e0y + (col + 0.5 - e0x) * ((Y1 - Y0) / np.where(count > 0, X1 - X0, 1.0))[edge]
+    # the crossing toggles every pixel of its column whose centre lies at or
+    # below it, rows r >= k; inside = odd number of toggles
+    k = np.clip(np.ceil(yc - 0.5), 0, size).astype(np.int64)
+    poly = np.repeat(np.repeat(np.arange(n), sizes), count)
+    buf = buf[: n * (size + 1) * size]
+    buf[:] = 0
+    _toggle(buf, (poly * (size + 1) + k) * size + col, owner)
+    buf = buf.reshape(n, size + 1, size)[:, :size, :]
+    if size % 8 == 0:
+        # XOR is bytewise, so eight pixels of a row accumulate at once as one uint64
+        np.bitwise_xor.accumulate(buf.view(np.uint64), axis=1, out=out.view(np.uint64))
+    else:
+        np.bitwise_xor.accumulate(buf, axis=1, out=out)
+
+
+def rasterize(polygons, size=64):
+    """Binary images of polygons, one per polygon.
+
+    Parameters
+    ----------
+    polygons : sequence of array_like of shape (k_i, 2), ndarray of shape (n, k, 2), \
+or object with a ``polygons()`` method (e.g. :class:`~polyrefine.mesh.PolyMesh`)
+        Simple polygons (either orientation; the even-odd rule ignores it).
+    size : int, default 64
+        Image side in pixels.
+
+    Returns
+    -------
+    ndarray of shape (n, size, size), uint8
+        1 where the pixel centre lies inside the polygon, else 0; see the
+        module docstring for the (row, col) convention.
+
+    Raises
+    ------
+    ValueError
+        On malformed polygons (fewer than 3 vertices, non-finite values, zero
+        extent) or ``size < 1``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from polyrefine.raster import rasterize
+    >>> square = np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 2.0], [0.0, 2.0]])
+    >>> int(rasterize([square], size=8).sum())
+    64
+    """
+    size = int(size)
+    if size < 1:
+        raise ValueError(f"size must be a positive integer, got {size}")
+    xy, offsets = as_ragged(polygons)
+    n = len(offsets) - 1
+    out = np.empty((n, size, size), dtype=np.uint8)
+    starts = list(range(0, n, _BATCH))
+    workers = max(1, min(_threads(), len(starts)))
+    scratch = min(n, _BATCH) * (size + 1) * size
+    local = threading.local()
+
+    def work(b0):
+        if not hasattr(local, "buf"):
+            local.buf = np.empty(scratch, dtype=np.uint8)
+            local.owner = np.empty(scratch, dtype=np.int32)
+        b1 = min(n, b0 + _BATCH)
+        sub_off = offsets[b0 : b1 + 1] - offsets[b0]
+        sub_xy = xy[offsets[b0] : offsets[b1]]
+        _rasterize_ragged(normalize(sub_xy, sub_off), sub_off, size, out[b0:b1], local.buf, local.owner)
+
+    if workers == 1:
+        for b0 in starts:
+            work(b0)
+    else:
+        # NumPy releases the GIL inside its array loops, so batches overlap
+        with ThreadPoolExecutor(workers) as pool:
+            list(pool.map(work, starts))
+    return out
