@@ -8,7 +8,7 @@ polygonal Discontinuous Galerkin.
 
 __version__ = "0.1.0"
 
-from . import geometry
+from . import geometry, problems
 from .mesh import PolyMesh
 
-__all__ = ["PolyMesh", "geometry", "__version__"]
+__all__ = ["PolyMesh", "geometry", "problems", "__version__"]

@@ -1,0 +1,214 @@
+"""Manufactured problems on the unit square (paper section 6, DESIGN 4.9).
+
+A :class:`Problem` bundles an exact solution with its gradient, the source
+term and the data of the PDE, all as vectorized callables of ``(x, y)``
+(NumPy arrays of any matching shape). Scalar problems solve
+
+    -nu Lap u + beta . grad u = f  in (0, 1)^2,   u = g on the boundary,
+
+with ``nu = 1`` and ``beta = 0`` unless given; Stokes problems solve
+
+    -Lap u + grad p = f,  div u = 0  in (0, 1)^2,  u = g on the boundary,
+
+with ``u`` returning the pair ``(u1, u2)``, ``grad`` the pair of gradients
+``((du1/dx, du1/dy), (du2/dx, du2/dy))`` and ``p`` the pressure. The
+discrete pressure is compared with ``p - p_mean``.
+
+Examples
+--------
+>>> import polyrefine as pr
+>>> prob = pr.problems.get("sine")
+>>> float(prob.u(0.5, 0.5))
+1.0
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+__all__ = ["Problem", "get", "PROBLEMS"]
+
+pi = np.pi
+
+
+@dataclass(frozen=True)
+class Problem:
+    """A manufactured solution and its data.
+
+    Parameters
+    ----------
+    u : callable
+        Exact solution ``u(x, y)``; for Stokes the velocity pair ``(u1, u2)``.
+    grad : callable
+        Gradient ``(du/dx, du/dy)``; for Stokes ``((du1/dx, du1/dy), (du2/dx, du2/dy))``.
+    f : callable
+        Source term; for Stokes the pair ``(f1, f2)``.
+    g : callable, optional
+        Dirichlet data on the boundary; defaults to ``u``.
+    beta : tuple of float or callable, optional
+        Advection field; ``None`` for a pure diffusion problem.
+    nu : float
+        Diffusion coefficient (viscosity for Stokes).
+    p : callable, optional
+        Exact pressure (Stokes).
+    p_mean : float
+        Mean of ``p`` over the domain; the discrete pressure (zero mean) is
+        compared with ``p - p_mean``.
+    name : str
+    """
+
+    u: Callable
+    grad: Callable
+    f: Callable
+    g: Callable | None = None
+    beta: object = None
+    nu: float = 1.0
+    p: Callable | None = None
+    p_mean: float = 0.0
+    name: str = "user"
+    description: str = field(default="", compare=False)
+
+    def __post_init__(self):
+        for attr in ("u", "grad", "f"):
+            if not callable(getattr(self, attr)):
+                raise ValueError(f"Problem.{attr} must be a vectorized callable of (x, y)")
+        if self.g is None:
+            object.__setattr__(self, "g", self.u)
+        elif not callable(self.g):
+            value = float(self.g)
+            object.__setattr__(self, "g", lambda x, y: np.full(np.broadcast(x, y).shape, value))
+
+    @property
+    def is_stokes(self) -> bool:
+        return self.p is not None
+
+    def beta_at(self, x, y):
+        """Advection field at the points, a pair of arrays (zeros if none)."""
+        x, y = np.broadcast_arrays(np.asarray(x, float), np.asarray(y, float))
+        if self.beta is None:
+            return np.zeros_like(x), np.zeros_like(x)
+        if callable(self.beta):
+            bx, by = self.beta(x, y)
+        else:
+            bx, by = self.beta
+        return np.broadcast_to(bx, x.shape).astype(float), np.broadcast_to(by, x.shape).astype(float)
+
+
+# --------------------------------------------------------------------- "sine"
+def _sine_u(x, y):
+    return np.sin(pi * x) * np.sin(pi * y)
+
+
+def _sine_grad(x, y):
+    return pi * np.cos(pi * x) * np.sin(pi * y), pi * np.sin(pi * x) * np.cos(pi * y)
+
+
+def _sine_f(x, y):
+    return 2 * pi**2 * np.sin(pi * x) * np.sin(pi * y)
+
+
+# ----------------------------------------------------------- "boundary_layer"
+def _bl_u(x, y):
+    return (1 - np.exp(-10 * x)) * (x - 1) * np.sin(pi * y)
+
+
+def _bl_grad(x, y):
+    e = np.exp(-10 * x)
+    dx = (10 * e * (x - 1) + (1 - e)) * np.sin(pi * y)
+    dy = (1 - e) * (x - 1) * pi * np.cos(pi * y)
+    return dx, dy
+
+
+def _bl_f(x, y):
+    e = np.exp(-10 * x)
+    return np.sin(pi * y) * (pi**2 * (x - 1) * (1 - e) + e * (100 * x - 120))
+
+
+# ---------------------------------------------------------------- "advection"
+def _adv_u(x, y):
+    return (x - 1) * (1 - np.exp(2 * x)) * np.sin(pi * y)
+
+
+def _adv_grad(x, y):
+    e = np.exp(2 * x)
+    dx = ((1 - e) - 2 * e * (x - 1)) * np.sin(pi * y)
+    dy = (x - 1) * (1 - e) * pi * np.cos(pi * y)
+    return dx, dy
+
+
+def _adv_f(x, y):
+    e = np.exp(2 * x)
+    return np.sin(pi * y) * (pi**2 * (x - 1) * (1 - e) + 1 + (2 * x + 1) * e)
+
+
+# ------------------------------------------------------------------- "stokes"
+def _phi(x, y):
+    return x * (x - 1) * (x - 0.5) ** 2 + y * (y - 1) * (y - 0.5) ** 2
+
+
+def _stokes_u(x, y):
+    return -np.cos(2 * pi * x) * np.sin(2 * pi * y), np.sin(2 * pi * x) * np.cos(2 * pi * y)
+
+
+def _stokes_grad(x, y):
+    c, s = np.cos, np.sin
+    du1 = (2 * pi * s(2 * pi * x) * s(2 * pi * y), -2 * pi * c(2 * pi * x) * c(2 * pi * y))
+    du2 = (2 * pi * c(2 * pi * x) * c(2 * pi * y), -2 * pi * s(2 * pi * x) * s(2 * pi * y))
+    return du1, du2
+
+
+def _stokes_p(x, y):
+    return 1 - np.exp(-_phi(x, y))
+
+
+def _stokes_f(x, y):
+    e = np.exp(-_phi(x, y))
+    f1 = -8 * pi**2 * np.cos(2 * pi * x) * np.sin(2 * pi * y) + 0.25 * (2 * x - 1) * (8 * x**2 - 8 * x + 1) * e
+    f2 = 8 * pi**2 * np.sin(2 * pi * x) * np.cos(2 * pi * y) + 0.25 * (2 * y - 1) * (8 * y**2 - 8 * y + 1) * e
+    return f1, f2
+
+
+#: Mean of the Stokes pressure over (0,1)^2 (DESIGN 4.9), by adaptive quadrature.
+STOKES_P_MEAN = -0.0168365853739
+
+PROBLEMS = {
+    "sine": Problem(
+        _sine_u, _sine_grad, _sine_f, name="sine",
+        description="Poisson, u = sin(pi x) sin(pi y), homogeneous Dirichlet data",
+    ),
+    "boundary_layer": Problem(
+        _bl_u, _bl_grad, _bl_f, name="boundary_layer",
+        description="Poisson, u = (1 - exp(-10x))(x - 1) sin(pi y), a boundary layer at x = 0",
+    ),
+    "advection": Problem(
+        _adv_u, _adv_grad, _adv_f, beta=(1.0, 0.0), name="advection",
+        description="advection-diffusion -Lap u + d/dx u = f, u = (x - 1)(1 - exp(2x)) sin(pi y)",
+    ),
+    "stokes": Problem(
+        _stokes_u, _stokes_grad, _stokes_f, p=_stokes_p, p_mean=STOKES_P_MEAN, name="stokes",
+        description="steady Stokes, u = (-cos 2pi x sin 2pi y, sin 2pi x cos 2pi y), p = 1 - exp(-phi)",
+    ),
+}
+
+
+def get(name: str) -> Problem:
+    """Return the named manufactured problem.
+
+    Parameters
+    ----------
+    name : {"sine", "boundary_layer", "advection", "stokes"}
+        "boundary-layer" is accepted for "boundary_layer".
+
+    Raises
+    ------
+    ValueError
+        For an unknown name; the message lists the valid names.
+    """
+    key = str(name).replace("-", "_")
+    try:
+        return PROBLEMS[key]
+    except KeyError:
+        raise ValueError(f"unknown problem {name!r}; valid problems: {', '.join(PROBLEMS)}") from None
