@@ -1,0 +1,397 @@
+"""Read and write polygonal meshes: VTU, VTK, OFF and a compact ``.npz``.
+
+=========  ==============================================  ===============
+extension  format                                          cell/point data
+=========  ==============================================  ===============
+``.vtu``   VTK XML unstructured grid (via meshio)          yes
+``.vtk``   legacy VTK (via meshio)                         yes (*)
+``.off``   Object File Format, general polygons            no
+``.npz``   numpy archive: points, connectivity, offsets    yes (+ parent)
+=========  ==============================================  ===============
+
+(*) legacy VTK has no 2-vectors: a field of shape (n, 2) is stored, and read
+back, with a third component 0.
+
+:func:`read` returns a :class:`~polyrefine.mesh.PolyMesh` with two extra
+attributes, ``cell_data`` and ``point_data``: dicts of arrays whose first axis
+runs over the cells (points) in mesh order. :func:`write` takes them as
+arguments. Cell order survives a round trip in every format: meshio stores
+polygons in blocks of equal vertex count, so cells are written as blocks of
+consecutive runs of equal size, and the blocks are concatenated in order on
+read. meshio's own OFF support is triangles only, so OFF is read and written
+here.
+
+Every write is atomic (:func:`atomic_path`): the file appears complete or
+not at all. Every failure to read raises ``OSError`` (missing file) or
+``ValueError`` with a message that names the file and the problem.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from .mesh import MeshError, PolyMesh
+
+__all__ = ["FORMATS", "read", "write", "atomic_path"]
+
+#: File extensions understood by :func:`read` and :func:`write`, and their format.
+FORMATS = {".vtu": "vtu", ".vtk": "vtk", ".off": "off", ".npz": "npz"}
+
+_NPZ_TAG = "polyrefine-mesh-1"
+_MESHIO_POLYGON_TYPES = ("triangle", "quad", "polygon")
+
+
+# ----------------------------------------------------------------- atomicity
+@contextlib.contextmanager
+def atomic_path(path):
+    """Context manager yielding a temporary path that replaces ``path`` on success.
+
+    The temporary file lives in the same folder (so :func:`os.replace` is
+    atomic), ends with the same suffix as ``path`` (so writers that infer the
+    format from the name still work), and is removed if the block raises.
+
+    Parameters
+    ----------
+    path : str or Path
+        Final destination. Its folder must exist.
+
+    Yields
+    ------
+    Path
+        Where to write.
+
+    Examples
+    --------
+    >>> with atomic_path("out.txt") as tmp:  # doctest: +SKIP
+    ...     tmp.write_text("all or nothing")
+    """
+    path = Path(path)
+    folder = path.parent
+    if not folder.is_dir():
+        raise FileNotFoundError(f"{path}: folder '{folder}' does not exist")
+    if path.is_dir():
+        raise IsADirectoryError(f"{path}: is a folder, not a file")
+    fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{path.stem}.", suffix=f".tmp{path.suffix}")
+    os.close(fd)
+    tmp = Path(tmp)
+    try:
+        yield tmp
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600 files; give the usual permissions
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            tmp.unlink()
+        raise
+
+
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def _format(path: Path) -> str:
+    fmt = FORMATS.get(path.suffix.lower())
+    if fmt is None:
+        known = ", ".join(FORMATS)
+        raise ValueError(f"{path}: unknown mesh file extension '{path.suffix}' (known: {known})")
+    return fmt
+
+
+# ---------------------------------------------------------------------- read
+def read(path, validate: bool = True) -> PolyMesh:
+    """Read a polygonal mesh and its cell and point data.
+
+    Parameters
+    ----------
+    path : str or Path
+        A ``.vtu``, ``.vtk``, ``.off`` or ``.npz`` file (see :data:`FORMATS`).
+    validate : bool
+        Check the mesh with :meth:`PolyMesh.is_valid` (orientation,
+        self-intersection, conformity, overlaps) and raise if it fails.
+
+    Returns
+    -------
+    PolyMesh
+        With attributes ``cell_data`` (dict of str to ndarray of shape
+        (n_cells, ...)) and ``point_data`` (dict of str to ndarray of shape
+        (n_points, ...)); for ``.npz`` files ``parent`` is restored too.
+
+    Raises
+    ------
+    FileNotFoundError
+        The file does not exist.
+    ValueError
+        Unknown extension, not a mesh file of that format, cells that are
+        not polygons (lines, tetrahedra, ...), points off the plane z = 0,
+        or (with ``validate``) an invalid mesh. The message names the file.
+    """
+    path = Path(path)
+    fmt = _format(path)
+    if not path.exists():
+        raise FileNotFoundError(f"{path}: no such file")
+    if path.is_dir():
+        raise IsADirectoryError(f"{path}: is a folder, not a mesh file")
+    if fmt == "npz":
+        points, conn, offsets, cell_data, point_data, parent = _read_npz(path)
+    elif fmt == "off":
+        points, conn, offsets = _read_off(path)
+        cell_data, point_data, parent = {}, {}, None
+    else:
+        points, conn, offsets, cell_data, point_data = _read_meshio(path, fmt)
+        parent = None
+    points = _planar(points, path)
+    try:
+        mesh = PolyMesh(points, (conn, offsets), parent=parent)
+        if validate:
+            mesh.is_valid(raise_=True)
+    except MeshError as exc:
+        raise ValueError(f"{path}: invalid mesh: {exc}") from None
+    for kind, data, n in (("cell", cell_data, mesh.n_cells), ("point", point_data, mesh.n_points)):
+        for name, values in data.items():
+            if len(values) != n:
+                raise ValueError(f"{path}: {kind} data '{name}' has {len(values)} entries for {n} {kind}s")
+    mesh.cell_data = cell_data
+    mesh.point_data = point_data
+    return mesh
+
+
+def _planar(points, path):
+    points = np.asarray(points)
+    if points.ndim != 2 or points.shape[1] not in (2, 3) or not np.issubdtype(points.dtype, np.number):
+        raise ValueError(f"{path}: points must have 2 or 3 coordinates, got an array of shape {points.shape}")
+    points = points.astype(np.float64)
+    if points.shape[1] == 3:
+        scale = max(float(np.abs(points[:, :2]).max(initial=0.0)), 1.0)
+        z = np.abs(points[:, 2])
+        if len(z) and z.max() > 1e-12 * scale:
+            i = int(z.argmax())
+            raise ValueError(f"{path}: not a 2D mesh: point {i} has z = {points[i, 2]:.6g} (all z must be 0)")
+        points = points[:, :2]
+    return np.ascontiguousarray(points)
+
+
+def _read_meshio(path, fmt):
+    import meshio
+
+    reader = {"vtu": meshio.vtu.read, "vtk": meshio.vtk.read}[fmt]
+    try:
+        # the format's reader itself: meshio.read prints and calls sys.exit on a ReadError
+        m = reader(str(path))
+    except Exception as exc:  # meshio raises anything from ReadError to IndexError on garbage
+        detail = str(exc).strip().splitlines()[0] if str(exc).strip() else f"meshio: {type(exc).__name__}"
+        raise ValueError(f"{path}: not a readable {fmt.upper()} mesh file ({detail})") from None
+    other = sorted({b.type for b in m.cells if b.type not in _MESHIO_POLYGON_TYPES})
+    if other:
+        raise ValueError(
+            f"{path}: contains non-polygonal cells ({', '.join(other)}); polyrefine reads 2D polygonal meshes only"
+        )
+    if not m.cells:
+        raise ValueError(f"{path}: contains no cells")
+    blocks = [np.asarray(b.data, dtype=np.int64) for b in m.cells]
+    conn = np.concatenate([b.ravel() for b in blocks])
+    sizes = np.concatenate([np.full(len(b), b.shape[1], dtype=np.int64) for b in blocks])
+    offsets = np.zeros(len(sizes) + 1, dtype=np.int64)
+    np.cumsum(sizes, out=offsets[1:])
+    cell_data = {name: np.concatenate([np.asarray(a) for a in arrays]) for name, arrays in m.cell_data.items()}
+    point_data = {name: np.asarray(a) for name, a in m.point_data.items()}
+    return m.points, conn, offsets, cell_data, point_data
+
+
+def _read_npz(path):
+    import zipfile
+
+    if not zipfile.is_zipfile(path):
+        raise ValueError(f"{path}: not a .npz archive (not a zip file)")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            arrays = {k: z[k] for k in z.files}
+    except (ValueError, OSError, zipfile.BadZipFile, EOFError) as exc:
+        raise ValueError(f"{path}: not a readable .npz file ({exc})") from None
+    if str(arrays.get("format", "")) != _NPZ_TAG:
+        raise ValueError(f"{path}: not a polyrefine mesh archive (no 'format' entry '{_NPZ_TAG}')")
+    for key in ("points", "connectivity", "offsets"):
+        if key not in arrays:
+            raise ValueError(f"{path}: the archive has no '{key}' array")
+    conn, offsets = arrays["connectivity"], arrays["offsets"]
+    if conn.ndim != 1 or offsets.ndim != 1 or not (_is_int(conn) and _is_int(offsets)):
+        raise ValueError(f"{path}: 'connectivity' and 'offsets' must be 1D integer arrays")
+    cell_data = {k[len("cell_data:") :]: v for k, v in arrays.items() if k.startswith("cell_data:")}
+    point_data = {k[len("point_data:") :]: v for k, v in arrays.items() if k.startswith("point_data:")}
+    return arrays["points"], conn, offsets, cell_data, point_data, arrays.get("parent")
+
+
+def _is_int(a):
+    return np.issubdtype(a.dtype, np.integer)
+
+
+def _read_off(path):
+    try:
+        text = path.read_text()
+    except UnicodeDecodeError:
+        raise ValueError(f"{path}: not a readable OFF file (binary content)") from None
+    # drop comments and blank lines, keep line numbers for messages
+    lines = [(i + 1, ln.split("#", 1)[0].split()) for i, ln in enumerate(text.splitlines())]
+    lines = [(i, t) for i, t in lines if t]
+    if not lines or not lines[0][1][0].endswith("OFF"):
+        raise ValueError(f"{path}: not an OFF file (the first line must be 'OFF')")
+    if lines[0][1][0] != "OFF":
+        raise ValueError(f"{path}: OFF variant '{lines[0][1][0]}' is not supported (plain 'OFF' only)")
+    head = lines[0][1][1:]
+    body = lines[1:]
+    if not head:
+        if not body:
+            raise ValueError(f"{path}: OFF file ends before the vertex and face counts")
+        head, body = body[0][1], body[1:]
+    lineno = lines[0][0]
+    try:
+        nv, nf = int(head[0]), int(head[1])
+        if nv < 0 or nf < 0 or len(body) < nv + nf:
+            raise ValueError(f"expected {nv} vertex and {nf} face lines, found {len(body)} lines")
+        lineno = body[0][0] if body else lineno
+        points = np.array([t[:3] for _, t in body[:nv]], dtype=np.float64)
+        if nv and points.shape[1] != 3:
+            raise ValueError("vertex lines need 3 coordinates")
+        sizes = np.empty(nf, dtype=np.int64)
+        faces = []
+        for j, (lineno, t) in enumerate(body[nv : nv + nf]):
+            k = int(t[0])
+            if len(t) < k + 1:
+                raise ValueError(f"face {j} announces {k} vertices but lists {len(t) - 1}")
+            sizes[j] = k
+            faces.append(t[1 : k + 1])  # anything after the indices is a colour
+        conn = np.array([v for f in faces for v in f], dtype=np.int64)
+    except (ValueError, IndexError) as exc:
+        raise ValueError(f"{path}: not a valid OFF file (near line {lineno}: {exc})") from None
+    offsets = np.zeros(nf + 1, dtype=np.int64)
+    np.cumsum(sizes, out=offsets[1:])
+    return points, conn, offsets
+
+
+# --------------------------------------------------------------------- write
+def write(path, mesh: PolyMesh, cell_data=None, point_data=None) -> Path:
+    """Write a mesh (atomically), with optional cell and point data.
+
+    Parameters
+    ----------
+    path : str or Path
+        Destination; the extension picks the format (see :data:`FORMATS`).
+    mesh : PolyMesh
+    cell_data : dict of str to array_like of shape (n_cells, ...), optional
+        Numeric per-cell fields, e.g. labels or quality metrics. Not
+        supported by OFF.
+    point_data : dict of str to array_like of shape (n_points, ...), optional
+        Numeric per-point fields. Not supported by OFF.
+
+    Returns
+    -------
+    Path
+        ``path``.
+
+    Raises
+    ------
+    ValueError
+        Unknown extension, data of the wrong length or type, or data for a
+        format that cannot store it. No file is created or changed then.
+    """
+    path = Path(path)
+    fmt = _format(path)
+    cell_data = _check_data(cell_data, mesh.n_cells, "cell", path)
+    point_data = _check_data(point_data, mesh.n_points, "point", path)
+    if fmt == "off" and (cell_data or point_data):
+        names = ", ".join(list(cell_data) + list(point_data))
+        raise ValueError(f"{path}: OFF files cannot store cell or point data ({names}); use .vtu, .vtk or .npz")
+    with atomic_path(path) as tmp:
+        if fmt == "npz":
+            _write_npz(tmp, mesh, cell_data, point_data)
+        elif fmt == "off":
+            _write_off(tmp, mesh)
+        else:
+            _write_meshio(tmp, mesh, cell_data, point_data, fmt, path)
+    return path
+
+
+def _check_data(data, n, kind, path):
+    out = {}
+    for name, values in (data or {}).items():
+        if not isinstance(name, str) or not name or name != name.strip():
+            raise ValueError(f"{path}: {kind} data names must be non-empty strings without surrounding spaces, got {name!r}")
+        a = np.asarray(values)
+        if a.dtype == bool:
+            a = a.astype(np.uint8)
+        if not (np.issubdtype(a.dtype, np.integer) or np.issubdtype(a.dtype, np.floating)):
+            raise ValueError(f"{path}: {kind} data '{name}' must be numeric, got dtype {a.dtype}")
+        if a.ndim == 0 or a.shape[0] != n:
+            raise ValueError(f"{path}: {kind} data '{name}' has shape {a.shape}, expected ({n}, ...) for {n} {kind}s")
+        out[name] = a
+    return out
+
+
+def _write_npz(tmp, mesh, cell_data, point_data):
+    arrays = {
+        "format": np.array(_NPZ_TAG),
+        "points": mesh.points,
+        "connectivity": mesh.connectivity,
+        "offsets": mesh.offsets,
+    }
+    if mesh.parent is not None:
+        arrays["parent"] = mesh.parent
+    arrays.update({f"cell_data:{k}": v for k, v in cell_data.items()})
+    arrays.update({f"point_data:{k}": v for k, v in point_data.items()})
+    with open(tmp, "wb") as fh:  # a file object: np.savez would otherwise append ".npz" to the name
+        np.savez_compressed(fh, **arrays)
+
+
+def _write_off(tmp, mesh):
+    sizes = mesh.cell_sizes
+    # each face line is "k i1 ... ik": interleave the counts with the indices, newline after each face
+    tokens = np.empty(len(mesh.connectivity) + mesh.n_cells, dtype=np.int64)
+    starts = mesh.offsets[:-1] + np.arange(mesh.n_cells)
+    is_count = np.zeros(len(tokens), dtype=bool)
+    is_count[starts] = True
+    tokens[is_count] = sizes
+    tokens[~is_count] = mesh.connectivity
+    seps = np.full(len(tokens), " ")
+    seps[mesh.offsets[1:] + np.arange(mesh.n_cells)] = "\n"
+    faces = "".join(np.char.add(tokens.astype(str), seps).tolist())
+    with open(tmp, "w") as fh:
+        fh.write("OFF\n# polyrefine polygonal mesh (z = 0)\n")
+        fh.write(f"{mesh.n_points} {mesh.n_cells} {mesh.n_edges if mesh.n_cells else 0}\n")
+        np.savetxt(fh, mesh.points, fmt="%.17g %.17g 0")
+        fh.write(faces)
+
+
+def _write_meshio(tmp, mesh, cell_data, point_data, fmt, path):
+    import meshio
+
+    sizes = mesh.cell_sizes
+    n = mesh.n_cells
+    # consecutive runs of cells with the same vertex count keep the cell order in the file
+    starts = np.flatnonzero(np.r_[True, sizes[1:] != sizes[:-1]]) if n else np.zeros(0, dtype=np.int64)
+    ends = np.r_[starts[1:], n].astype(np.int64)
+    kinds = {3: "triangle", 4: "quad"}
+    blocks = []
+    off = mesh.offsets
+    for s, e in zip(starts, ends):
+        k = int(sizes[s])
+        blocks.append(meshio.CellBlock(kinds.get(k, "polygon"), mesh.connectivity[off[s] : off[e]].reshape(e - s, k)))
+    if fmt == "vtk":  # legacy VTK has 3-vectors only; pad here rather than let meshio warn
+        cell_data = {k: _pad3(a) for k, a in cell_data.items()}
+        point_data = {k: _pad3(a) for k, a in point_data.items()}
+    cd = {name: np.split(a, starts[1:]) for name, a in cell_data.items()}
+    points = np.column_stack([mesh.points, np.zeros(mesh.n_points)])
+    try:
+        meshio.write(tmp, meshio.Mesh(points, blocks, cell_data=cd, point_data=point_data), file_format=fmt)
+    except Exception as exc:  # meshio's WriteError and friends: bad names, unsupported dtypes
+        raise ValueError(f"{path}: cannot write {fmt.upper()}: {exc}") from None
+
+
+def _pad3(a):
+    if a.ndim == 2 and a.shape[1] == 2:
+        return np.column_stack([a, np.zeros(len(a), dtype=a.dtype)])
+    return a
