@@ -9,6 +9,10 @@ polygonal Discontinuous Galerkin.
 __version__ = "0.1.0"
 
 from . import geometry, problems
+from . import raster, shapes, classify
 from .mesh import PolyMesh
+from . import refine
+from . import vem
+from . import dg
 
 __all__ = ["PolyMesh", "geometry", "problems", "__version__"]

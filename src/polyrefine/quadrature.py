@@ -307,13 +307,21 @@ def _ear_clip(P, ids, chunk_entries=4_000_000):
         def side(p, q):
             return (q[..., 0:1] - p[..., 0:1]) * (Y - p[..., 1:2]) - (q[..., 1:2] - p[..., 1:2]) * (X - p[..., 0:1])
 
-        inside = (side(A, B) >= -eps) & (side(B, C) >= -eps) & (side(C, A) >= -eps)
+        sAB, sBC, sCA = side(A, B), side(B, C), side(C, A)
         # the ear's own corners do not count; only vertices still in the polygon do
-        inside &= active[:, None, :]
-        inside[:, ar, ar] = False
-        inside[rows[:, None], ar[None, :], prv] = False
-        inside[rows[:, None], ar[None, :], nxt] = False
-        ear = convex & ~inside.any(axis=2)
+        others = np.broadcast_to(active[:, None, :], sAB.shape).copy()
+        others[:, ar, ar] = False
+        others[rows[:, None], ar[None, :], prv] = False
+        others[rows[:, None], ar[None, :], nxt] = False
+        # an ear's closed triangle holds no other vertex (so the rest stays simple) ...
+        closed = (sAB >= -eps) & (sBC >= -eps) & (sCA >= -eps) & others
+        ear = convex & ~closed.any(axis=2)
+        stuck = ~ear.any(axis=1)
+        if stuck.any():
+            # ... unless round-off puts a vertex on every candidate diagonal: then only
+            # vertices strictly inside disqualify (the triangles still tile the polygon)
+            open_ = (sAB > eps) & (sBC > eps) & (sCA > eps) & others
+            ear[stuck] = (convex & ~open_.any(axis=2))[stuck]
         perim2 = ((A - B) ** 2).sum(-1) + ((B - C) ** 2).sum(-1) + ((C - A) ** 2).sum(-1)
         score = np.where(ear, cross / np.where(perim2 > 0, perim2, 1.0), -np.inf)
         i = np.argmax(score, axis=1)

@@ -1,0 +1,442 @@
+"""Lowest-order (k = 1) conforming Virtual Element Method for the Poisson problem.
+
+Solves ``-Lap u = f`` in the domain covered by a polygonal mesh, ``u = g`` on
+its boundary, with one degree of freedom per mesh vertex (the value of the
+discrete solution there), following Beirao da Veiga, Brezzi, Marini and Russo,
+"The hitchhiker's guide to the virtual element method" (2014) and Sutton,
+"The virtual element method in 50 lines of MATLAB" (2017); DESIGN 4.10.
+
+On a cell E with vertices v_1..v_n (counter-clockwise), area centroid x_E and
+diameter h_E, the scaled monomials are ``m_1 = 1``,
+``m_2 = (x - x_E) / h_E``, ``m_3 = (y - y_E) / h_E`` and
+
+- ``D`` (n x 3): ``D[i, a] = m_a(v_i)``;
+- ``B`` (3 x n): ``B[0, i] = 1 / n`` (the vertex average fixes constants),
+  ``B[1:, i] = (|e_{i-1}| n_{i-1} + |e_i| n_i) / (2 h_E)`` with ``n`` the
+  outward unit normals of the two edges at v_i;
+- ``G = B D``, the projector's matrix ``Pi* = G^{-1} B`` (3 x n) so that
+  ``Pi^nabla phi_i = sum_a Pi*[a, i] m_a``, and ``Pi = D Pi*``;
+- ``K_E = Pi*^T G~ Pi* + (I - Pi)^T (I - Pi)``, ``G~`` being ``G`` with its
+  first row set to zero (consistency plus the "dofi-dofi" stabilization).
+
+Everything is batched by vertex count: one batched ``np.linalg`` call per
+distinct vertex count (chunked for memory), then a single COO -> CSR
+assembly. The load vector integrates ``f`` against the projected basis
+(``Pi^0 = Pi^nabla`` for k = 1) with quadrature on a valid sub-triangulation
+of each cell (:mod:`polyrefine.quadrature`), which keeps the L2 error O(h^2);
+the same quadrature measures the errors. Non-convex cells and cells with
+many aligned vertices are handled like any other.
+
+Examples
+--------
+>>> import numpy as np
+>>> import polyrefine as pr
+>>> pts = [[0, 0], [1, 0], [1, 1], [0, 1], [0.5, 0.5]]
+>>> mesh = pr.PolyMesh(pts, [[0, 1, 4], [1, 2, 4], [2, 3, 4], [3, 0, 4]])
+>>> sol = solve_poisson(mesh, f=0.0, g=lambda x, y: 1 + 2 * x - 3 * y)
+>>> round(float(sol.u[4]), 12)  # the linear solution is exact: 1 + 1 - 1.5
+0.5
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from . import geometry
+from .quadrature import cell_quadrature
+
+__all__ = ["solve_poisson", "assemble", "VEMSystem", "VEMSolution", "SOLVERS", "AUTO_DIRECT_MAX"]
+
+log = logging.getLogger(__name__)
+
+SOLVERS = ("auto", "direct", "amg")
+#: with ``solver="auto"``, systems with more unknowns than this use AMG-preconditioned CG
+AUTO_DIRECT_MAX = 100_000
+#: cells per batch in the assembly and the error quadrature (bounds the memory)
+CHUNK_CELLS = 200_000
+
+
+# ------------------------------------------------------------------ helpers
+def _as_field(value, name):
+    """A vectorized callable from a callable or a constant."""
+    if callable(value):
+        return value
+    try:
+        c = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a vectorized callable f(x, y) or a number, got {type(value).__name__}") from None
+    if not np.isfinite(c):
+        raise ValueError(f"{name} must be finite, got {c}")
+    return lambda x, y: np.full(np.broadcast(x, y).shape, c)
+
+
+def _eval(fun, x, y, name):
+    val = np.asarray(fun(x, y), dtype=np.float64)
+    if val.shape != np.shape(x):
+        val = np.broadcast_to(val, np.shape(x)).astype(np.float64)
+    if not np.all(np.isfinite(val)):
+        raise ValueError(f"{name} returned a non-finite value")
+    return val
+
+
+def _chunks(offsets, size=CHUNK_CELLS):
+    """Contiguous cell ranges ``(start, stop)`` of at most ``size`` cells."""
+    n = len(offsets) - 1
+    for s in range(0, n, size):
+        yield s, min(n, s + size)
+
+
+def _sub_ragged(xy, offsets, s, e):
+    o = offsets[s : e + 1]
+    return xy[o[0] : o[-1]], o - o[0]
+
+
+def _check_mesh(mesh):
+    if mesh.n_cells == 0:
+        raise ValueError("mesh has no cells")
+    sizes = mesh.cell_sizes
+    if sizes.min() < 3:
+        bad = int(np.flatnonzero(sizes < 3)[0])
+        raise ValueError(f"cell {bad} has {sizes[bad]} vertices (at least 3 needed)")
+    if not np.all(np.isfinite(mesh.points)):
+        raise ValueError("mesh points must be finite")
+    area = mesh.areas
+    if area.min() <= 0:
+        bad = int(np.argmin(area))
+        raise ValueError(f"cell {bad} has non-positive signed area {area[bad]:.3g} (cells must be counter-clockwise)")
+
+
+# --------------------------------------------------------------- assembly
+@dataclass
+class VEMSystem:
+    """The assembled VEM system on a mesh (all vertices, no boundary condition).
+
+    Attributes
+    ----------
+    K : scipy.sparse.csr_matrix of shape (n_points, n_points)
+        Global stiffness matrix (consistency + stabilization).
+    F : ndarray of shape (n_points,)
+        Load vector ``int f Pi^0 phi_i`` (zeros if no ``f`` was given).
+    pistar : ndarray of shape (n_idx, 3)
+        Ragged projector: row ``j`` holds column ``Pi*[:, i]`` of the cell
+        owning ragged entry ``j`` (local vertex ``i``), i.e. the coefficients
+        of ``Pi^nabla phi_i`` in the scaled monomials of that cell.
+    centroids : ndarray of shape (n_cells, 2)
+    diameters : ndarray of shape (n_cells,)
+    """
+
+    K: sp.csr_matrix
+    F: np.ndarray
+    pistar: np.ndarray
+    centroids: np.ndarray
+    diameters: np.ndarray
+
+
+def _local_matrices(P, xc, h):
+    """Batched local VEM matrices of m cells with k vertices.
+
+    Parameters
+    ----------
+    P : ndarray of shape (m, k, 2)
+        Vertex coordinates, counter-clockwise.
+    xc : ndarray of shape (m, 2)
+        Centroids.
+    h : ndarray of shape (m,)
+        Diameters.
+
+    Returns
+    -------
+    K : ndarray of shape (m, k, k)
+    pistar : ndarray of shape (m, 3, k)
+    """
+    m, k = P.shape[:2]
+    S = (P - xc[:, None, :]) / h[:, None, None]  # scaled coordinates, (m, k, 2)
+    D = np.empty((m, k, 3))
+    D[:, :, 0] = 1.0
+    D[:, :, 1:] = S
+    nxt = np.roll(S, -1, axis=1)
+    prv = np.roll(S, 1, axis=1)
+    # sum of the two outward edge normals times lengths, in scaled coordinates: already divided by h
+    B = np.empty((m, 3, k))
+    B[:, 0, :] = 1.0 / k
+    B[:, 1, :] = 0.5 * (nxt[:, :, 1] - prv[:, :, 1])
+    B[:, 2, :] = 0.5 * (prv[:, :, 0] - nxt[:, :, 0])
+    G = B @ D
+    pistar = np.linalg.solve(G, B)
+    Pi = D @ pistar
+    Gt = G.copy()
+    Gt[:, 0, :] = 0.0
+    I_Pi = np.eye(k)[None] - Pi
+    K = np.swapaxes(pistar, 1, 2) @ Gt @ pistar + np.swapaxes(I_Pi, 1, 2) @ I_Pi
+    return K, pistar
+
+
+def _monomial_moments(mesh, f, centroids, diameters, degree):
+    """``int_E f m_a`` for a = 1, 2, 3 on every cell, shape (n_cells, 3)."""
+    out = np.empty((mesh.n_cells, 3))
+    xy, offsets = mesh.xy, mesh.offsets
+    for s, e in _chunks(offsets):
+        q = cell_quadrature(*_sub_ragged(xy, offsets, s, e), degree=degree)
+        x, y = q.points[:, 0], q.points[:, 1]
+        c = q.cell + s
+        fv = _eval(f, x, y, "f")
+        mx = (x - centroids[c, 0]) / diameters[c]
+        my = (y - centroids[c, 1]) / diameters[c]
+        out[s:e] = q.integrate(np.stack([fv, fv * mx, fv * my], axis=1))
+    return out
+
+
+def assemble(mesh, f=None, *, quad_degree: int = 2) -> VEMSystem:
+    """Assemble the k = 1 VEM stiffness matrix and load vector.
+
+    Parameters
+    ----------
+    mesh : PolyMesh
+        Counter-clockwise simple cells (convex or not).
+    f : callable or float, optional
+        Source term ``f(x, y)``, vectorized; ``None`` skips the load vector.
+    quad_degree : int
+        Degree of the sub-triangle quadrature of ``f m_a`` (2 keeps the
+        quadrature error well below the O(h^2) discretization error for
+        smooth f).
+
+    Returns
+    -------
+    VEMSystem
+    """
+    _check_mesh(mesh)
+    xy, offsets, conn = mesh.xy, mesh.offsets, mesh.connectivity
+    centroids = mesh.centroids
+    diameters = mesh.diameters
+    sizes = mesh.cell_sizes
+    pistar = np.empty((len(conn), 3))
+    rows, cols, vals = [], [], []
+    for k in np.unique(sizes):
+        k = int(k)
+        ids_all = np.flatnonzero(sizes == k)
+        step = max(1, 4_000_000 // (k * k))
+        for s in range(0, len(ids_all), step):
+            ids = ids_all[s : s + step]
+            idx = offsets[ids][:, None] + np.arange(k)  # (m, k) ragged entries
+            Ke, pe = _local_matrices(xy[idx], centroids[ids], diameters[ids])
+            pistar[idx] = np.swapaxes(pe, 1, 2)
+            g = conn[idx]
+            rows.append(np.repeat(g, k, axis=1).ravel())
+            cols.append(np.tile(g, (1, k)).ravel())
+            vals.append(Ke.ravel())
+    n = mesh.n_points
+    itype = np.int32 if n < 2**31 - 1 else np.int64
+    K = sp.coo_matrix(
+        (np.concatenate(vals), (np.concatenate(rows).astype(itype), np.concatenate(cols).astype(itype))), shape=(n, n)
+    ).tocsr()
+    F = np.zeros(n)
+    if f is not None:
+        f = _as_field(f, "f")
+        mom = _monomial_moments(mesh, f, centroids, diameters, quad_degree)
+        cidx = mesh.cell_index
+        local = (pistar * mom[cidx]).sum(axis=1)  # int f Pi^0 phi_i, per ragged entry
+        F = np.bincount(conn, weights=local, minlength=n)
+    return VEMSystem(K=K, F=F, pistar=pistar, centroids=centroids, diameters=diameters)
+
+
+# ------------------------------------------------------------------ solvers
+def _solve_linear(A, b, solver, rtol):
+    if solver == "auto":
+        solver = "direct" if A.shape[0] <= AUTO_DIRECT_MAX else "amg"
+    if A.shape[0] == 0:
+        return np.zeros(0), solver
+    if solver == "direct":
+        return spla.spsolve(A.tocsc(), b), solver
+    import pyamg
+
+    ml = pyamg.smoothed_aggregation_solver(A, symmetry="symmetric", max_coarse=500)
+    M = ml.aspreconditioner(cycle="V")
+    it = [0]
+
+    def count(_):
+        it[0] += 1
+
+    x, info = spla.cg(A, b, rtol=rtol, atol=0.0, M=M, maxiter=1000, callback=count)
+    if info != 0:
+        raise RuntimeError(f"AMG-preconditioned CG did not reach rtol={rtol} in {it[0]} iterations")
+    log.info("vem: AMG-CG converged in %d iterations", it[0])
+    return x, solver
+
+
+def solve_poisson(mesh, f, g=0.0, solver: str = "auto", *, quad_degree: int = 2, rtol: float = 1e-10) -> "VEMSolution":
+    """Solve ``-Lap u = f``, ``u = g`` on the boundary, with the k = 1 VEM.
+
+    Parameters
+    ----------
+    mesh : PolyMesh
+        Valid mesh (counter-clockwise simple cells, conforming, aligned
+        vertices allowed). Only cheap checks run here; see
+        :meth:`PolyMesh.is_valid`.
+    f : callable or float
+        Source term, vectorized ``f(x, y)``.
+    g : callable or float
+        Dirichlet data at the boundary vertices.
+    solver : {"auto", "direct", "amg"}
+        "direct": sparse LU (SuperLU); "amg": conjugate gradients
+        preconditioned by a pyamg smoothed-aggregation V-cycle; "auto":
+        direct up to :data:`AUTO_DIRECT_MAX` unknowns, AMG above.
+    quad_degree : int
+        Degree of the load-term quadrature on the sub-triangles.
+    rtol : float
+        Relative residual tolerance of CG (solver "amg").
+
+    Returns
+    -------
+    VEMSolution
+    """
+    if solver not in SOLVERS:
+        raise ValueError(f"unknown solver {solver!r}; valid: {', '.join(SOLVERS)}")
+    f = _as_field(f, "f")
+    g = _as_field(g, "g")
+    t0 = time.perf_counter()
+    system = assemble(mesh, f, quad_degree=quad_degree)
+    t1 = time.perf_counter()
+    n = mesh.n_points
+    used = np.zeros(n, dtype=bool)
+    used[mesh.connectivity] = True
+    fixed = np.zeros(n, dtype=bool)
+    fixed[mesh.boundary_points] = True
+    free = used & ~fixed
+    u = np.zeros(n)
+    bnd = np.flatnonzero(fixed)
+    u[bnd] = _eval(g, mesh.points[bnd, 0], mesh.points[bnd, 1], "g")
+    fi = np.flatnonzero(free)
+    K = system.K
+    A = K[fi][:, fi]
+    b = system.F[fi] - K[fi][:, bnd] @ u[bnd]
+    u[fi], used_solver = _solve_linear(A, b, solver, rtol)
+    u[~used] = np.nan
+    t2 = time.perf_counter()
+    log.info("vem: %d cells, %d unknowns, assemble %.3fs, solve %.3fs (%s)", mesh.n_cells, len(fi), t1 - t0, t2 - t1, used_solver)
+    return VEMSolution(
+        mesh=mesh,
+        u=u,
+        system=system,
+        free=fi,
+        solver=used_solver,
+        timings={"assemble": t1 - t0, "solve": t2 - t1},
+    )
+
+
+# ----------------------------------------------------------------- solution
+@dataclass
+class VEMSolution:
+    """A discrete VEM solution and what is needed to measure it.
+
+    Attributes
+    ----------
+    mesh : PolyMesh
+    u : ndarray of shape (n_points,)
+        Values at the mesh vertices (NaN at points no cell uses).
+    system : VEMSystem
+        Stiffness matrix, load vector and projector data.
+    free : ndarray of int
+        The unknowns (interior vertices).
+    solver : str
+        Linear solver actually used ("direct" or "amg").
+    timings : dict
+        Seconds spent in "assemble" and "solve".
+    """
+
+    mesh: object
+    u: np.ndarray
+    system: VEMSystem
+    free: np.ndarray
+    solver: str
+    timings: dict = field(default_factory=dict)
+
+    @property
+    def ndofs(self) -> int:
+        """Degrees of freedom of the discrete space: the vertices used by cells."""
+        return int(np.count_nonzero(np.isfinite(self.u)))
+
+    @property
+    def K(self):
+        """The assembled stiffness matrix (all vertices), CSR."""
+        return self.system.K
+
+    @cached_property
+    def coefficients(self) -> np.ndarray:
+        """Coefficients of ``Pi^nabla u_h`` in each cell's scaled monomials, shape (n_cells, 3)."""
+        mesh = self.mesh
+        vals = self.system.pistar * self.u[mesh.connectivity][:, None]
+        return geometry._segment_sum(vals, mesh.offsets)
+
+    @property
+    def gradients(self) -> np.ndarray:
+        """Gradient of ``Pi^nabla u_h`` on each cell (constant), shape (n_cells, 2)."""
+        return self.coefficients[:, 1:] / self.system.diameters[:, None]
+
+    def projection(self, x, y, cell):
+        """Evaluate ``Pi^nabla u_h`` at points ``(x, y)`` of the given cells (arrays of one shape)."""
+        cell = np.asarray(cell, dtype=np.int64)
+        c = self.coefficients[cell]
+        xc = self.system.centroids[cell]
+        h = self.system.diameters[cell]
+        return c[..., 0] + c[..., 1] * (np.asarray(x) - xc[..., 0]) / h + c[..., 2] * (np.asarray(y) - xc[..., 1]) / h
+
+    def _cell_errors(self, problem, degree):
+        """Per-cell squared ``|u - Pi u_h|_1`` and ``||u - Pi u_h||_0``, each (n_cells,)."""
+        mesh = self.mesh
+        h1 = np.empty(mesh.n_cells)
+        l2 = np.empty(mesh.n_cells)
+        xy, offsets = mesh.xy, mesh.offsets
+        grads = self.gradients
+        for s, e in _chunks(offsets):
+            q = cell_quadrature(*_sub_ragged(xy, offsets, s, e), degree=degree)
+            x, y = q.points[:, 0], q.points[:, 1]
+            c = q.cell + s
+            ux, uy = problem.grad(x, y)
+            dx = np.asarray(ux, dtype=np.float64) - grads[c, 0]
+            dy = np.asarray(uy, dtype=np.float64) - grads[c, 1]
+            d0 = _eval(problem.u, x, y, "problem.u") - self.projection(x, y, c)
+            h1[s:e] = q.integrate(dx * dx + dy * dy)
+            l2[s:e] = q.integrate(d0 * d0)
+        return h1, l2
+
+    def errors(self, problem, *, quad_degree: int = 5) -> dict:
+        """Errors against an exact solution (DESIGN 4.10).
+
+        Parameters
+        ----------
+        problem : Problem
+            Anything with vectorized ``u(x, y)`` and ``grad(x, y)``.
+        quad_degree : int
+            Degree of the sub-triangle quadrature.
+
+        Returns
+        -------
+        dict
+            "h1": broken seminorm ``|u - Pi^nabla u_h|_{1,h}``;
+            "l2": ``||u - Pi^nabla u_h||_0``;
+            "energy": ``sqrt(d^T K d)`` with ``d = u_I - u_h`` (u_I the
+            vertex interpolant of u).
+        """
+        h1, l2 = self._cell_errors(problem, quad_degree)
+        used = np.isfinite(self.u)
+        d = np.zeros_like(self.u)
+        pts = self.mesh.points[used]
+        d[used] = _eval(problem.u, pts[:, 0], pts[:, 1], "problem.u") - self.u[used]
+        energy = float(d @ (self.system.K @ d))
+        return {"h1": float(np.sqrt(h1.sum())), "l2": float(np.sqrt(l2.sum())), "energy": float(np.sqrt(max(energy, 0.0)))}
+
+    def local_errors(self, problem, *, quad_degree: int = 5) -> np.ndarray:
+        """Per-cell ``|u - Pi^nabla u_h|_{1,E}``, shape (n_cells,).
+
+        Consistent with :meth:`errors`: ``sqrt(sum(local_errors**2))`` equals
+        ``errors(problem)["h1"]``.
+        """
+        h1, _ = self._cell_errors(problem, quad_degree)
+        return np.sqrt(h1)
