@@ -1,0 +1,39 @@
+"""Polygonal Discontinuous Galerkin (PolyDG) solvers (DESIGN 4.11, paper section 6).
+
+- :func:`solve_poisson`: symmetric interior penalty (SIPG), Dirichlet data weakly;
+- :func:`solve_advection_diffusion`: SIPG diffusion plus upwind advection;
+- :func:`solve_stokes`: SIPG velocity of degree p, DG pressure of degree p - 1.
+
+All share :class:`DGSpace` (total-degree Legendre basis on each cell's
+bounding box, quadrature on a sub-triangulation valid for non-convex cells,
+the penalty ``sigma_F = C p^2 |F| / max_kb(F)``) and return solution objects
+with ``ndofs``, ``u``, ``errors(problem)``, ``local_errors(problem)`` and
+``evaluate(points)``.
+
+Examples
+--------
+>>> import polyrefine as pr
+>>> prob = pr.problems.get("sine")
+>>> mesh = pr.PolyMesh([[0, 0], [1, 0], [1, 1], [0, 1], [0.5, 0.5]], [[0, 1, 4], [1, 2, 4], [2, 3, 4], [3, 0, 4]])
+>>> sol = pr.dg.solve_poisson(mesh, prob.f, degree=2)
+>>> sol.ndofs
+24
+"""
+
+from . import basis, quadrature
+from .poisson import assemble, solve_advection_diffusion, solve_poisson
+from .solution import DGSolution, StokesSolution
+from .space import DGSpace, locate, max_kb
+
+__all__ = [
+    "solve_poisson",
+    "solve_advection_diffusion",
+    "assemble",
+    "DGSpace",
+    "DGSolution",
+    "StokesSolution",
+    "locate",
+    "max_kb",
+    "basis",
+    "quadrature",
+]

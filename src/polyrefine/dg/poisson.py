@@ -1,0 +1,196 @@
+"""SIPG for Poisson and SIPG + upwind for advection-diffusion on polygonal meshes.
+
+Find ``u_h`` in the discontinuous P_p space with, for all ``v``,
+
+    sum_K (nu grad u_h, grad v)_K
+      - sum_F ({nu grad u_h . n}, [v])_F - sum_F ({nu grad v . n}, [u_h])_F + sum_F (nu sigma_F [u_h], [v])_F
+      + b(u_h, v) = (f, v) - sum_{F on dOmega} (g, nu grad v . n - nu sigma_F v)_F + (inflow terms),
+
+(symmetric interior penalty, Dirichlet data imposed weakly, penalty of
+DESIGN 4.11, see :mod:`polyrefine.dg.space`). The advection term is the
+upwind discretization of ``beta . grad u`` (Di Pietro & Ern, ch. 2):
+
+    b(u, v) = sum_K (beta . grad u, v)_K - sum_F ((beta . n) [u], {v})_F
+              + sum_F (|beta . n| / 2 [u], [v])_F + sum_{F in inflow} (|beta . n| (u - g), v)_F,
+
+which equals ``div(beta u)`` for the divergence-free fields of the paper and
+takes the inflow data from ``g``. Volume terms are batched over all
+sub-triangles, edge terms over all edges, and everything goes into one
+COO -> CSR matrix solved by a sparse direct solver (SuperLU).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import scipy.sparse.linalg as spla
+
+from .solution import DGSolution
+from .space import DGSpace, _call
+
+__all__ = ["solve_poisson", "solve_advection_diffusion", "assemble"]
+
+
+def _check_mesh(mesh):
+    if not hasattr(mesh, "connectivity") or not hasattr(mesh, "edge_cells"):
+        raise ValueError(f"mesh must be a PolyMesh, got {type(mesh).__name__}")
+    if mesh.n_cells == 0:
+        raise ValueError("mesh has no cells")
+
+
+def _beta_at(beta, pts):
+    """Advection field at points (..., 2): constant pair or callable -> (..., 2)."""
+    if callable(beta):
+        bx, by = beta(pts[..., 0], pts[..., 1])
+    else:
+        b = np.asarray(beta, dtype=np.float64)
+        if b.shape != (2,):
+            raise ValueError(f"beta must be a pair (bx, by) or a callable, got shape {b.shape}")
+        bx, by = b
+    shape = pts.shape[:-1]
+    return np.stack([np.broadcast_to(bx, shape), np.broadcast_to(by, shape)], axis=-1).astype(np.float64)
+
+
+def assemble(space: DGSpace, f, g=0.0, beta=None, nu=1.0):
+    """Matrix and load vector of the SIPG (+ upwind) discretization.
+
+    Parameters
+    ----------
+    space : DGSpace
+    f, g : callable of (x, y) or float
+        Source and Dirichlet data.
+    beta : pair of float or callable, optional
+        Advection field; ``None`` for pure diffusion.
+    nu : float
+        Diffusion coefficient.
+
+    Returns
+    -------
+    A : scipy.sparse.csr_matrix of shape (ndofs, ndofs)
+    b : ndarray of shape (ndofs,)
+    """
+    p = space.degree
+    order_v, order_e = 2 * p, 2 * p + 1
+    nu = float(nu)
+    if not np.isfinite(nu) or nu <= 0:
+        raise ValueError(f"diffusion coefficient nu must be positive, got {nu}")
+
+    def kernel(pts, w, cells, phi, dphi):
+        k = nu * np.einsum("tq,tqia,tqja->tij", w, dphi, dphi)
+        if beta is not None:
+            bd = np.einsum("tqja,tqa->tqj", dphi, _beta_at(beta, pts))
+            k = k + np.einsum("tq,tqi,tqj->tij", w, phi, bd)
+        return np.concatenate([k, np.einsum("tq,tq,tqi->ti", w, _call(f, pts), phi)[:, :, None]], axis=2)
+
+    vol = space.cell_integrals(order_v, kernel)
+    nb = space.n_basis
+    blocks, load = vol[:, :, :nb], vol[:, :, nb].ravel()
+    (fr, fc, fv), bload = space.sipg_faces(order_e, g)
+    triplets = [space.block_diagonal(blocks), (fr, fc, nu * fv)]
+    load = load + nu * bload
+    if beta is not None:
+        trip, inflow = _upwind_faces(space, order_e, beta, g)
+        triplets.append(trip)
+        load = load + inflow
+    return space.csr(*triplets), load
+
+
+def _upwind_faces(space, order, beta, g):
+    rows, cols, vals = [], [], []
+    load = np.zeros(space.ndofs)
+    ie, be = space.interior_edges, space.boundary_edges
+    if len(ie):
+        pts, w, n, cl, pl, _ = space.edge_data(order, ie, 0)
+        _, _, _, cr, pr, _ = space.edge_data(order, ie, 1)
+        bn = np.einsum("eqa,ea->eq", _beta_at(beta, pts), n)
+        jump = np.concatenate([pl, -pr], axis=2)
+        avg = 0.5 * np.concatenate([pl, pr], axis=2)
+        m = np.einsum("eqi,eqj->eij", (0.5 * np.abs(bn) * w)[..., None] * jump, jump)
+        m -= np.einsum("eqi,eqj->eij", (bn * w)[..., None] * avg, jump)
+        d = np.concatenate([space.dofs(cl), space.dofs(cr)], axis=1)
+        rows.append(np.broadcast_to(d[:, :, None], m.shape).ravel())
+        cols.append(np.broadcast_to(d[:, None, :], m.shape).ravel())
+        vals.append(m.ravel())
+    if len(be):
+        pts, w, n, cl, pl, _ = space.edge_data(order, be, 0)
+        inflow = np.maximum(0.0, -np.einsum("eqa,ea->eq", _beta_at(beta, pts), n)) * w
+        m = np.einsum("eqi,eqj->eij", inflow[..., None] * pl, pl)
+        d = space.dofs(cl)
+        rows.append(np.broadcast_to(d[:, :, None], m.shape).ravel())
+        cols.append(np.broadcast_to(d[:, None, :], m.shape).ravel())
+        vals.append(m.ravel())
+        np.add.at(load, d, np.einsum("eq,eq,eqi->ei", inflow, _call(g, pts), pl))
+    return (np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)), load
+
+
+def _direct_solve(A, b):
+    lu = spla.splu(A.tocsc(), permc_spec="COLAMD")
+    return lu.solve(b)
+
+
+def _solve(mesh, f, g, degree, beta, nu, penalty):
+    _check_mesh(mesh)
+    t0 = time.perf_counter()
+    space = DGSpace(mesh, degree, penalty)
+    A, b = assemble(space, f, g, beta, nu)
+    t1 = time.perf_counter()
+    u = _direct_solve(A, b)
+    t2 = time.perf_counter()
+    if not np.all(np.isfinite(u)):
+        raise ValueError("the PolyDG system is singular (invalid mesh or data?)")
+    return DGSolution(space, u, {"assemble": t1 - t0, "solve": t2 - t1, "nnz": A.nnz})
+
+
+def solve_poisson(mesh, f, g=0.0, degree: int = 1, penalty: float = 10.0) -> DGSolution:
+    """Solve ``-Lap u = f`` in the mesh's domain, ``u = g`` on its boundary, by SIPG.
+
+    Parameters
+    ----------
+    mesh : PolyMesh
+    f : callable of (x, y) or float
+        Source term, vectorized.
+    g : callable of (x, y) or float
+        Dirichlet data (imposed weakly).
+    degree : int
+        Polynomial degree p >= 1 (total degree, Legendre basis on bounding boxes).
+    penalty : float
+        Penalty constant C in ``sigma_F = C p^2 |F| / max_kb(F)``.
+
+    Returns
+    -------
+    DGSolution
+
+    Examples
+    --------
+    >>> import polyrefine as pr
+    >>> m = pr.PolyMesh([[0, 0], [1, 0], [1, 1], [0, 1]], [[0, 1, 2, 3]])
+    >>> sol = pr.dg.solve_poisson(m, f=0.0, g=lambda x, y: 1 + x - y)
+    >>> float(sol.evaluate([[0.25, 0.5]])[0].round(10))
+    0.75
+    """
+    return _solve(mesh, f, g, degree, None, 1.0, penalty)
+
+
+def solve_advection_diffusion(mesh, beta, f, g=0.0, degree: int = 1, nu: float = 1.0, penalty: float = 10.0):
+    """Solve ``-nu Lap u + beta . grad u = f``, ``u = g`` on the boundary (SIPG + upwind).
+
+    Parameters
+    ----------
+    mesh : PolyMesh
+    beta : pair of float or callable of (x, y) returning a pair
+        Advection field (divergence-free for the conservative reading ``div(beta u)``).
+    f, g : callable of (x, y) or float
+        Source and Dirichlet data; ``g`` also gives the upwind inflow data.
+    degree : int
+    nu : float
+        Diffusion coefficient (the paper's problem has nu = 1).
+    penalty : float
+
+    Returns
+    -------
+    DGSolution
+    """
+    if beta is None:
+        raise ValueError("beta must be given (a pair or a callable); use solve_poisson without advection")
+    return _solve(mesh, f, g, degree, beta, nu, penalty)

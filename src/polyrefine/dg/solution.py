@@ -1,0 +1,281 @@
+"""Solution objects of the PolyDG solvers: coefficients, errors, evaluation.
+
+Error norms (paper section 6, DESIGN 4.11), with ``e = u - u_h``:
+
+- ``"dg"``: ``(sum_K |grad e|^2_K + sum_F sigma_F |[e]|^2_F)^(1/2)``, the
+  broken H1 seminorm plus the penalty-weighted jumps (on the boundary the
+  jump is ``g - u_h``);
+- ``"h1"``: the broken H1 seminorm alone; ``"l2"``: the L2 norm.
+
+:meth:`DGSolution.local_errors` splits the squared DG norm among the cells
+(an interior edge gives half of its jump term to each side), so that the sum
+of the squared local errors is the squared global error.
+
+Stokes: ``"velocity_h1"`` (broken H1 seminorm of both components),
+``"velocity_l2"``, ``"velocity_dg"`` and ``"pressure_l2"`` against
+``p - mean(p)``, the mean taken over the mesh with the same quadrature as the
+discrete pressure (which has zero mean).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .space import DGSpace, locate
+
+__all__ = ["DGSolution", "StokesSolution"]
+
+
+def _order(space: DGSpace) -> int:
+    # exact for the polynomial parts and accurate for smooth data
+    return 2 * space.degree + 3
+
+
+def _pair(v, shape):
+    return np.broadcast_to(np.asarray(v, dtype=np.float64), shape)
+
+
+class DGSolution:
+    """A scalar PolyDG solution.
+
+    Attributes
+    ----------
+    space : DGSpace
+    u : ndarray of shape (ndofs,)
+        Coefficients, dof ``c * n_basis + k`` for basis function ``k`` of cell ``c``.
+    info : dict
+        Timings (``"assemble"``, ``"solve"`` in seconds) and sizes.
+    """
+
+    def __init__(self, space: DGSpace, u: np.ndarray, info=None):
+        self.space = space
+        self.mesh = space.mesh
+        self.degree = space.degree
+        self.u = np.asarray(u, dtype=np.float64)
+        self.info = dict(info or {})
+
+    @property
+    def ndofs(self) -> int:
+        return self.space.ndofs
+
+    @property
+    def coefficients(self) -> np.ndarray:
+        """Coefficients per cell, shape (n_cells, n_basis)."""
+        return self.u.reshape(self.space.n_cells, self.space.n_basis)
+
+    def __repr__(self) -> str:
+        return f"DGSolution(degree={self.degree}, n_cells={self.space.n_cells}, ndofs={self.ndofs})"
+
+    # ----------------------------------------------------------- evaluation
+    def evaluate(self, points, cells=None, gradient=False):
+        """Values (and gradients) of the discrete solution at points.
+
+        Parameters
+        ----------
+        points : array_like of shape (m, 2)
+        cells : array_like of shape (m,), optional
+            Cell of each point; located by point-in-polygon when omitted.
+        gradient : bool
+
+        Returns
+        -------
+        values : ndarray of shape (m,)
+        grads : ndarray of shape (m, 2), only if ``gradient``
+        """
+        points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        cells = locate(self.mesh, points) if cells is None else _check_cells(cells, len(points), self.mesh.n_cells)
+        return _eval(self.space, self.coefficients, points, cells, gradient)
+
+    # ----------------------------------------------------------- errors
+    def _squared(self, problem):
+        sp = self.space
+        order = _order(sp)
+        c = self.coefficients
+
+        def kernel(pts, w, cells, phi, dphi):
+            uh = np.einsum("tqi,ti->tq", phi, c[cells])
+            guh = np.einsum("tqia,ti->tqa", dphi, c[cells])
+            x, y = pts[..., 0], pts[..., 1]
+            e = _pair(problem.u(x, y), x.shape) - uh
+            gx, gy = problem.grad(x, y)
+            ge = np.stack([_pair(gx, x.shape), _pair(gy, x.shape)], axis=-1) - guh
+            return np.stack([(w * e**2).sum(1), (w * (ge**2).sum(-1)).sum(1)], axis=1)
+
+        vol = sp.cell_integrals(order, kernel)  # (n_cells, 2): l2^2, h1^2
+        jump_cell = _jump_terms(sp, order, [c], [problem.u])
+        return vol[:, 0], vol[:, 1], jump_cell
+
+    def errors(self, problem) -> dict:
+        """Global errors against an exact solution.
+
+        Parameters
+        ----------
+        problem : Problem
+            Anything with vectorized ``u(x, y)`` and ``grad(x, y)``.
+
+        Returns
+        -------
+        dict with float values for ``"dg"``, ``"h1"`` and ``"l2"``
+        """
+        l2, h1, jump = self._squared(problem)
+        return {
+            "dg": float(np.sqrt(h1.sum() + jump.sum())),
+            "h1": float(np.sqrt(h1.sum())),
+            "l2": float(np.sqrt(l2.sum())),
+        }
+
+    def local_errors(self, problem) -> np.ndarray:
+        """DG-norm error of each cell, shape (n_cells,); their squares sum to the squared ``"dg"`` error."""
+        _, h1, jump = self._squared(problem)
+        return np.sqrt(h1 + jump)
+
+
+class StokesSolution:
+    """A PolyDG Stokes solution (velocity degree p, pressure degree p - 1).
+
+    Attributes
+    ----------
+    space : DGSpace
+        Velocity space (each component).
+    u : ndarray of shape (ndofs,)
+        All coefficients: first velocity component, second component, pressure.
+    velocity : ndarray of shape (2, n_cells, n_basis)
+    pressure : ndarray of shape (n_cells, n_basis_pressure)
+    info : dict
+    """
+
+    def __init__(self, space: DGSpace, pressure_degree: int, u: np.ndarray, info=None):
+        self.space = space
+        self.mesh = space.mesh
+        self.degree = space.degree
+        self.pressure_degree = pressure_degree
+        self.u = np.asarray(u, dtype=np.float64)
+        n, nb = space.n_cells, space.n_basis
+        self.velocity = self.u[: 2 * n * nb].reshape(2, n, nb)
+        self.pressure = self.u[2 * n * nb :].reshape(n, -1)
+        self.info = dict(info or {})
+
+    @property
+    def ndofs(self) -> int:
+        return len(self.u)
+
+    def __repr__(self) -> str:
+        return f"StokesSolution(degree={self.degree}, n_cells={self.space.n_cells}, ndofs={self.ndofs})"
+
+    def evaluate(self, points, cells=None):
+        """Velocity and pressure at points.
+
+        Returns
+        -------
+        velocity : ndarray of shape (m, 2)
+        pressure : ndarray of shape (m,)
+        """
+        points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        cells = locate(self.mesh, points) if cells is None else _check_cells(cells, len(points), self.mesh.n_cells)
+        u1 = _eval(self.space, self.velocity[0], points, cells, False)
+        u2 = _eval(self.space, self.velocity[1], points, cells, False)
+        p = _eval(self.space, self.pressure, points, cells, False, degree=self.pressure_degree)
+        return np.stack([u1, u2], axis=1), p
+
+    def _squared(self, problem):
+        sp = self.space
+        order = _order(sp)
+        v = self.velocity
+        pc = self.pressure
+        nbp = pc.shape[1]
+
+        def kernel(pts, w, cells, phi, dphi):
+            x, y = pts[..., 0], pts[..., 1]
+            u1, u2 = problem.u(x, y)
+            (g11, g12), (g21, g22) = problem.grad(x, y)
+            l2 = h1 = 0.0
+            for comp, ue, ge in ((0, u1, (g11, g12)), (1, u2, (g21, g22))):
+                uh = np.einsum("tqi,ti->tq", phi, v[comp][cells])
+                guh = np.einsum("tqia,ti->tqa", dphi, v[comp][cells])
+                e = _pair(ue, x.shape) - uh
+                gex = _pair(ge[0], x.shape) - guh[..., 0]
+                gey = _pair(ge[1], x.shape) - guh[..., 1]
+                l2 = l2 + (w * e**2).sum(1)
+                h1 = h1 + (w * (gex**2 + gey**2)).sum(1)
+            ph = np.einsum("tqi,ti->tq", phi[..., :nbp], pc[cells])
+            p = _pair(problem.p(x, y), x.shape)
+            out = [l2, h1, (w * p).sum(1), (w * ph).sum(1), (w * (p - ph) ** 2).sum(1), (w * (p - ph)).sum(1), w.sum(1)]
+            return np.stack(out, axis=1)
+
+        vol = sp.cell_integrals(order, kernel)
+        l2, h1 = vol[:, 0], vol[:, 1]
+        area = vol[:, 6].sum()
+        # ||(p - mean p) - (ph - mean ph)||^2 = ||p - ph||^2 - area * mean(p - ph)^2, cellwise with the global shift
+        shift = (vol[:, 2].sum() - vol[:, 3].sum()) / area
+        p2 = vol[:, 4] - 2 * shift * vol[:, 5] + shift**2 * vol[:, 6]
+        first = lambda x, y: problem.u(x, y)[0]  # noqa: E731
+        second = lambda x, y: problem.u(x, y)[1]  # noqa: E731
+        jump = _jump_terms(sp, order, [v[0], v[1]], [first, second])
+        return l2, h1, jump, np.maximum(p2, 0.0)
+
+    def errors(self, problem) -> dict:
+        """Global errors: ``"velocity_h1"``, ``"velocity_l2"``, ``"velocity_dg"``, ``"pressure_l2"``.
+
+        Parameters
+        ----------
+        problem : Problem
+            A Stokes problem: ``u`` and ``grad`` return pairs, ``p`` the pressure.
+        """
+        if getattr(problem, "p", None) is None:
+            raise ValueError("a Stokes solution needs a problem with an exact pressure p")
+        l2, h1, jump, p2 = self._squared(problem)
+        return {
+            "velocity_h1": float(np.sqrt(h1.sum())),
+            "velocity_l2": float(np.sqrt(l2.sum())),
+            "velocity_dg": float(np.sqrt(h1.sum() + jump.sum())),
+            "pressure_l2": float(np.sqrt(p2.sum())),
+        }
+
+    def local_errors(self, problem) -> np.ndarray:
+        """Per cell ``(|u - u_h|^2_{DG,K} + ||p - p_h||^2_K)^(1/2)`` (pressures shifted to zero mean), (n_cells,)."""
+        if getattr(problem, "p", None) is None:
+            raise ValueError("a Stokes solution needs a problem with an exact pressure p")
+        _, h1, jump, p2 = self._squared(problem)
+        return np.sqrt(h1 + jump + p2)
+
+
+def _eval(space, coef, points, cells, gradient, degree=None):
+    out = space.eval(points, cells, gradient=gradient, degree=degree)
+    c = coef[cells]
+    if gradient:
+        phi, dphi = out
+        return np.einsum("mi,mi->m", phi, c), np.einsum("mia,mi->ma", dphi, c)
+    return np.einsum("mi,mi->m", out, c)
+
+
+def _check_cells(cells, m, n_cells):
+    cells = np.asarray(cells)
+    if cells.shape != (m,) or not np.issubdtype(cells.dtype, np.integer):
+        raise ValueError(f"cells must be an integer array of shape ({m},), got {cells.dtype} {cells.shape}")
+    if len(cells) and (cells.min() < 0 or cells.max() >= n_cells):
+        raise ValueError(f"cells must lie in [0, {n_cells}), got values in [{cells.min()}, {cells.max()}]")
+    return cells.astype(np.int64)
+
+
+def _jump_terms(space, order, coefs, exact):
+    """Penalty-weighted squared jumps of ``exact - discrete``, split among cells, (n_cells,)."""
+    sig = space.penalty
+    out = np.zeros(space.n_cells)
+    ie, be = space.interior_edges, space.boundary_edges
+    if len(ie):
+        _, w, _, cl, pl, _ = space.edge_data(order, ie, 0)
+        _, _, _, cr, pr, _ = space.edge_data(order, ie, 1)
+        tot = 0.0
+        for c in coefs:
+            j = np.einsum("eqi,ei->eq", pl, c[cl]) - np.einsum("eqi,ei->eq", pr, c[cr])
+            tot = tot + sig[ie] * (w * j**2).sum(1)
+        np.add.at(out, cl, 0.5 * tot)
+        np.add.at(out, cr, 0.5 * tot)
+    if len(be):
+        pts, w, _, cl, pl, _ = space.edge_data(order, be, 0)
+        tot = 0.0
+        for c, fn in zip(coefs, exact):
+            j = _pair(fn(pts[..., 0], pts[..., 1]), pts.shape[:-1]) - np.einsum("eqi,ei->eq", pl, c[cl])
+            tot = tot + sig[be] * (w * j**2).sum(1)
+        np.add.at(out, cl, tot)
+    return out

@@ -1,0 +1,242 @@
+"""PolyDG: basis, quadrature, penalty, SIPG Poisson and advection-diffusion."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import polyrefine as pr
+from polyrefine import dg
+from test_dg_meshes import chevrons, hanging, triangles, u_shapes, voronoi
+
+MESHES = {
+    "triangles": lambda: triangles(3),
+    "voronoi": lambda: voronoi(12, rng=3),
+    "chevrons": lambda: chevrons(3),
+    "u_shapes": lambda: u_shapes(2),
+    "hanging": lambda: hanging(2),
+}
+
+
+def polynomial(degree, rng):
+    """A random polynomial of total degree ``degree`` as a Problem for -Lap u + beta . grad u."""
+    ab = dg.basis.exponents(degree)
+    c = np.random.default_rng(rng).normal(size=len(ab))
+
+    def mono(x, y, a, b):
+        return x**a * y**b if a >= 0 and b >= 0 else 0.0 * x
+
+    def u(x, y):
+        return sum(ci * mono(x, y, a, b) for ci, (a, b) in zip(c, ab))
+
+    def grad(x, y):
+        gx = sum(ci * a * mono(x, y, a - 1, b) for ci, (a, b) in zip(c, ab))
+        gy = sum(ci * b * mono(x, y, a, b - 1) for ci, (a, b) in zip(c, ab))
+        return gx + 0 * x, gy + 0 * x
+
+    def lap(x, y):
+        return sum(ci * (a * (a - 1) * mono(x, y, a - 2, b) + b * (b - 1) * mono(x, y, a, b - 2)) for ci, (a, b) in zip(c, ab)) + 0 * x
+
+    return u, grad, lap
+
+
+# ------------------------------------------------------------------ basis
+@pytest.mark.parametrize("p", [1, 2, 3, 4])
+def test_basis_orthonormal_on_its_box_and_gradients_match_finite_differences(p):
+    # a rectangle cell equals its bounding box, so the mass matrix is the identity
+    m = pr.PolyMesh([[0.2, 0.1], [0.9, 0.1], [0.9, 0.4], [0.2, 0.4]], [[0, 1, 2, 3]])
+    space = dg.DGSpace(m, p)
+    mass = space.cell_integrals(2 * p, lambda pts, w, c, phi, dphi: np.einsum("tq,tqi,tqj->tij", w, phi, phi))[0]
+    assert np.allclose(mass, np.eye(dg.basis.n_basis(p)), atol=1e-12)
+    pts = np.random.default_rng(0).random((7, 2)) * [0.7, 0.3] + [0.2, 0.1]
+    cells = np.zeros(7, dtype=int)
+    _, grad = space.eval(pts, cells)
+    eps = 1e-6
+    for axis in (0, 1):
+        d = np.zeros(2)
+        d[axis] = eps
+        fd = (space.eval(pts + d, cells, gradient=False) - space.eval(pts - d, cells, gradient=False)) / (2 * eps)
+        assert np.allclose(grad[..., axis], fd, atol=1e-6)
+
+
+@pytest.mark.parametrize("p", [1, 2, 3])
+def test_basis_spans_total_degree_polynomials_and_nothing_more(p):
+    rng = np.random.default_rng(1)
+    pts = rng.random((60, 2))
+    centre, width = np.array([0.4, 0.6]), np.array([1.3, 0.7])
+    phi = dg.basis.evaluate(p, pts, centre, width, gradient=False)
+    x, y = pts.T
+    for a, b in dg.basis.exponents(p):
+        coef, *_ = np.linalg.lstsq(phi, x**a * y**b, rcond=None)
+        assert np.allclose(phi @ coef, x**a * y**b, atol=1e-11)
+    coef, *_ = np.linalg.lstsq(phi, x ** (p + 1), rcond=None)
+    assert np.abs(phi @ coef - x ** (p + 1)).max() > 1e-4
+    assert np.linalg.matrix_rank(phi) == dg.basis.n_basis(p) == (p + 1) * (p + 2) // 2
+
+
+def test_bad_degree_raises():
+    with pytest.raises(ValueError, match="degree"):
+        dg.solve_poisson(triangles(2), 1.0, degree=0)
+    with pytest.raises(ValueError, match="degree"):
+        dg.DGSpace(triangles(2), 1.5)
+    with pytest.raises(ValueError, match="PolyMesh"):
+        dg.solve_poisson(np.zeros((3, 2)), 1.0)
+
+
+# ------------------------------------------------------------ quadrature
+def _green_moment(mesh, a, b):
+    """Exact integral of x^a y^b over each cell by Green's theorem (no triangulation)."""
+    t, w = np.polynomial.legendre.leggauss(a + b + 2)
+    t, w = 0.5 * (t + 1), 0.5 * w
+    p0, p1 = mesh.xy, mesh.xy[mesh.next_index]
+    pts = p0[:, None] + t[None, :, None] * (p1 - p0)[:, None]
+    # int x^a y^b dA = 1/(a+1) \oint x^(a+1) y^b dy
+    vals = pts[..., 0] ** (a + 1) * pts[..., 1] ** b @ w * (p1 - p0)[:, 1] / (a + 1)
+    return np.bincount(mesh.cell_index, weights=vals, minlength=mesh.n_cells)
+
+
+def _rect_moment(x0, y0, x1, y1, a, b):
+    return (x1 ** (a + 1) - x0 ** (a + 1)) / (a + 1) * (y1 ** (b + 1) - y0 ** (b + 1)) / (b + 1)
+
+
+@pytest.mark.parametrize("order", [2, 4, 6, 7])
+def test_volume_quadrature_exact_on_nonconvex_cells(order):
+    m = u_shapes(1)  # cell 0: U-shape (ear clipping), cell 1: the notch
+    quad = dg.quadrature.volume_quadrature(m, order)
+    h = 1.0
+    for a in range(order + 1):
+        for b in range(order + 1 - a):
+            vals = quad.points[..., 0] ** a * quad.points[..., 1] ** b
+            got = quad.integrate(vals, m.n_cells)
+            # closed form: the square minus the notch [1/3, 2/3] x [1/3, 1]
+            notch = _rect_moment(h / 3, h / 3, 2 * h / 3, h, a, b)
+            want = [_rect_moment(0, 0, h, h, a, b) - notch, notch]
+            assert np.allclose(got, want, rtol=1e-12, atol=1e-14)
+    m = chevrons(3)
+    quad = dg.quadrature.volume_quadrature(m, order)
+    for a, b in [(order, 0), (0, order), (order // 2, order - order // 2), (1, 1)]:
+        got = quad.integrate(quad.points[..., 0] ** a * quad.points[..., 1] ** b, m.n_cells)
+        assert np.allclose(got, _green_moment(m, a, b), rtol=1e-12, atol=1e-15)
+
+
+def test_edge_quadrature_exact():
+    m = voronoi(8, rng=2)
+    pts, w = dg.quadrature.edge_quadrature(m, 5)
+    p0, p1 = m.points[m.edges[:, 0]], m.points[m.edges[:, 1]]
+    # int over the edge of s^5 (s = arclength fraction) = |F| / 6
+    s = np.linalg.norm(pts - p0[:, None], axis=2) / m.edge_lengths[:, None]
+    assert np.allclose((w * s**5).sum(1), m.edge_lengths / 6, rtol=1e-12)
+    assert np.allclose(pts[:, -1], p0 + (p1 - p0) * dg.quadrature.line_rule(5)[0][-1])
+
+
+# ---------------------------------------------------------------- penalty
+def test_max_kb_known_values():
+    sq = pr.PolyMesh([[0, 0], [1, 0], [1, 1], [0, 1]], [[0, 1, 2, 3]])
+    assert np.allclose(dg.max_kb(sq), 0.5)
+    # L-shape: on the bottom and left edges the largest positive triangles (apex (1, 3) or (0, 3),
+    # area 4.5) leave the cell through the missing corner; the largest inside ones have area 1.5
+    L = pr.PolyMesh([[0, 0], [3, 0], [3, 1], [1, 1], [1, 3], [0, 3]], [list(range(6))])
+    assert np.allclose(dg.max_kb(L), [1.5, 1.5, 1.0, 1.0, 1.5, 1.5])
+
+
+def test_penalty_known_values_with_aligned_vertices():
+    # rectangles: max_kb = |F| w / 2 with w the cell's extent across F, so sigma_F = C p^2 * 2 / min(w_L, w_R),
+    # independent of the (very different) lengths of the aligned edges
+    m = hanging(2)
+    sig = dg.DGSpace(m, 2).penalty
+    e = m.points[m.edges[:, 1]] - m.points[m.edges[:, 0]]
+    vertical = np.abs(e[:, 0]) < 1e-14
+    mid = 0.5 * (m.points[m.edges[:, 0]] + m.points[m.edges[:, 1]])
+    odd_column = (mid[:, 0] > 0.5) & ~vertical
+    want = np.where(odd_column, 10 * 4 * 2 / 0.25, 10 * 4 * 2 / 0.5)
+    assert np.allclose(sig, want, rtol=1e-12)
+    assert m.edge_lengths.max() / m.edge_lengths.min() >= 4
+
+
+# ------------------------------------------------------------ patch tests
+@pytest.mark.parametrize("name", list(MESHES))
+@pytest.mark.parametrize("p", [1, 2, 3])
+def test_poisson_reproduces_polynomials(name, p):
+    mesh = MESHES[name]()
+    u, grad, lap = polynomial(p, rng=p)
+    prob = pr.problems.Problem(u=u, grad=grad, f=lambda x, y: -lap(x, y))
+    sol = dg.solve_poisson(mesh, prob.f, g=u, degree=p)
+    err = sol.errors(prob)
+    assert err["dg"] < 1e-8 and err["l2"] < 1e-9
+    assert sol.ndofs == mesh.n_cells * (p + 1) * (p + 2) // 2
+
+
+@pytest.mark.parametrize("name", list(MESHES))
+@pytest.mark.parametrize("p", [1, 2, 3])
+def test_advection_diffusion_reproduces_polynomials(name, p):
+    mesh = MESHES[name]()
+    u, grad, lap = polynomial(p, rng=10 + p)
+    beta = (1.0, -0.5)
+
+    def f(x, y):
+        gx, gy = grad(x, y)
+        return -0.1 * lap(x, y) + beta[0] * gx + beta[1] * gy
+
+    sol = dg.solve_advection_diffusion(mesh, beta, f, g=u, degree=p, nu=0.1)
+    assert sol.errors(pr.problems.Problem(u=u, grad=grad, f=f))["dg"] < 1e-8
+
+
+def test_not_exact_beyond_the_degree():
+    # the patch test must be able to fail: a cubic is not reproduced with p = 2
+    u, grad, lap = polynomial(3, rng=0)
+    sol = dg.solve_poisson(MESHES["voronoi"](), lambda x, y: -lap(x, y), g=u, degree=2)
+    assert sol.errors(pr.problems.Problem(u=u, grad=grad, f=u))["dg"] > 1e-4
+
+
+# ------------------------------------------------------------ convergence
+def _rates(meshes, solve, problem):
+    h = np.array([1.0 / np.sqrt(m.n_cells) for m in meshes])
+    errs = [solve(m).errors(problem) for m in meshes]
+    return {k: np.polyfit(np.log(h), np.log([e[k] for e in errs]), 1)[0] for k in ("dg", "l2")}
+
+
+@pytest.fixture(scope="module")
+def lloyd_meshes():
+    return [voronoi(n, rng=3, lloyd=30) for n in (64, 256, 1024)]
+
+
+@pytest.mark.parametrize("p", [1, 2])
+def test_poisson_convergence_on_lloyd_meshes(lloyd_meshes, p):
+    prob = pr.problems.get("sine")
+    r = _rates(lloyd_meshes, lambda m: dg.solve_poisson(m, prob.f, prob.g, degree=p), prob)
+    assert abs(r["dg"] - p) < 0.25, r
+    assert abs(r["l2"] - (p + 1)) < 0.3, r
+
+
+@pytest.mark.parametrize("p", [1, 2])
+def test_advection_diffusion_convergence_on_lloyd_meshes(lloyd_meshes, p):
+    prob = pr.problems.get("advection")
+    r = _rates(lloyd_meshes, lambda m: dg.solve_advection_diffusion(m, prob.beta, prob.f, prob.g, degree=p), prob)
+    assert abs(r["dg"] - p) < 0.25, r
+    assert abs(r["l2"] - (p + 1)) < 0.3, r
+
+
+# ------------------------------------------------------- solution object
+def test_local_errors_sum_to_global_and_evaluate_matches_exact():
+    mesh = voronoi(40, rng=5, lloyd=5)
+    prob = pr.problems.get("boundary_layer")
+    sol = dg.solve_poisson(mesh, prob.f, prob.g, degree=2)
+    loc = sol.local_errors(prob)
+    assert loc.shape == (mesh.n_cells,) and np.all(loc > 0)
+    assert np.isclose(np.sqrt((loc**2).sum()), sol.errors(prob)["dg"], rtol=1e-12)
+    pts = np.random.default_rng(0).random((50, 2))
+    cells = dg.locate(mesh, pts)
+    assert np.all(pr.geometry.points_in_polygons(pts, mesh.xy, mesh.offsets, which=cells))
+    v, g = sol.evaluate(pts, gradient=True)
+    assert np.allclose(v, sol.evaluate(pts, cells))
+    assert np.abs(v - prob.u(*pts.T)).max() < 0.05
+    assert g.shape == (50, 2)
+    with pytest.raises(ValueError, match="outside"):
+        sol.evaluate([[1.5, 0.5]])
+    with pytest.raises(ValueError, match="cells"):
+        sol.evaluate(pts, cells[:3])
+
+
+def test_penalty_below_coercivity_threshold_is_allowed_but_constant_must_be_positive():
+    with pytest.raises(ValueError, match="penalty"):
+        dg.solve_poisson(triangles(2), 1.0, penalty=-1.0)
