@@ -270,3 +270,50 @@ def test_bad_input_raises_value_error():
     flipped = PolyMesh(mesh.points, [c[::-1] for c in mesh.cells()])
     with pytest.raises(ValueError, match="cell 0"):
         vem.solve_poisson(flipped, 1.0)
+
+
+# --------------------------------------------------------------------- CLI
+def test_cli_solve_vem_writes_point_data(tmp_path, capsys):
+    from polyrefine import io
+    from polyrefine.cli import main
+
+    mesh = MESHES["nonconvex"]
+    src = tmp_path / "mesh.vtu"
+    io.write(src, mesh)
+    out = tmp_path / "sol.vtu"
+    assert main(["solve", str(src), "--method", "vem", "--problem", "sine", "-o", str(out)]) == 0
+    text = capsys.readouterr().out
+    prob = problems.get("sine")
+    sol = vem.solve_poisson(io.read(src), prob.f, prob.g)
+    err = sol.errors(prob)
+    assert f"ndofs {sol.ndofs}" in text
+    for key in ("h1", "l2", "energy"):
+        assert f"{err[key]:.6e}" in text
+    back = io.read(out)
+    np.testing.assert_allclose(back.point_data["u"], sol.u, rtol=1e-12)
+    np.testing.assert_allclose(back.point_data["u_exact"], prob.u(*back.points.T), atol=1e-12)
+    assert back.cell_data["h1_error"].shape == (mesh.n_cells,)
+
+
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        (["--problem", "stokes"], "Stokes"),
+        (["--problem", "advection"], "advection"),
+        (["--problem", "nope"], "unknown problem"),
+        (["--degree", "2"], "degree"),
+        (["--method", "fem"], "unknown method"),
+    ],
+)
+def test_cli_solve_bad_input_one_line_exit_2(tmp_path, capsys, extra, message):
+    from polyrefine import io
+    from polyrefine.cli import main
+
+    src = tmp_path / "mesh.npz"
+    io.write(src, MESHES["triangles"])
+    out = tmp_path / "sol.vtu"
+    assert main(["solve", str(src), *extra, "-o", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and "\n" not in err
+    assert not out.exists()
+    assert main(["solve", str(tmp_path / "missing.vtu")]) == 2
