@@ -12,6 +12,7 @@ from . import geometry, problems
 from . import raster, shapes, classify
 from .mesh import PolyMesh
 from . import refine
+from . import refine
 from . import vem
 from . import dg
 

@@ -1,0 +1,767 @@
+"""The refinement engine shared by the built-in strategies (DESIGN 4.5-4.7).
+
+Vocabulary
+----------
+- *Input edge* ``e``: an edge of the mesh being refined (``mesh.edges[e]``).
+  Every point created on the boundary of a cell lies on an input edge at a
+  quarter position ``q`` in {1, 2, 3} (``q / 4`` of the way from
+  ``edges[e, 0]`` to ``edges[e, 1]``): a cell splits an edge at its midpoint
+  (``q = 2``), and in sequential order a later cell may split one of the two
+  halves at its midpoint (``q = 1, 3``). Nothing finer can occur because an
+  edge has only two cells.
+- *Key*: a name for every point of the refined mesh. ``key < n_points`` is an
+  input point; ``n_points + 4 e + q`` the point at quarter ``q`` of input
+  edge ``e``; keys from ``n_points + 4 n_edges`` on are interior points
+  (centres, inner polygons, fallback points), private to one parent.
+- *P\\**: the polygon a cell has when it is refined: its input vertices plus
+  the points that earlier refinements inserted on its edges.
+- *Chain edge*: a child edge lying on an input edge; it carries
+  ``(e, qa, qb)``. At the end every point created on ``e`` strictly between
+  ``qa`` and ``qb`` is inserted there, in order, which makes the mesh
+  conforming without ever duplicating a point (:func:`_complete`).
+
+Order (DESIGN 4.7)
+------------------
+Sequential order refines marked cells one at a time in index order, each
+seeing what earlier cells inserted on its edges. A cell is influenced only by
+marked neighbours with a smaller index, so the cells are processed in
+*waves*: the wave of a cell is one more than the largest wave of its earlier
+marked neighbours. Cells of one wave are never adjacent, so a wave is refined
+as one vectorized batch and the result is exactly the one-at-a-time result.
+Simultaneous order is a single wave in which every cell sees the input mesh.
+
+Validity (DESIGN 4.6)
+---------------------
+The children of a polygon are built so that their boundaries cancel on every
+interior edge and add up to the polygon's boundary. If, in addition, every
+child is simple and counter-clockwise, the sum of the children's indicator
+functions equals the indicator function of the parent: the children tile the
+parent, lie inside it and do not overlap. The engine therefore checks every
+child for simplicity and an area above ``MIN_CHILD_AREA`` times the parent's,
+and that the children's absolute areas add up to the parent's to
+``AREA_RTOL``. A parent failing the check is split along the interior
+diagonal that balances the two areas best; both halves are refined (labels
+from the classifier, simultaneous order inside the parent), and a half whose
+refinement still fails stays whole. A parent with no valid diagonal stays
+whole. No invalid child is ever emitted.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .. import geometry
+from ..mesh import PolyMesh
+from .points import approximating_polygon, refinement_points
+
+log = logging.getLogger(__name__)
+
+__all__ = ["RefineResult", "refine_mesh", "RULES", "INNER_FRACTION", "AREA_RTOL", "MIN_CHILD_AREA"]
+
+INNER_FRACTION = 0.5
+"""Circumradius of the inner regular polygon of CNN-RP (L >= 5), as a fraction
+of the distance from the centre to the polygon's boundary (for a regular
+polygon: of the distance to the nearest refinement point)."""
+
+AREA_RTOL = 1e-12
+"""Children's absolute areas must add up to the parent's area to this relative tolerance."""
+
+MIN_CHILD_AREA = 1e-10
+"""A child smaller than this fraction of its parent's area counts as degenerate."""
+
+RULES = ("mp", "cnn-mp", "cnn-rp")
+
+_CENTRES = ("area", "vertex-mean")
+
+
+@dataclass
+class RefineResult:
+    """A refined mesh with what the refinement did.
+
+    Attributes
+    ----------
+    mesh : PolyMesh
+        The refined mesh; ``mesh.parent[i]`` is the input cell of cell ``i``.
+    labels : ndarray of shape (n_input_cells,), int
+        Label used for each input cell (-1 where unmarked; for "mp" the
+        number of vertices of the cell when it was refined).
+    fallback : ndarray of shape (n_input_cells,), bool
+        Cells whose direct refinement was invalid and went through the
+        diagonal-split fallback.
+    kept : ndarray of shape (n_input_cells,), bool
+        Marked cells, or halves of them, that had to stay unrefined.
+    n_waves : int
+        Number of vectorized batches (1 in simultaneous order).
+    """
+
+    mesh: PolyMesh
+    labels: np.ndarray
+    fallback: np.ndarray
+    kept: np.ndarray
+    n_waves: int = 1
+    timings: dict = field(default_factory=dict)
+
+    @property
+    def n_fallback(self) -> int:
+        return int(self.fallback.sum())
+
+
+# --------------------------------------------------------------------------- ragged helpers
+def _ragged_positions(sizes):
+    """For ragged rows of ``sizes``: (row of each element, position within its row, offsets)."""
+    sizes = np.asarray(sizes, dtype=np.int64)
+    offsets = np.zeros(len(sizes) + 1, dtype=np.int64)
+    np.cumsum(sizes, out=offsets[1:])
+    row = np.repeat(np.arange(len(sizes)), sizes)
+    pos = np.arange(offsets[-1]) - offsets[row]
+    return row, pos, offsets
+
+
+def _complete(keys, ce, qa, qb, offsets, present, kb, complete_mask=None):
+    """Insert the points present on each chain edge, in order along the edge.
+
+    Parameters
+    ----------
+    keys, ce, qa, qb : ndarray of shape (T,)
+        Point key of each token, and the chain data ``(input edge, quarter at
+        this token, quarter at the next token)`` of the edge from it to the
+        next token (``ce = -1``: not a chain edge).
+    offsets : ndarray of shape (n_rows + 1,)
+    present : ndarray of shape (4 n_edges,), bool
+        ``present[4 e + q]``: a point exists at quarter ``q`` of edge ``e``.
+    kb : int
+        Key of quarter 0 of edge 0 (the point at quarter q of edge e has key ``kb + 4 e + q``).
+    complete_mask : ndarray of shape (n_edges,), bool, optional
+        Complete only these edges (the others keep their chain data untouched).
+
+    Returns
+    -------
+    keys, ce, qa, qb, offsets
+        The same with the inserted tokens; a split chain edge becomes
+        consecutive chain edges over its sub-edges.
+    """
+    T = len(keys)
+    chain = ce >= 0
+    cek = np.where(chain, ce, 0)
+    if complete_mask is not None:
+        chain &= complete_mask[cek]
+    lo, hi = np.minimum(qa, qb), np.maximum(qa, qb)
+    cand = np.where((qa < qb)[:, None], np.array([1, 2, 3]), np.array([3, 2, 1]))  # (T, 3), in walking order
+    ok = chain[:, None] & (cand > lo[:, None]) & (cand < hi[:, None]) & present[4 * cek[:, None] + cand]
+    if not ok.any():
+        return keys, ce, qa, qb, offsets
+    mat_keys = np.concatenate([keys[:, None], kb + 4 * cek[:, None] + cand], axis=1)
+    mask = np.concatenate([np.ones((T, 1), dtype=bool), ok], axis=1)
+    q_slot = np.concatenate([qa[:, None], cand], axis=1)
+    per_tok = mask.sum(1)
+    tok = np.repeat(np.arange(T), per_tok)
+    nk = mat_keys[mask]
+    nq = q_slot[mask]
+    nce = ce[tok]
+    # a slot's sub-edge ends at the next slot of the same token, or at the token's own end quarter
+    nqb = qb[tok].copy()
+    same = tok[1:] == tok[:-1]
+    nqb[:-1][same] = nq[1:][same]
+    cs = np.concatenate([[0], np.cumsum(per_tok - 1)])
+    sizes = np.diff(offsets) + (cs[offsets[1:]] - cs[offsets[:-1]])
+    noff = np.zeros(len(sizes) + 1, dtype=np.int64)
+    np.cumsum(sizes, out=noff[1:])
+    return nk, nce, nq, nqb, noff
+
+
+# --------------------------------------------------------------------------- engine
+class _Engine:
+    """Refines cells of one input mesh (see the module docstring)."""
+
+    def __init__(self, mesh, rule, center, labeler, fallback=True):
+        if rule not in RULES:
+            raise ValueError(f"unknown rule {rule!r}; valid: {', '.join(RULES)}")
+        if center not in _CENTRES:
+            raise ValueError(f"center must be one of {_CENTRES}, got {center!r}")
+        self.mesh = mesh
+        self.rule = rule
+        self.center = center
+        self.labeler = labeler
+        self.fallback = fallback
+        self.np0 = mesh.n_points
+        self.ne = mesh.n_edges
+        self.kb = self.np0  # first boundary key
+        self.ki = self.np0 + 4 * self.ne  # first interior key
+        self.present = np.zeros(4 * self.ne + 4, dtype=bool)
+        self.interior = []  # list of (k, 2) arrays, in key order
+        self.n_interior = 0
+        self.blocks = []  # (parent cells (c,), child sizes (c,), keys, ce, qa, qb)
+        self.kept_cells = []
+
+    # ----------------------------------------------------------- keys and coordinates
+    def _new_interior(self, xy):
+        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        k = self.ki + self.n_interior + np.arange(len(xy))
+        self.interior.append(xy)
+        self.n_interior += len(xy)
+        return k
+
+    def coords(self, keys):
+        keys = np.asarray(keys, dtype=np.int64)
+        out = np.empty((len(keys), 2))
+        pts = self.mesh.points
+        a = keys < self.kb
+        out[a] = pts[keys[a]]
+        b = (keys >= self.kb) & (keys < self.ki)
+        if b.any():
+            r = keys[b] - self.kb
+            e, q = r // 4, r % 4
+            ed = self.mesh.edges[e]
+            t = (q / 4.0)[:, None]
+            out[b] = (1 - t) * pts[ed[:, 0]] + t * pts[ed[:, 1]]
+        c = keys >= self.ki
+        if c.any():
+            allint = np.concatenate(self.interior) if self.interior else np.zeros((0, 2))
+            out[c] = allint[keys[c] - self.ki]
+        return out
+
+    # ----------------------------------------------------------- main loop
+    def run(self, marked, labels, order):
+        mesh = self.mesh
+        n = mesh.n_cells
+        waves = _waves(mesh, marked) if order == "sequential" else [np.flatnonzero(marked)]
+        self.used_labels = np.full(n, -1, dtype=np.int64)
+        self.fallback_cells = np.zeros(n, dtype=bool)
+        self.kept = np.zeros(n, dtype=bool)
+        for wave in waves:
+            if len(wave):
+                self._refine_wave(wave, labels)
+        # unmarked cells: themselves, all edges chain edges
+        un = np.flatnonzero(~marked)
+        if len(un):
+            keys, ce, qa, qb, sizes = self._cell_tokens(un, with_present=False)
+            self.blocks.append((un, np.ones(len(un), dtype=np.int64), sizes, keys, ce, qa, qb))
+        return len(waves)
+
+    def _cell_tokens(self, cells, with_present=True):
+        """Tokens of the input cells (as P* if ``with_present``): keys and chain data, per cell."""
+        mesh = self.mesh
+        off = mesh.offsets
+        sizes = off[cells + 1] - off[cells]
+        row, pos, offs = _ragged_positions(sizes)
+        k = off[cells][row] + pos
+        keys = mesh.connectivity[k]
+        ce = mesh.cell_edges[k]
+        fwd = mesh.cell_edge_sign[k] > 0
+        qa = np.where(fwd, 0, 4)
+        qb = 4 - qa
+        if with_present:
+            keys, ce, qa, qb, offs = _complete(keys, ce, qa, qb, offs, self.present, self.kb)
+        return keys, ce, qa, qb, np.diff(offs)
+
+    def _refine_wave(self, cells, labels):
+        keys, ce, qa, qb, sizes = self._cell_tokens(cells)
+        _, _, offs = _ragged_positions(sizes)
+        xy = self.coords(keys)
+        if self.rule == "mp":
+            lab = sizes.copy()
+        else:
+            lab = labels[cells]
+        lp = np.minimum(lab, sizes)
+        self.used_labels[cells] = lab
+        new_keys = []
+        for n_v in np.unique(sizes):
+            for l in np.unique(lp[sizes == n_v]):
+                sel = np.flatnonzero((sizes == n_v) & (lp == l))
+                idx = offs[sel][:, None] + np.arange(n_v)
+                self._refine_group(cells[sel], xy[idx], keys[idx], ce[idx], qa[idx], qb[idx], int(l), new_keys)
+        if new_keys:
+            nk = np.concatenate(new_keys)
+            nk = nk[(nk >= self.kb) & (nk < self.ki)] - self.kb
+            self.present[nk] = True
+
+    def _refine_group(self, cells, xy, pkeys, pce, pqa, pqb, lp, new_keys):
+        """Refine m polygons P* with n vertices and effective label lp."""
+        m, n, _ = xy.shape
+        ch = build_children(xy, lp, self.rule, self.center)
+        ok = ch.valid
+        good = np.flatnonzero(ok)
+        if len(good):
+            self._emit_children(cells, ch, good, pkeys, pce, pqa, pqb, new_keys)
+        for i in np.flatnonzero(~ok):
+            if not self.fallback:
+                self._keep(cells[i], pkeys[i], pce[i], pqa[i], pqb[i])
+                continue
+            self.fallback_cells[cells[i]] = True
+            self._fallback(cells[i], xy[i], pkeys[i], pce[i], pqa[i], pqb[i], new_keys)
+
+    def _emit_children(self, cells, ch, good, pkeys, pce, pqa, pqb, new_keys):
+        n = pkeys.shape[1]
+        # restrict to good parents
+        sel_child = np.isin(ch.child_parent, good)
+        csizes = ch.child_sizes[sel_child]
+        crow, _, coffs = _ragged_positions(ch.child_sizes)
+        tok_sel = sel_child[crow]
+        tok = ch.tokens[tok_sel]
+        tpar = ch.child_parent[crow][tok_sel]  # local parent of each token
+        chain = ch.chain[tok_sel]
+        nxt = ch.next_tokens[tok_sel]
+        keys = np.empty(len(tok), dtype=np.int64)
+        bnd = tok >= 0
+        p = np.where(bnd, tok, 0)
+        k = p // 2
+        even = p % 2 == 0
+        e_k = pce[tpar, k]
+        qa_k, qb_k = pqa[tpar, k], pqb[tpar, k]
+        mid = (qa_k + qb_k) // 2
+        keys[bnd & even] = pkeys[tpar, k][bnd & even]
+        odd = bnd & ~even
+        keys[odd] = self.kb + 4 * e_k[odd] + mid[odd]
+        # interior points: one block of keys per good parent
+        spec = ~bnd
+        n_spec = ch.special_xy.shape[1]
+        gpos = np.full(len(ch.valid), -1, dtype=np.int64)
+        gpos[good] = np.arange(len(good))
+        ikeys = self._new_interior(ch.special_xy[good].reshape(-1, 2)).reshape(len(good), n_spec)
+        keys[spec] = ikeys[gpos[tpar[spec]], -tok[spec] - 1]
+        # chain data
+        ce = np.where(chain, e_k, -1)
+        qa = np.where(even, qa_k, mid)
+        pn = np.where(nxt >= 0, nxt, 0)
+        qb = np.where(even & (pn == (p + 1) % (2 * n)), mid, qb_k)
+        qa = np.where(chain, qa, 0)
+        qb = np.where(chain, qb, 0)
+        self.blocks.append((cells[ch.child_parent[sel_child]], None, csizes, keys, ce, qa, qb))
+        new_keys.append(keys[odd])
+
+    # ----------------------------------------------------------- fallback
+    def _fallback(self, cell, xy, pkeys, pce, pqa, pqb, new_keys):
+        n = len(xy)
+        split = best_diagonal(xy)
+        if split is None:
+            self._keep(cell, pkeys, pce, pqa, pqb)
+            return
+        i, j = split
+        h1 = np.arange(i, j + 1)
+        h2 = np.concatenate([np.arange(j, n), np.arange(0, i + 1)])
+        local = PolyMesh(xy, [h1, h2])
+        labels = None
+        if self.rule != "mp":
+            labels = np.asarray(self.labeler([xy[h1], xy[h2]]), dtype=np.int64)
+        sub = _Engine(local, self.rule, self.center, self.labeler, fallback=False)
+        sub.run(np.ones(2, dtype=bool), labels, "simultaneous")
+        lkeys, lce, lqa, lqb, loffs, _ = sub.assemble()
+        if sub.kept.any():
+            self.kept[cell] = True
+        # complete the diagonal locally (it is private to this parent)
+        ledges = local.edges
+        diag = np.zeros(local.n_edges, dtype=bool)
+        diag[local.edge_cells[:, 1] >= 0] = True
+        lkeys, lce, lqa, lqb, loffs = _complete(lkeys, lce, lqa, lqb, loffs, sub.present, sub.kb, complete_mask=diag)
+        # map local keys to global keys
+        g = np.empty(len(lkeys), dtype=np.int64)
+        v = lkeys < sub.kb
+        g[v] = pkeys[lkeys[v]]
+        b = (lkeys >= sub.kb) & (lkeys < sub.ki)
+        le, lq = (lkeys - sub.kb) // 4, (lkeys - sub.kb) % 4
+        on_diag = b & diag[np.where(b, le, 0)]
+        on_bnd = b & ~on_diag
+        # local boundary edge le joins consecutive P* vertices; find k and the fraction from vertex k
+        la, lb = ledges[np.where(b, le, 0), 0], ledges[np.where(b, le, 0), 1]
+        fwd = (lb == (la + 1) % n)
+        kk = np.where(fwd, la, lb)
+        frac4 = np.where(fwd, lq, 4 - lq)  # quarters from vertex kk
+        qg = pqa[kk] + (pqb[kk] - pqa[kk]) * frac4 // 4
+        g[on_bnd] = self.kb + 4 * pce[kk][on_bnd] + qg[on_bnd]
+        private = on_diag | (lkeys >= sub.ki)
+        if private.any():
+            uk, inv = np.unique(lkeys[private], return_inverse=True)
+            g[private] = self._new_interior(sub.coords(uk))[inv]
+        # chain data: local boundary chain edges -> global; diagonal already completed
+        c = lce >= 0
+        cb = c & ~diag[np.where(c, lce, 0)]
+        la2, lb2 = ledges[np.where(c, lce, 0), 0], ledges[np.where(c, lce, 0), 1]
+        fwd2 = lb2 == (la2 + 1) % n
+        k2 = np.where(fwd2, la2, lb2)
+        fa = np.where(fwd2, lqa, 4 - lqa)
+        fb = np.where(fwd2, lqb, 4 - lqb)
+        gce = np.where(cb, pce[k2], -1)
+        gqa = np.where(cb, pqa[k2] + (pqb[k2] - pqa[k2]) * fa // 4, 0)
+        gqb = np.where(cb, pqa[k2] + (pqb[k2] - pqa[k2]) * fb // 4, 0)
+        sizes = np.diff(loffs)
+        self.blocks.append((np.full(len(sizes), cell), None, sizes, g, gce, gqa, gqb))
+        new_keys.append(g[on_bnd])
+
+    def _keep(self, cell, pkeys, pce, pqa, pqb):
+        self.kept[cell] = True
+        self.blocks.append((np.array([cell]), None, np.array([len(pkeys)]), pkeys, pce, pqa, pqb))
+
+    # ----------------------------------------------------------- output
+    def assemble(self):
+        """Concatenate the blocks in parent order: (keys, ce, qa, qb, offsets, parent)."""
+        if not self.blocks:
+            z = np.zeros(0, dtype=np.int64)
+            return z, z, z, z, np.zeros(1, dtype=np.int64), z
+        par = np.concatenate([b[0] for b in self.blocks])
+        sizes = np.concatenate([b[2] for b in self.blocks])
+        keys = np.concatenate([b[3] for b in self.blocks])
+        ce = np.concatenate([b[4] for b in self.blocks])
+        qa = np.concatenate([b[5] for b in self.blocks])
+        qb = np.concatenate([b[6] for b in self.blocks])
+        perm = np.argsort(par, kind="stable")
+        _, _, offs = _ragged_positions(sizes)
+        row, pos, noffs = _ragged_positions(sizes[perm])
+        src = offs[perm][row] + pos
+        return keys[src], ce[src], qa[src], qb[src], noffs, par[perm]
+
+
+def _waves(mesh, marked):
+    """Sequential-order waves: lists of marked cells, each wave independent (see module docstring)."""
+    ec = mesh.edge_cells
+    inner = ec[:, 1] >= 0
+    a, b = ec[inner, 0], ec[inner, 1]
+    both = marked[a] & marked[b]
+    lo, hi = np.minimum(a[both], b[both]), np.maximum(a[both], b[both])
+    level = np.zeros(mesh.n_cells, dtype=np.int64)
+    active = np.ones(len(lo), dtype=bool)
+    while True:
+        new = level.copy()
+        np.maximum.at(new, hi, level[lo] + 1)
+        if np.array_equal(new, level):
+            break
+        level = new
+    cells = np.flatnonzero(marked)
+    lv = level[cells]
+    order = np.argsort(lv, kind="stable")
+    cells, lv = cells[order], lv[order]
+    cuts = np.flatnonzero(np.diff(lv)) + 1
+    return np.split(cells, cuts)
+
+
+# --------------------------------------------------------------------------- children of a batch
+@dataclass
+class Children:
+    """Children of ``m`` polygons in extended-boundary tokens.
+
+    tokens : (T,) int — ``p >= 0``: extended-boundary position (even: vertex
+        ``p // 2``, odd: midpoint of edge ``p // 2``); ``-1 - s``: special
+        point ``s`` of the parent (``special_xy[parent, s]``).
+    chain : (T,) bool — the edge from this token to the next is along the boundary.
+    next_tokens : (T,) int — the token following each token in its child.
+    child_sizes : (C,) ; child_parent : (C,) local parent index.
+    special_xy : (m, s, 2) ; valid : (m,) bool ; child_xy : (T, 2).
+    """
+
+    tokens: np.ndarray
+    chain: np.ndarray
+    next_tokens: np.ndarray
+    child_sizes: np.ndarray
+    child_parent: np.ndarray
+    special_xy: np.ndarray
+    valid: np.ndarray
+    child_xy: np.ndarray
+
+
+def _centres(xy, center):
+    m, n, _ = xy.shape
+    flat = xy.reshape(-1, 2)
+    offs = np.arange(0, m * n + 1, n)
+    if center == "area":
+        return geometry.centroid(flat, offs)
+    return xy.mean(axis=1)
+
+
+def _chains(r, n2):
+    """Chain tokens from r[:, i] to r[:, i + 1] (cyclic): start, the vertices strictly between, end."""
+    s = r
+    t = np.roll(r, -1, axis=1)
+    t = np.where(t > s, t, t + n2)
+    first = (s // 2 + 1) * 2
+    last = ((t - 1) // 2) * 2
+    cnt = np.maximum(0, (last - first) // 2 + 1)
+    return s, t, first, cnt
+
+
+def _assemble(prefix, s, t, first, cnt, suffix, n2, parent):
+    """Children rows [prefix..., s, evens from first (cnt of them), t, suffix...] (all flat over K children)."""
+    K = len(s)
+    a = prefix.shape[1]
+    bsz = suffix.shape[1]
+    sizes = a + 2 + cnt + bsz
+    row, pos, offs = _ragged_positions(sizes)
+    tok = np.empty(len(row), dtype=np.int64)
+    chain = np.zeros(len(row), dtype=bool)
+    c = cnt[row]
+    m1 = pos < a
+    tok[m1] = prefix[row[m1], pos[m1]]
+    m2 = pos == a
+    tok[m2] = s[row[m2]] % n2[row[m2]]
+    m3 = (pos > a) & (pos <= a + c)
+    tok[m3] = (first[row[m3]] + 2 * (pos[m3] - a - 1)) % n2[row[m3]]
+    m4 = pos == a + 1 + c
+    tok[m4] = t[row[m4]] % n2[row[m4]]
+    m5 = pos > a + 1 + c
+    tok[m5] = suffix[row[m5], pos[m5] - (a + 2 + c[m5])]
+    chain[(pos >= a) & (pos <= a + c)] = True
+    nxt = np.empty_like(tok)
+    nxt[:-1] = tok[1:]
+    nxt[offs[1:] - 1] = tok[offs[:-1]]
+    return tok, chain, nxt, sizes, parent
+
+
+def build_children(xy, lp, rule, center="area"):
+    """Children of ``m`` polygons with ``n`` vertices and effective label ``lp``.
+
+    Parameters
+    ----------
+    xy : ndarray of shape (m, n, 2)
+        Counter-clockwise polygons.
+    lp : int
+        Effective label ``min(L, n)`` (``n`` for "mp").
+    rule : {"mp", "cnn-mp", "cnn-rp"}
+    center : {"area", "vertex-mean"}
+
+    Returns
+    -------
+    Children
+    """
+    m, n, _ = xy.shape
+    n2 = 2 * n
+    c = _centres(xy, center)
+    if rule == "mp":
+        lp = n
+    approx = approximating_polygon(xy, lp)
+    if lp == n:
+        r = np.broadcast_to(2 * np.arange(n) + 1, (m, n)).copy()
+    else:
+        r = refinement_points(xy, approx, c)
+    s, t, first, cnt = _chains(r, n2)
+    s, t, first, cnt = s.ravel(), t.ravel(), first.ravel(), cnt.ravel()
+    K = m * lp
+    par = np.repeat(np.arange(m), lp)
+    n2v = np.full(K, n2)
+    empty = np.zeros((K, 0), dtype=np.int64)
+    if rule in ("mp", "cnn-mp") or lp == 4:
+        special = c[:, None, :]
+        tok, chain, nxt, sizes, cpar = _assemble(np.full((K, 1), -1), s, t, first, cnt, empty, n2v, par)
+    elif lp == 3:
+        special = np.zeros((m, 0, 2))
+        tok, chain, nxt, sizes, cpar = _assemble(empty, s, t, first, cnt, empty, n2v, par)
+        # inner triangle [r0, r1, r2], appended after the corners of its parent
+        itok = r.reshape(-1)
+        ichain = np.zeros(3 * m, dtype=bool)
+        inxt = np.roll(r, -1, axis=1).reshape(-1)
+        tok, chain, nxt, sizes, cpar = _merge_children(
+            (tok, chain, nxt, sizes, cpar), (itok, ichain, inxt, np.full(m, 3), np.arange(m)), m
+        )
+    else:
+        ext = _extended(xy)
+        rxy = np.take_along_axis(ext, r[:, :, None], axis=1)  # (m, lp, 2)
+        W = _inner_polygon(xy, c, rxy, lp)
+        special = W
+        j = np.arange(lp)
+        suffix = np.stack([-1 - (j + 1) % lp, -1 - j], axis=1)  # [w_{i+1}, w_i]
+        suffix = np.tile(suffix, (m, 1))
+        tok, chain, nxt, sizes, cpar = _assemble(empty, s, t, first, cnt, suffix, n2v, par)
+        wtok = np.tile(-1 - j, m)
+        wnxt = np.tile(-1 - (j + 1) % lp, m)
+        tok, chain, nxt, sizes, cpar = _merge_children(
+            (tok, chain, nxt, sizes, cpar), (wtok, np.zeros(m * lp, bool), wnxt, np.full(m, lp), np.arange(m)), m
+        )
+    child_xy = _token_xy(xy, special, tok, sizes, cpar)
+    valid = _valid(xy, child_xy, sizes, cpar, m)
+    return Children(tok, chain, nxt, sizes, cpar, special, valid, child_xy)
+
+
+def _merge_children(a, b, m):
+    """Concatenate two child sets and order children by parent (stable: a's before b's)."""
+    tok = np.concatenate([a[0], b[0]])
+    chain = np.concatenate([a[1], b[1]])
+    nxt = np.concatenate([a[2], b[2]])
+    sizes = np.concatenate([a[3], b[3]])
+    par = np.concatenate([a[4], b[4]])
+    perm = np.argsort(par, kind="stable")
+    _, _, offs = _ragged_positions(sizes)
+    row, pos, _ = _ragged_positions(sizes[perm])
+    src = offs[perm][row] + pos
+    return tok[src], chain[src], nxt[src], sizes[perm], par[perm]
+
+
+def _extended(xy):
+    m, n, _ = xy.shape
+    ext = np.empty((m, 2 * n, 2))
+    ext[:, 0::2] = xy
+    ext[:, 1::2] = 0.5 * (xy + np.roll(xy, -1, axis=1))
+    return ext
+
+
+def _boundary_distance(xy, c):
+    """Distance from c (m, 2) to the boundary of each polygon (m, n, 2)."""
+    p = xy
+    q = np.roll(xy, -1, axis=1)
+    d = q - p
+    w = c[:, None, :] - p
+    L2 = (d * d).sum(-1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        t = np.clip(np.where(L2 > 0, (w * d).sum(-1) / L2, 0.0), 0, 1)
+    proj = p + t[..., None] * d
+    return np.hypot(*(c[:, None, :] - proj).transpose(2, 0, 1)).min(axis=1)
+
+
+def _inner_polygon(xy, c, rxy, lp):
+    """Inner regular lp-gon centred at c, vertex i pointing at r_i as well as possible (least squares on angles)."""
+    v = rxy - c[:, None, :]
+    phi = np.arctan2(v[..., 1], v[..., 0])
+    base = 2 * np.pi * np.arange(lp) / lp
+    z = np.exp(1j * (phi - base[None, :])).sum(axis=1)
+    theta = np.angle(z)
+    rho = INNER_FRACTION * _boundary_distance(xy, c)
+    ang = theta[:, None] + base[None, :]
+    return c[:, None, :] + rho[:, None, None] * np.stack([np.cos(ang), np.sin(ang)], axis=-1)
+
+
+def _token_xy(xy, special, tok, sizes, cpar):
+    ext = _extended(xy)
+    row = np.repeat(cpar, sizes)
+    out = np.empty((len(tok), 2))
+    b = tok >= 0
+    out[b] = ext[row[b], tok[b]]
+    if special.shape[1]:
+        out[~b] = special[row[~b], -tok[~b] - 1]
+    return out
+
+
+def _valid(xy, child_xy, sizes, cpar, m):
+    """Per parent: all children simple, not degenerate, absolute areas adding up to the parent's."""
+    offs = np.zeros(len(sizes) + 1, dtype=np.int64)
+    np.cumsum(sizes, out=offs[1:])
+    a = geometry.signed_area(child_xy, offs)
+    n = xy.shape[1]
+    parea = geometry.signed_area(xy.reshape(-1, 2), np.arange(0, m * n + 1, n))
+    simple = geometry.is_simple(child_xy, offs)
+    good_child = simple & (a > MIN_CHILD_AREA * parea[cpar]) & np.isfinite(a)
+    bad = np.bincount(cpar, weights=(~good_child).astype(float), minlength=m) > 0
+    tot = np.bincount(cpar, weights=np.abs(a), minlength=m)
+    bad |= np.abs(tot - parea) > AREA_RTOL * np.abs(parea)
+    bad |= ~(parea > 0)
+    return ~bad
+
+
+# --------------------------------------------------------------------------- fallback split
+def best_diagonal(xy):
+    """Interior diagonal (i, j), i < j, splitting a polygon into two valid halves of most equal area.
+
+    Parameters
+    ----------
+    xy : ndarray of shape (n, 2), counter-clockwise
+
+    Returns
+    -------
+    tuple (i, j) or None if no diagonal is interior.
+    """
+    n = len(xy)
+    if n < 4:
+        return None
+    i, j = np.triu_indices(n, 2)
+    keep = ~((i == 0) & (j == n - 1))
+    i, j = i[keep], j[keep]
+    halves = []
+    sizes = []
+    for a, b in zip(i, j):
+        h1 = np.arange(a, b + 1)
+        h2 = np.concatenate([np.arange(b, n), np.arange(0, a + 1)])
+        halves += [xy[h1], xy[h2]]
+        sizes += [len(h1), len(h2)]
+    hxy = np.concatenate(halves)
+    offs = np.zeros(len(sizes) + 1, dtype=np.int64)
+    np.cumsum(sizes, out=offs[1:])
+    area = geometry.signed_area(hxy, offs)
+    total = geometry.signed_area(xy[None].reshape(-1, 2), np.array([0, n]))[0]
+    simple = geometry.is_simple(hxy, offs)
+    ok = (simple & (area > MIN_CHILD_AREA * total)).reshape(-1, 2).all(axis=1)
+    if not ok.any():
+        return None
+    a2 = area.reshape(-1, 2)
+    imb = np.abs(a2[:, 0] - a2[:, 1])
+    imb[~ok] = np.inf
+    best = int(np.argmin(imb))
+    return int(i[best]), int(j[best])
+
+
+# --------------------------------------------------------------------------- public entry
+def refine_mesh(mesh, rule, marked=None, labeler=None, order="sequential", center="area", validate=True):
+    """Refine the marked cells of ``mesh`` with one of the built-in rules.
+
+    Parameters
+    ----------
+    mesh : PolyMesh
+    rule : {"mp", "cnn-mp", "cnn-rp"}
+    marked : None, bool mask of shape (n_cells,), or index array
+    labeler : callable(list of (k, 2) arrays) -> int labels, required unless rule == "mp"
+    order : {"sequential", "simultaneous"}
+    center : {"area", "vertex-mean"}
+    validate : bool
+        Check the input mesh first (``mesh.is_valid(raise_=True)``).
+
+    Returns
+    -------
+    RefineResult
+    """
+    import time
+
+    t0 = time.perf_counter()
+    if order not in ("sequential", "simultaneous"):
+        raise ValueError(f"order must be 'sequential' or 'simultaneous', got {order!r}")
+    if validate:
+        mesh.is_valid(raise_=True)
+    mask = normalize_marked(marked, mesh.n_cells)
+    t1 = time.perf_counter()
+    labels = None
+    if rule != "mp":
+        if labeler is None:
+            raise ValueError(f"strategy {rule!r} needs a classifier")
+        labels = np.full(mesh.n_cells, -1, dtype=np.int64)
+        cells = np.flatnonzero(mask)
+        if len(cells):
+            polys = mesh.polygons()
+            got = np.asarray(labeler([polys[i] for i in cells]))
+            if got.shape != (len(cells),):
+                raise ValueError(f"classifier returned labels of shape {got.shape} for {len(cells)} polygons")
+            if not np.all(np.isfinite(got)) or np.any(got != np.round(got)) or np.any(got < 3):
+                raise ValueError(f"classifier labels must be integers >= 3, got {np.unique(got)[:10].tolist()}")
+            labels[cells] = got.astype(np.int64)
+    t2 = time.perf_counter()
+    eng = _Engine(mesh, rule, center, labeler)
+    n_waves = eng.run(mask, labels, order)
+    keys, ce, qa, qb, offs, parent = eng.assemble()
+    keys, _, _, _, offs = _complete(keys, ce, qa, qb, offs, eng.present, eng.kb)
+    # final point numbering: input points keep their indices, then new points in key order
+    newk = np.unique(keys[keys >= eng.np0])
+    pts = np.concatenate([mesh.points, eng.coords(newk)])
+    conn = np.where(keys < eng.np0, keys, eng.np0 + np.searchsorted(newk, keys))
+    new = PolyMesh(pts, (conn, offs), parent=parent)
+    t3 = time.perf_counter()
+    return RefineResult(
+        new,
+        eng.used_labels,
+        eng.fallback_cells,
+        eng.kept,
+        n_waves,
+        {"validate": t1 - t0, "classify": t2 - t1, "refine": t3 - t2},
+    )
+
+
+def normalize_marked(marked, n_cells):
+    """Bool mask of shape (n_cells,) from None, a bool mask or an index array."""
+    if marked is None:
+        return np.ones(n_cells, dtype=bool)
+    arr = np.asarray(marked)
+    if arr.dtype == bool:
+        if arr.shape != (n_cells,):
+            raise ValueError(f"marked mask has shape {arr.shape}, expected ({n_cells},)")
+        return arr.copy()
+    if arr.ndim != 1 or (arr.size and not np.issubdtype(arr.dtype, np.integer)):
+        raise ValueError("marked must be None, a bool mask of shape (n_cells,) or a 1-D array of cell indices")
+    if arr.size and (arr.min() < -n_cells or arr.max() >= n_cells):
+        raise ValueError(f"marked cell index out of range for a mesh of {n_cells} cells")
+    mask = np.zeros(n_cells, dtype=bool)
+    mask[arr.astype(np.int64) % n_cells if arr.size else arr.astype(np.int64)] = True
+    return mask

@@ -1,0 +1,243 @@
+"""Refinement points of a polygon (paper Algorithm 2, DESIGN 4.5), batched.
+
+Every function works on a batch of ``m`` polygons with the same number of
+vertices ``n``: ``xy`` of shape ``(m, n, 2)``, counter-clockwise.
+
+Two steps:
+
+1. :func:`approximating_polygon` picks ``L' = min(L, n)`` vertices (kept in
+   cyclic order) maximizing the sum of their pairwise distances. Exhaustive
+   search over all ``C(n, L')`` subsets when that number is at most
+   ``EXACT_LIMIT`` (20,000), otherwise a greedy farthest-point start followed
+   by a best-improvement swap local search.
+2. :func:`refinement_points` picks, for every edge ``(a, b)`` of the
+   approximating polygon, one candidate of the boundary chain from ``a`` to
+   ``b``: the vertices strictly inside the chain and the midpoints of its
+   edges. The chosen candidate is the one nearest to the point where the ray
+   from the centre through the midpoint of ``(a, b)`` first meets the chain
+   (nearest to the midpoint itself if the ray misses the chain).
+
+Points on the boundary are named by their position on the *extended
+boundary*: ``2 n`` positions, ``2 k`` being vertex ``k`` and ``2 k + 1`` the
+midpoint of edge ``k`` (from vertex ``k`` to vertex ``k + 1``).
+"""
+
+from __future__ import annotations
+
+from itertools import combinations
+from math import comb
+
+import numpy as np
+
+__all__ = ["EXACT_LIMIT", "approximating_polygon", "subset_score", "refinement_points"]
+
+EXACT_LIMIT = 20_000
+"""Largest number of vertex subsets searched exhaustively by :func:`approximating_polygon`."""
+
+_CHUNK = 4_000_000  # bound on the elements of temporary arrays
+
+
+def _distances(xy):
+    d = xy[:, :, None, :] - xy[:, None, :, :]
+    return np.sqrt((d * d).sum(-1))
+
+
+def subset_score(xy, idx):
+    """Sum of pairwise distances of the chosen vertices.
+
+    Parameters
+    ----------
+    xy : ndarray of shape (m, n, 2)
+    idx : ndarray of shape (m, l), int
+        Chosen vertex indices of each polygon.
+
+    Returns
+    -------
+    ndarray of shape (m,)
+    """
+    xy = np.asarray(xy, dtype=np.float64)
+    idx = np.asarray(idx, dtype=np.int64)
+    p = np.take_along_axis(xy, idx[:, :, None], axis=1)
+    return _distances(p).sum(axis=(1, 2)) / 2.0
+
+
+def approximating_polygon(xy, L, method="auto"):
+    """Choose ``L' = min(L, n)`` vertices maximizing the sum of pairwise distances.
+
+    Parameters
+    ----------
+    xy : ndarray of shape (m, n, 2)
+        Vertices of ``m`` polygons with ``n`` vertices each.
+    L : int
+        Label (number of vertices wanted); ``L >= 3``.
+    method : {"auto", "exact", "heuristic"}
+        "auto" searches exhaustively when ``C(n, L') <= EXACT_LIMIT``.
+
+    Returns
+    -------
+    ndarray of shape (m, L'), int
+        Increasing vertex indices (the polygon's cyclic order).
+
+    Examples
+    --------
+    >>> sq = np.array([[[0, 0], [0.5, 0], [1, 0], [1, 1], [0, 1]]], float)
+    >>> approximating_polygon(sq, 4).tolist()
+    [[0, 2, 3, 4]]
+    """
+    xy = np.asarray(xy, dtype=np.float64)
+    if xy.ndim != 3 or xy.shape[2] != 2:
+        raise ValueError(f"xy must have shape (m, n, 2), got {xy.shape}")
+    m, n, _ = xy.shape
+    L = int(L)
+    if L < 3:
+        raise ValueError(f"label must be at least 3, got {L}")
+    if method not in ("auto", "exact", "heuristic"):
+        raise ValueError(f"method must be 'auto', 'exact' or 'heuristic', got {method!r}")
+    lp = min(L, n)
+    if lp == n or m == 0:
+        return np.broadcast_to(np.arange(lp), (m, lp)).copy()
+    if method == "exact" or (method == "auto" and comb(n, lp) <= EXACT_LIMIT):
+        return _exact(xy, lp)
+    return _heuristic(xy, lp)
+
+
+def _exact(xy, lp):
+    m, n, _ = xy.shape
+    subsets = np.array(list(combinations(range(n), lp)), dtype=np.int64)  # (C, lp)
+    ia, ib = np.triu_indices(lp, 1)
+    pa, pb = subsets[:, ia], subsets[:, ib]  # (C, pairs)
+    out = np.empty((m, lp), dtype=np.int64)
+    chunk = max(1, _CHUNK // max(1, pa.size))
+    for s in range(0, m, chunk):
+        D = _distances(xy[s : s + chunk])  # (c, n, n)
+        score = D[:, pa, pb].sum(-1)  # (c, C)
+        out[s : s + chunk] = subsets[np.argmax(score, axis=1)]
+    return out
+
+
+def _heuristic(xy, lp, starts=32):
+    """Greedy farthest-point construction from several starts, each improved by swaps; best kept.
+
+    Starts: the two ends of the diameter, and up to ``starts`` single vertices spread
+    evenly along the boundary. Each start is completed greedily (add the
+    vertex with the largest distance sum to the chosen set), then improved by
+    best-improvement single swaps until no swap gains.
+    """
+    m, n, _ = xy.shape
+    D = _distances(xy)
+    n_st = min(n, starts)
+    first = np.linspace(0, n, n_st, endpoint=False).astype(np.int64)
+    # replicate each polygon once per start: problem (i, s) -> row i * (n_st + 1) + s
+    R = n_st + 1
+    Dr = np.repeat(D, R, axis=0)
+    M = m * R
+    rows = np.arange(M)
+    chosen = np.zeros((M, n), dtype=bool)
+    flat = D.reshape(m, -1).argmax(axis=1)
+    seed = np.empty((m, R), dtype=np.int64)
+    seed[:, 0] = flat // n
+    seed[:, 1:] = first
+    seed = seed.ravel()
+    chosen[rows, seed] = True
+    S = Dr[rows, seed].copy()
+    for _ in range(lp - 1):
+        v = np.where(chosen, -np.inf, S).argmax(axis=1)
+        chosen[rows, v] = True
+        S += Dr[rows, v]
+    # swap x (chosen) -> v (not chosen): gain = S[v] - D[v, x] - S[x]
+    for _ in range(10 * n):
+        gain = S[:, None, :] - Dr - S[:, :, None]  # (M, x, v)
+        gain[~chosen[:, :, None] | chosen[:, None, :]] = -np.inf
+        best = gain.reshape(M, -1).argmax(axis=1)
+        g = gain.reshape(M, -1)[rows, best]
+        tol = 1e-12 * np.maximum(1.0, S.max(axis=1))
+        act = np.flatnonzero(g > tol)
+        if len(act) == 0:
+            break
+        x, v = best[act] // n, best[act] % n
+        chosen[act, x] = False
+        chosen[act, v] = True
+        S[act] += Dr[act, v] - Dr[act, x]
+    score = np.where(chosen, S, 0.0).sum(axis=1).reshape(m, R)
+    pick = np.arange(m) * R + score.argmax(axis=1)
+    return np.sort(np.nonzero(chosen[pick])[1].reshape(m, lp), axis=1)
+
+
+def refinement_points(xy, approx, center):
+    """Refinement point of each edge of the approximating polygon.
+
+    Parameters
+    ----------
+    xy : ndarray of shape (m, n, 2)
+        Polygon vertices.
+    approx : ndarray of shape (m, l), int
+        Increasing indices of the approximating polygon's vertices (``l >= 3``).
+    center : ndarray of shape (m, 2)
+        The centre ``c_P`` of each polygon.
+
+    Returns
+    -------
+    ndarray of shape (m, l), int
+        Position on the extended boundary (``2 k``: vertex ``k``;
+        ``2 k + 1``: midpoint of edge ``k``) of the point chosen for the
+        approximating edge from ``approx[:, i]`` to ``approx[:, i + 1]``.
+        Positions increase cyclically with ``i``; every one lies strictly
+        inside its chain.
+    """
+    xy = np.asarray(xy, dtype=np.float64)
+    approx = np.asarray(approx, dtype=np.int64)
+    center = np.asarray(center, dtype=np.float64)
+    m, n, _ = xy.shape
+    lp = approx.shape[1]
+    out = np.empty((m, lp), dtype=np.int64)
+    chunk = max(1, _CHUNK // max(1, 4 * lp * n))
+    for s in range(0, m, chunk):
+        sl = slice(s, s + chunk)
+        out[sl] = _refinement_points(xy[sl], approx[sl], center[sl])
+    return out
+
+
+def _refinement_points(xy, approx, center):
+    m, n, _ = xy.shape
+    lp = approx.shape[1]
+    rows = np.arange(m)[:, None]
+    k = np.arange(n)
+    # chain owning each edge k (edge from vertex k to k+1): the last approx vertex <= k
+    owner = (k[None, None, :] >= approx[:, :, None]).sum(axis=1) - 1
+    owner[owner < 0] = lp - 1  # edges before the first approx vertex close the last chain
+    a = xy[rows, approx]  # (m, lp, 2)
+    b = np.roll(a, -1, axis=1)
+    mhat = 0.5 * (a + b)
+    d = mhat - center[:, None, :]  # ray directions, (m, lp, 2)
+    p = xy
+    q = np.roll(xy, -1, axis=1)
+    e = q - p  # (m, n, 2)
+    dk = d[rows, owner]  # ray of each edge's chain, (m, n, 2)
+    w = p - center[:, None, :]
+    den = dk[..., 0] * e[..., 1] - dk[..., 1] * e[..., 0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s_ray = (w[..., 0] * e[..., 1] - w[..., 1] * e[..., 0]) / den
+        u = (w[..., 0] * dk[..., 1] - w[..., 1] * dk[..., 0]) / den
+    hit = (den != 0) & (u >= 0) & (u <= 1) & (s_ray > 0) & np.isfinite(s_ray)
+    s_ray = np.where(hit, s_ray, np.inf)
+    # first hit along each chain's ray
+    first = np.full((m, lp), np.inf)
+    np.minimum.at(first, (np.broadcast_to(rows, (m, n)), owner), s_ray)
+    target = np.where(
+        np.isfinite(first)[..., None], center[:, None, :] + np.where(np.isfinite(first), first, 0)[..., None] * d, mhat
+    )
+    # candidates on the extended boundary: all midpoints, and vertices that are not approximating vertices
+    ext = np.empty((m, 2 * n, 2))
+    ext[:, 0::2] = xy
+    ext[:, 1::2] = 0.5 * (p + q)
+    is_approx = np.zeros((m, n), dtype=bool)
+    is_approx[rows, approx] = True
+    cand = np.ones((m, 2 * n), dtype=bool)
+    cand[:, 0::2] = ~is_approx
+    ext_owner = np.repeat(owner, 2, axis=1)  # vertex 2k and midpoint 2k+1 both belong to edge k's chain
+    tgt = target[rows, ext_owner]  # (m, 2n, 2)
+    dist = np.hypot(*(ext - tgt).transpose(2, 0, 1))
+    dist[~cand] = np.inf
+    # per chain argmin: mask (m, lp, 2n)
+    full = np.where(ext_owner[:, None, :] == np.arange(lp)[None, :, None], dist[:, None, :], np.inf)
+    return full.argmin(axis=2)

@@ -1,0 +1,539 @@
+"""Refinement (DESIGN 4.5-4.7): API, refinement points, children, conformity, order, validity, Table 1 facts."""
+
+from itertools import combinations
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import polyrefine as pr
+from polyrefine import geometry
+from polyrefine.mesh import PolyMesh
+from polyrefine.refine import approximating_polygon, best_diagonal, build_children, refinement_points, subset_score
+
+# ----------------------------------------------------------------------------- helpers (also used by test_refine_*.py)
+
+
+class CornerCount:
+    """Label = number of vertices whose turning angle exceeds 20 degrees (at least 3): exact on clean shapes."""
+
+    def __init__(self, threshold=20.0):
+        self.threshold = threshold
+
+    def predict(self, polygons):
+        out = []
+        for p in polygons:
+            a = p - np.roll(p, 1, axis=0)
+            b = np.roll(p, -1, axis=0) - p
+            turn = np.degrees(np.abs(np.arctan2(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0], (a * b).sum(1))))
+            out.append(max(3, int((turn > self.threshold).sum())))
+        return np.array(out)
+
+
+class Constant:
+    def __init__(self, label):
+        self.label = label
+
+    def predict(self, polygons):
+        return np.full(len(polygons), self.label)
+
+
+def grid_triangles(n=4):
+    """n x n squares of (0,1)^2, each split along its '/' diagonal: 2 n^2 triangles."""
+    x = np.linspace(0, 1, n + 1)
+    X, Y = np.meshgrid(x, x)
+    pts = np.c_[X.ravel(), Y.ravel()]
+    cells = []
+    for j in range(n):
+        for i in range(n):
+            a = j * (n + 1) + i
+            cells += [[a, a + 1, a + n + 2], [a, a + n + 2, a + n + 1]]
+    return PolyMesh(pts, cells)
+
+
+def perturbed_grid(n=3, amplitude=0.2, rng=None):
+    """n x n quadrilaterals with interior nodes moved randomly (still valid for amplitude < 0.5)."""
+    rng = np.random.default_rng(rng)
+    x = np.linspace(0, 1, n + 1)
+    X, Y = np.meshgrid(x, x)
+    pts = np.c_[X.ravel(), Y.ravel()]
+    inner = (pts > 0).all(1) & (pts < 1).all(1)
+    pts[inner] += rng.uniform(-amplitude, amplitude, (inner.sum(), 2)) / n
+    cells = []
+    for j in range(n):
+        for i in range(n):
+            a = j * (n + 1) + i
+            cells.append([a, a + 1, a + n + 2, a + n + 1])
+    return PolyMesh(pts, cells)
+
+
+def voronoi_mesh(n_cells, rng=None, lloyd=0):
+    """Bounded Voronoi mesh of (0,1)^2 (polyrefine.meshes when available, else shapely)."""
+    try:
+        from polyrefine import meshes
+    except ImportError:  # pragma: no cover - meshes module not present
+        meshes = None
+    if meshes is not None:
+        if lloyd:
+            return meshes.smoothed_voronoi(n_cells, rng=rng, iterations=lloyd)
+        return meshes.voronoi(n_cells, rng=rng)
+    import shapely  # pragma: no cover
+
+    rng = np.random.default_rng(rng)
+    seeds = rng.uniform(0, 1, (n_cells, 2))
+    regions = shapely.voronoi_polygons(shapely.MultiPoint(seeds), extend_to=shapely.box(-1, -1, 2, 2))
+    box = shapely.box(0, 0, 1, 1)
+    polys = [np.asarray(shapely.intersection(g, box).exterior.coords)[:-1] for g in regions.geoms]
+    polys = [p if geometry.signed_area([p])[0] > 0 else p[::-1] for p in polys]
+    return PolyMesh.from_polygons(polys)
+
+
+def nonconvex_mesh():
+    """A 2 x 2 block of (0,1)^2 made of interlocking non-convex cells (zig-zag interfaces)."""
+    try:
+        from polyrefine import meshes
+
+        return meshes.nonconvex(2)
+    except ImportError:  # pragma: no cover
+        pass
+    # two cells separated by a zig-zag line
+    pts = [[0, 0], [1, 0], [1, 1], [0, 1], [0.25, 0.5], [0.5, 0.3], [0.75, 0.5], [1, 0.5], [0, 0.5]]
+    return PolyMesh(pts, [[0, 1, 7, 6, 5, 4, 8], [8, 4, 5, 6, 7, 2, 3]])
+
+
+def canonical_cells(mesh, decimals=10):
+    """Set of cells as tuples of rounded coordinates, rotated to start at the smallest vertex."""
+    out = []
+    for p in mesh.polygons():
+        t = [tuple(np.round(v, decimals)) for v in p]
+        k = min(range(len(t)), key=lambda i: t[i])
+        out.append(tuple(t[k:] + t[:k]))
+    return sorted(out)
+
+
+def check_refined(old, new, marked=None):
+    """Validity, area conservation per parent, children inside parents, unmarked cells untouched."""
+    new.is_valid(raise_=True)
+    assert new.parent is not None and len(new.parent) == new.n_cells
+    pa = np.bincount(new.parent, weights=new.areas, minlength=old.n_cells)
+    np.testing.assert_allclose(pa, old.areas, rtol=1e-12, atol=0)
+    # every child inside its parent: its vertices inside or on the parent's boundary (shapely, tolerant)
+    import shapely
+
+    parents = shapely.polygons([shapely.linearrings(p) for p in old.polygons()])
+    kids = shapely.polygons([shapely.linearrings(p) for p in new.polygons()])
+    inter = shapely.area(shapely.intersection(kids, parents[new.parent]))
+    np.testing.assert_allclose(inter, new.areas, rtol=1e-9, atol=1e-14)
+    if marked is not None:
+        mask = np.zeros(old.n_cells, bool)
+        mask[marked] = True
+        counts = np.bincount(new.parent, minlength=old.n_cells)
+        assert np.all(counts[~mask] == 1)
+        # an unmarked cell keeps its shape (it may only gain aligned vertices)
+        for c in np.flatnonzero(~mask)[:20]:
+            k = np.flatnonzero(new.parent == c)[0]
+            assert np.isclose(new.areas[k], old.areas[c], rtol=1e-13)
+            assert set(old.cell(c)).issubset(set(new.cell(k)))
+
+
+def refine_one_at_a_time(mesh, strategy, classifier, center="area"):
+    """Reference for order='sequential': refine cell 0, then cell 1, ... each alone, tracking indices."""
+    cur = mesh
+    where = np.arange(mesh.n_cells)  # current index of each original cell (still unrefined)
+    origin = np.arange(mesh.n_cells)  # original cell of each current cell
+    for c in range(mesh.n_cells):
+        res = pr.refine.run(cur, strategy, marked=[where[c]], classifier=classifier, order="simultaneous", center=center)
+        new = res.mesh
+        origin = origin[new.parent]
+        for d in range(c + 1, mesh.n_cells):
+            where[d] = np.flatnonzero(new.parent == where[d])[0]
+        cur = new
+    return cur, origin
+
+
+# ----------------------------------------------------------------------------- API
+
+
+def test_refine_is_callable_module_with_registry():
+    assert callable(pr.refine)
+    assert set(pr.refine.STRATEGIES) >= {"mp", "cnn-mp", "cnn-rp"}
+    m = PolyMesh([[0, 0], [1, 0], [1, 1], [0, 1]], [[0, 1, 2, 3]])
+    r = pr.refine(m, "mp")
+    assert r.n_cells == 4 and r.parent.tolist() == [0, 0, 0, 0]
+    np.testing.assert_allclose(r.areas, 0.25, rtol=1e-14)
+
+
+def test_unknown_strategy_lists_valid_ones():
+    m = grid_triangles(1)
+    with pytest.raises(ValueError, match="mp.*cnn-mp.*cnn-rp"):
+        pr.refine(m, "bisect")
+    with pytest.raises(ValueError, match="order"):
+        pr.refine(m, "mp", order="random")
+    with pytest.raises(ValueError, match="center"):
+        pr.refine(m, "mp", center="incircle")
+
+
+def test_invalid_input_mesh_raises_value_error_naming_problem():
+    bad = PolyMesh([[0, 0], [1, 0], [1, 1], [0, 1]], [[0, 3, 2, 1]])  # clockwise
+    with pytest.raises(ValueError, match="clockwise"):
+        pr.refine(bad, "mp")
+    overl = PolyMesh([[0, 0], [1, 0], [1, 1], [0, 1]], [[0, 1, 2, 3], [0, 1, 2]])
+    with pytest.raises(ValueError):
+        pr.refine(overl, "cnn-rp", classifier=Constant(3))
+
+
+def test_bad_marked_and_bad_labels():
+    m = grid_triangles(1)
+    with pytest.raises(ValueError, match="shape"):
+        pr.refine(m, "mp", marked=np.ones(3, bool))
+    with pytest.raises(ValueError, match="out of range"):
+        pr.refine(m, "mp", marked=[5])
+    with pytest.raises(ValueError, match=">= 3"):
+        pr.refine(m, "cnn-rp", classifier=Constant(2))
+    with pytest.raises(ValueError, match="predict"):
+        pr.refine(m, "cnn-rp", classifier=object())
+
+
+def test_user_strategy_registration():
+    def identity(mesh, marked=None, classifier=None, order="sequential", center="area"):
+        return PolyMesh(mesh.points, (mesh.connectivity, mesh.offsets), parent=np.arange(mesh.n_cells))
+
+    def broken(mesh, marked=None, classifier=None, order="sequential", center="area"):
+        return PolyMesh(mesh.points, [mesh.cell(0)[::-1]], parent=[0])
+
+    pr.refine.register_strategy("test-identity", identity)
+    pr.refine.register_strategy("test-broken", broken)
+    try:
+        m = grid_triangles(2)
+        r = pr.refine(m, "test-identity")
+        assert r.n_cells == m.n_cells
+        with pytest.raises(ValueError):
+            pr.refine(m, "test-broken")
+        with pytest.raises(ValueError, match="built-in"):
+            pr.refine.register_strategy("mp", identity)
+    finally:
+        pr.refine.STRATEGIES.pop("test-identity", None)
+        pr.refine.STRATEGIES.pop("test-broken", None)
+
+
+# ----------------------------------------------------------------------------- refinement points
+
+
+def _brute_force(p, lp):
+    best, arg = -1.0, None
+    for s in combinations(range(len(p)), lp):
+        q = p[list(s)]
+        v = sum(np.hypot(*(q[a] - q[b])) for a, b in combinations(range(lp), 2))
+        if v > best + 1e-12:
+            best, arg = v, s
+    return best, arg
+
+
+def _random_star_polygons(rng, m, n):
+    t = np.sort(rng.uniform(0, 2 * np.pi, (m, n)), axis=1)
+    r = rng.uniform(0.3, 1.0, (m, n))
+    return np.stack([r * np.cos(t), r * np.sin(t)], axis=-1)
+
+
+def test_exact_search_matches_independent_brute_force():
+    rng = np.random.default_rng(1)
+    for n, L in [(5, 3), (7, 4), (8, 5), (9, 6)]:
+        xy = _random_star_polygons(rng, 15, n)
+        idx = approximating_polygon(xy, L, method="exact")
+        for i in range(len(xy)):
+            best, _ = _brute_force(xy[i], L)
+            assert subset_score(xy[i : i + 1], idx[i : i + 1])[0] == pytest.approx(best, rel=1e-12)
+
+
+def test_heuristic_against_brute_force_many_polygons():
+    """The greedy + swap heuristic reaches the optimum on >= 98% of 1400 random polygons (worst ratio >= 0.97)."""
+    rng = np.random.default_rng(7)
+    hits, total, worst = 0, 0, 1.0
+    for n, L in [(10, 3), (20, 3), (12, 4), (14, 5), (16, 6), (13, 7), (15, 8)]:
+        xy = _random_star_polygons(rng, 200, n)
+        ex = subset_score(xy, approximating_polygon(xy, L, method="exact"))
+        he = subset_score(xy, approximating_polygon(xy, L, method="heuristic"))
+        assert np.all(he <= ex * (1 + 1e-12))
+        hits += int(np.sum(he >= ex * (1 - 1e-12)))
+        total += len(xy)
+        worst = min(worst, float((he / ex).min()))
+    assert hits / total >= 0.98, (hits, total)
+    assert worst >= 0.97
+
+
+def test_auto_uses_heuristic_for_large_subset_counts():
+    rng = np.random.default_rng(3)
+    xy = _random_star_polygons(rng, 4, 40)  # C(40, 6) = 3.8e6 > 20,000
+    idx = approximating_polygon(xy, 6)
+    assert idx.shape == (4, 6) and np.all(np.diff(idx, axis=1) > 0)
+    # a regular 40-gon's best hexagon-ish subset is spread out: gaps between chosen vertices near 40/6
+    t = 2 * np.pi * np.arange(40) / 40
+    reg = np.stack([np.cos(t), np.sin(t)], -1)[None]
+    gaps = np.diff(np.r_[approximating_polygon(reg, 6)[0], approximating_polygon(reg, 6)[0][0] + 40])
+    assert gaps.min() >= 6 and gaps.max() <= 7
+
+
+def test_approximating_polygon_skips_aligned_vertices_and_handles_large_labels():
+    # square with a hanging node on every edge
+    sq = np.array([[0, 0], [0.5, 0], [1, 0], [1, 0.5], [1, 1], [0.5, 1], [0, 1], [0, 0.5]], float)[None]
+    assert approximating_polygon(sq, 4).tolist() == [[0, 2, 4, 6]]
+    assert approximating_polygon(sq, 12).tolist() == [list(range(8))]  # L > n: all vertices
+    with pytest.raises(ValueError, match="at least 3"):
+        approximating_polygon(sq, 2)
+
+
+def test_refinement_points_straight_chain_and_hanging_nodes():
+    sq = np.array([[0, 0], [0.5, 0], [1, 0], [1, 0.5], [1, 1], [0, 1]], float)[None]
+    approx = approximating_polygon(sq, 4)
+    assert approx.tolist() == [[0, 2, 4, 5]]
+    r = refinement_points(sq, approx, np.array([[0.5, 0.5]]))
+    # bottom: the hanging vertex (0.5, 0) = position 2; right: the hanging vertex (1, 0.5) = position 6;
+    # top and left: the midpoints of those edges (positions 9 and 11)
+    assert r.tolist() == [[2, 6, 9, 11]]
+    # chain with two unequal edges: the midpoint of the long edge is closest to the ray's hit
+    p = np.array([[0, 0], [0.2, 0], [1, 0], [1, 1], [0, 1]], float)[None]
+    r = refinement_points(p, np.array([[0, 2, 3, 4]]), np.array([[0.5, 0.5]]))
+    assert r[0, 0] == 3  # midpoint of edge 1: (0.6, 0), nearer to (0.5, 0) than (0.2, 0) or (0.1, 0)
+
+
+def test_ray_hit_used_on_bent_chain():
+    # pentagon-like chain: approximating edge from (0,0) to (2,0) over an apex (1,-1) (non-convex dent)
+    p = np.array([[0, 0], [1, -0.5], [2, 0], [2, 2], [0, 2]], float)[None]
+    c = np.array([[1.0, 1.0]])
+    r = refinement_points(p, np.array([[0, 2, 3, 4]]), c)
+    # ray from (1,1) through (1,0) meets the chain at the vertex (1,-0.5): that vertex (position 2) is chosen
+    assert r[0, 0] == 2
+
+
+# ----------------------------------------------------------------------------- children
+
+
+def _regular(n, r=1.0, rot=0.0, center=(0.0, 0.0)):
+    t = rot + 2 * np.pi * np.arange(n) / n
+    return np.stack([center[0] + r * np.cos(t), center[1] + r * np.sin(t)], -1)
+
+
+def _polymesh(poly):
+    return PolyMesh(poly, [np.arange(len(poly))])
+
+
+@pytest.mark.parametrize(
+    "n, label, strategy, expected",
+    [
+        (3, 3, "mp", 3),
+        (4, 4, "mp", 4),
+        (7, 3, "mp", 7),
+        (3, 3, "cnn-mp", 3),
+        (6, 4, "cnn-mp", 4),
+        (3, 3, "cnn-rp", 4),
+        (4, 4, "cnn-rp", 4),
+        (5, 5, "cnn-rp", 6),
+        (6, 6, "cnn-rp", 7),
+        (8, 8, "cnn-rp", 9),  # above the largest rule: the L >= 5 rule
+        (8, 5, "cnn-rp", 6),
+        (4, 7, "cnn-rp", 4),  # label > n: L' = n = 4 -> quad rule
+        (5, 9, "cnn-mp", 5),  # label > n: L' = n -> plain MP
+        (3, 6, "cnn-rp", 4),
+    ],
+)
+@pytest.mark.parametrize("center", ["area", "vertex-mean"])
+def test_children_counts_and_tiling(n, label, strategy, expected, center):
+    m = _polymesh(_regular(n, rot=0.3))
+    r = pr.refine(m, strategy, classifier=Constant(label), center=center)
+    assert r.n_cells == expected
+    check_refined(m, r)
+
+
+def test_mp_square_children_are_quarters():
+    m = PolyMesh([[0, 0], [2, 0], [2, 2], [0, 2]], [[0, 1, 2, 3]])
+    r = pr.refine(m, "mp")
+    np.testing.assert_allclose(np.sort(r.areas), 1.0, rtol=1e-14)
+    assert any(np.allclose(p, [1, 1]) for p in r.points)
+
+
+def test_cnn_rp_triangle_is_four_similar_triangles():
+    tri = np.array([[0, 0], [1, 0], [0.3, 0.8]])
+    r = pr.refine(_polymesh(tri), "cnn-rp", classifier=Constant(3))
+    assert r.n_cells == 4 and np.all(r.cell_sizes == 3)
+    np.testing.assert_allclose(r.areas, geometry.area([tri])[0] / 4, rtol=1e-13)
+
+
+def test_cnn_rp_pentagon_inner_polygon_is_regular_and_aligned():
+    pent = _regular(5, r=1.0, rot=0.1)
+    r = pr.refine(_polymesh(pent), "cnn-rp", classifier=Constant(5))
+    sizes = r.cell_sizes
+    assert sorted(sizes.tolist()) == [5] * 6
+    # inner pentagon: the child touching no original vertex
+    orig = set(range(5))
+    inner = [i for i in range(6) if not orig & set(r.cell(i).tolist())]
+    assert len(inner) == 1
+    w = r.points[r.cell(inner[0])]
+    el = np.hypot(*(np.roll(w, -1, 0) - w).T)
+    np.testing.assert_allclose(el, el[0], rtol=1e-12)
+    rad = np.hypot(*w.T)
+    apothem = np.cos(np.pi / 5)
+    np.testing.assert_allclose(rad, pr.refine.core.INNER_FRACTION * apothem, rtol=1e-12)
+    # w_i points at the edge midpoints: angles differ by pi/5 + k 2pi/5 from the vertices'
+    ang = np.mod(np.arctan2(w[:, 1], w[:, 0]) - 0.1 - np.pi / 5, 2 * np.pi / 5)
+    assert np.allclose(np.minimum(ang, 2 * np.pi / 5 - ang), 0, atol=1e-12)
+
+
+def test_centre_choice_matters_with_hanging_nodes():
+    poly = np.array([[0, 0], [0.25, 0], [0.5, 0], [0.75, 0], [1, 0], [1, 1], [0, 1]], float)
+    m = _polymesh(poly)
+    a = pr.refine(m, "cnn-mp", classifier=Constant(4), center="area")
+    v = pr.refine(m, "cnn-mp", classifier=Constant(4), center="vertex-mean")
+    new_a = a.points[m.n_points :]
+    new_v = v.points[m.n_points :]
+    assert any(np.allclose(p, [0.5, 0.5]) for p in new_a)
+    assert any(np.allclose(p, poly.mean(0)) for p in new_v)
+    check_refined(m, a)
+    check_refined(m, v)
+
+
+def test_build_children_reports_invalid_for_centroid_outside():
+    # horseshoe whose centroid lies in the notch: MP children overlap
+    horseshoe = np.array([[0, 0], [4, 0], [4, 4], [3, 4], [3, 1], [1, 1], [1, 4], [0, 4]], float)
+    assert not geometry.point_in_polygon(geometry.centroid([horseshoe]), horseshoe)[0]
+    ch = build_children(horseshoe[None], 8, "mp")
+    assert ch.valid.shape == (1,) and not ch.valid[0]
+    square = np.array([[[0, 0], [1, 0], [1, 1], [0, 1]]], float)
+    assert build_children(square, 4, "mp").valid[0]
+
+
+def test_fallback_splits_nonconvex_cell_and_stays_valid():
+    horseshoe = np.array([[0, 0], [4, 0], [4, 4], [3, 4], [3, 1], [1, 1], [1, 4], [0, 4]], float)
+    m = _polymesh(horseshoe)
+    for strategy in ["mp", "cnn-mp", "cnn-rp"]:
+        res = pr.refine.run(m, strategy, classifier=Constant(4))
+        assert res.fallback[0]
+        check_refined(m, res.mesh)
+        assert res.mesh.n_cells >= 2
+
+
+def test_best_diagonal_balances_areas():
+    rect = np.array([[0, 0], [1, 0], [2, 0], [3, 0], [4, 0], [4, 1], [0, 1]], float)
+    i, j = best_diagonal(rect)
+    half = geometry.area([rect[i : j + 1]])[0]
+    assert half == pytest.approx(2.0, rel=1e-14)  # e.g. (0, 5): two triangles-ish halves of area 2
+    # an L-shape: the only interior diagonals from the reflex corner; balance picks the best of them
+    ell = np.array([[0, 0], [2, 0], [2, 1], [1, 1], [1, 2], [0, 2]], float)
+    i, j = best_diagonal(ell)
+    a1 = geometry.area([ell[i : j + 1]])[0]
+    assert abs(2 * a1 - 3) <= 1.0 + 1e-12  # halves 1 and 2 (or 1.5 and 1.5 where possible)
+    assert best_diagonal(np.array([[0, 0], [1, 0], [0, 1]], float)) is None
+
+
+# ----------------------------------------------------------------------------- conformity and order
+
+
+def test_paper_two_squares_sequential_vs_simultaneous():
+    """Paper Figure: refining the left square adds a node to the right one, which then gets 5 children."""
+    pts = [[0, 0], [1, 0], [2, 0], [2, 1], [1, 1], [0, 1]]
+    m = PolyMesh(pts, [[0, 1, 4, 5], [1, 2, 3, 4]])
+    seq = pr.refine(m, "mp", order="sequential")
+    sim = pr.refine(m, "mp", order="simultaneous")
+    assert np.bincount(seq.parent).tolist() == [4, 5]
+    assert np.bincount(sim.parent).tolist() == [4, 4]
+    check_refined(m, seq)
+    check_refined(m, sim)
+    # the shared edge carries its midpoint and, in sequential order, the two quarter points
+    on_edge = lambda mesh: np.sum(np.isclose(mesh.points[:, 0], 1.0) & (mesh.points[:, 1] > 0) & (mesh.points[:, 1] < 1))
+    assert on_edge(sim) == 1
+    assert on_edge(seq) == 3
+    # CNN strategies see the new node as aligned: the right square is still a quad
+    cseq = pr.refine(m, "cnn-rp", classifier=CornerCount(), order="sequential")
+    assert np.bincount(cseq.parent).tolist() == [4, 4]
+
+
+@pytest.mark.parametrize("strategy", ["mp", "cnn-mp", "cnn-rp"])
+def test_sequential_equals_one_cell_at_a_time(strategy):
+    m = voronoi_mesh(12, rng=5)
+    seq = pr.refine(m, strategy, classifier=CornerCount(), order="sequential")
+    ref, origin = refine_one_at_a_time(m, strategy, CornerCount())
+    assert seq.n_cells == ref.n_cells
+    assert canonical_cells(seq) == canonical_cells(ref)
+    assert sorted(seq.parent.tolist()) == sorted(origin.tolist())
+
+
+def test_no_duplicate_points_and_midpoints_shared():
+    m = grid_triangles(3)
+    for order in ["sequential", "simultaneous"]:
+        r = pr.refine(m, "mp", order=order)
+        from scipy.spatial import cKDTree
+
+        assert len(cKDTree(r.points).query_pairs(1e-12)) == 0
+        # simultaneous MP: one new point per edge plus one centre per cell
+        if order == "simultaneous":
+            assert r.n_points == m.n_points + m.n_edges + m.n_cells
+
+
+@pytest.mark.parametrize("order", ["sequential", "simultaneous"])
+def test_marked_subsets_mask_and_indices_agree(order):
+    m = voronoi_mesh(15, rng=2)
+    idx = np.array([0, 3, 4, 9, 14])
+    mask = np.zeros(m.n_cells, bool)
+    mask[idx] = True
+    a = pr.refine(m, "cnn-rp", marked=idx, classifier=CornerCount(), order=order)
+    b = pr.refine(m, "cnn-rp", marked=mask, classifier=CornerCount(), order=order)
+    assert canonical_cells(a) == canonical_cells(b)
+    np.testing.assert_array_equal(a.parent, b.parent)
+    check_refined(m, a, marked=idx)
+    none = pr.refine(m, "mp", marked=np.zeros(m.n_cells, bool), order=order)
+    assert none.n_cells == m.n_cells
+
+
+def test_parent_order_is_by_input_cell():
+    m = grid_triangles(2)
+    r = pr.refine(m, "cnn-rp", classifier=Constant(3), marked=[1, 5])
+    assert np.all(np.diff(r.parent) >= 0)
+    assert np.bincount(r.parent).tolist() == [1, 4, 1, 1, 1, 4, 1, 1]
+    np.testing.assert_array_equal(r.points[: m.n_points], m.points)  # input points keep their indices
+
+
+# ----------------------------------------------------------------------------- Table 1 facts
+
+
+@pytest.mark.parametrize("order", ["sequential", "simultaneous"])
+def test_cnn_rp_triangles_2048_with_exact_classifier(order):
+    m = grid_triangles(4)
+    for _ in range(3):
+        m = pr.refine(m, "cnn-rp", classifier=CornerCount(), order=order)
+    assert m.n_cells == 2048
+    m.is_valid(raise_=True)
+    np.testing.assert_allclose(m.areas, 1 / 2048, rtol=1e-12)
+
+
+def _cnn4_available():
+    try:
+        from polyrefine import classify
+
+        return "cnn4" in classify.available()
+    except Exception:
+        return False
+
+
+@pytest.mark.skipif(not _cnn4_available(), reason="shipped cnn4 model not present")
+def test_cnn_rp_triangles_2048_with_cnn4():
+    from polyrefine import classify
+
+    clf = classify.load("cnn4")
+    m = grid_triangles(4)
+    for _ in range(3):
+        m = pr.refine(m, "cnn-rp", classifier=clf)
+    assert m.n_cells == 2048
+
+
+def test_mp_explodes_in_sequential_order():
+    """Paper Table 1: plain MP in sequential order makes far more cells than CNN-MP (ratio about 5 on triangles)."""
+    m = grid_triangles(4)
+    seq, cnn = m, m
+    for _ in range(3):
+        seq = pr.refine(seq, "mp", order="sequential")
+        cnn = pr.refine(cnn, "cnn-mp", classifier=CornerCount())
+    sim = m
+    for _ in range(3):
+        sim = pr.refine(sim, "mp", order="simultaneous")
+    assert sim.n_cells == 32 * 3 * 4 * 4
+    assert seq.n_cells > 3.5 * sim.n_cells
+    assert 4 < seq.n_cells / cnn.n_cells < 8
