@@ -15,5 +15,6 @@ from . import refine
 from . import refine
 from . import vem
 from . import dg
+from . import adapt
 
 __all__ = ["PolyMesh", "geometry", "problems", "__version__"]

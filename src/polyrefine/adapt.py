@@ -1,0 +1,608 @@
+"""Uniform and fixed-fraction adaptive refinement loops (paper section 6, DESIGN 4.12).
+
+One loop serves every study of the paper: solve the problem on the current
+mesh, compute the local error of every cell from the known exact solution,
+mark the ``ceil(r N)`` cells with the largest local error (fixed-fraction
+marking; ``r = 1`` is uniform refinement), refine the marked cells with the
+chosen strategy, repeat. Every step is recorded in a :class:`History`: the
+number of cells, the degrees of freedom, the errors, the mesh size and the
+wall time of each phase (classification, refinement, assembly, solve).
+
+Timing conventions
+------------------
+- ``classify`` is the time spent inside the classifier's ``predict`` /
+  ``predict_proba`` calls, measured by wrapping the classifier in a timing
+  proxy (:class:`TimedClassifier`); ``refine`` is the rest of the refinement
+  call, so ``classify + refine`` is the whole refinement.
+- Both are recorded on the step whose mesh the refinement *produced*; step 0
+  (the initial mesh) has ``classify = refine = 0``. The share
+  ``classify / solve`` of one step is then the paper's "classification time
+  as a share of the time of solving over the refined grid".
+- ``assemble`` and ``solve`` come from the solution object's ``timings``
+  (or ``info``) mapping when the solver records them; otherwise the whole solver call is
+  timed as ``solve``, ``assemble`` is ``None`` and the history's
+  ``settings["solve_includes_assembly"]`` is ``True``.
+- ``errors`` is the time for the global and local error computation.
+
+Examples
+--------
+>>> import polyrefine as pr
+>>> hist = pr.adapt.run(pr.meshes.triangles(4), "sine", method="vem",
+...                     strategy="mp", steps=2)            # doctest: +SKIP
+>>> hist.n_cells                                           # doctest: +SKIP
+array([  32,  ...])
+"""
+
+from __future__ import annotations
+
+import importlib
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Iterator
+
+import numpy as np
+
+from . import problems as _problems
+from .mesh import PolyMesh
+
+__all__ = ["run", "evaluate", "uniform_meshes", "mark", "solve", "refine_timed", "History", "Step", "TimedClassifier", "METHODS"]
+
+log = logging.getLogger(__name__)
+
+#: Discretizations accepted by :func:`run`.
+METHODS = ("vem", "dg")
+
+#: Error norm the paper plots for each method and problem kind.
+PAPER_NORM = {("vem", "poisson"): "h1", ("dg", "poisson"): "dg", ("dg", "advection"): "dg",
+              ("dg", "stokes"): "velocity_h1"}
+
+_TIME_KEYS = ("classify", "refine", "assemble", "solve", "errors")
+
+
+# ----------------------------------------------------------------- records
+@dataclass
+class Step:
+    """One step of a refinement loop: the mesh it solved on and what it cost.
+
+    Attributes
+    ----------
+    step : int
+        0 for the initial mesh, k after k refinements.
+    n_cells, n_points, ndofs : int
+    h : float
+        Mesh size (largest cell diameter).
+    errors : dict of str to float
+        ``solution.errors(problem)``.
+    n_marked : int
+        Cells marked for the next refinement (0 on the last step).
+    times : dict of str to float or None
+        Wall time in seconds of each phase (see the module docstring):
+        ``classify``, ``refine``, ``assemble``, ``solve``, ``errors``.
+    n_classified : int
+        Polygons passed to the classifier by the refinement that produced
+        this mesh.
+    """
+
+    step: int
+    n_cells: int
+    n_points: int
+    ndofs: int
+    h: float
+    errors: dict
+    n_marked: int = 0
+    times: dict = field(default_factory=dict)
+    n_classified: int = 0
+
+    def to_dict(self) -> dict:
+        return {
+            "step": int(self.step),
+            "n_cells": int(self.n_cells),
+            "n_points": int(self.n_points),
+            "ndofs": int(self.ndofs),
+            "h": float(self.h),
+            "errors": {k: float(v) for k, v in self.errors.items()},
+            "n_marked": int(self.n_marked),
+            "n_classified": int(self.n_classified),
+            "times": {k: (None if v is None else float(v)) for k, v in self.times.items()},
+        }
+
+
+@dataclass
+class History:
+    """The record of a refinement loop; behaves as a list of :class:`Step`.
+
+    Attributes
+    ----------
+    steps : list of Step
+    meshes : list of PolyMesh
+        The mesh of every step (``meshes[0]`` is the initial mesh); not
+        serialized by :meth:`to_dict`.
+    settings : dict
+        The arguments of the run (method, problem, strategy, fraction, ...).
+    marked : list of ndarray or None
+        Cells of each step's mesh marked for refinement (None: all cells, or
+        nothing on the last step).
+    """
+
+    steps: list = field(default_factory=list)
+    meshes: list = field(default_factory=list)
+    settings: dict = field(default_factory=dict)
+    marked: list = field(default_factory=list)
+
+    def __len__(self) -> int:
+        return len(self.steps)
+
+    def __iter__(self) -> Iterator[Step]:
+        return iter(self.steps)
+
+    def __getitem__(self, i) -> Step:
+        return self.steps[i]
+
+    @property
+    def n_cells(self) -> np.ndarray:
+        """Cells per step, shape (n_steps,)."""
+        return np.array([s.n_cells for s in self.steps], dtype=np.int64)
+
+    @property
+    def ndofs(self) -> np.ndarray:
+        """Degrees of freedom per step, shape (n_steps,)."""
+        return np.array([s.ndofs for s in self.steps], dtype=np.int64)
+
+    @property
+    def h(self) -> np.ndarray:
+        """Mesh size per step, shape (n_steps,)."""
+        return np.array([s.h for s in self.steps], dtype=float)
+
+    def error(self, key: str) -> np.ndarray:
+        """The error ``key`` (e.g. "h1", "dg") per step, shape (n_steps,).
+
+        Raises
+        ------
+        ValueError
+            If the solver did not report that error; the message lists those it did.
+        """
+        if not self.steps:
+            return np.zeros(0)
+        if key not in self.steps[0].errors:
+            raise ValueError(f"no error {key!r} in this history; available: {', '.join(self.steps[0].errors)}")
+        return np.array([s.errors[key] for s in self.steps], dtype=float)
+
+    def times(self, phase: str) -> np.ndarray:
+        """Wall time of ``phase`` per step (NaN where not recorded), shape (n_steps,)."""
+        if phase not in _TIME_KEYS:
+            raise ValueError(f"unknown phase {phase!r}; phases: {', '.join(_TIME_KEYS)}")
+        return np.array([np.nan if s.times.get(phase) is None else s.times[phase] for s in self.steps])
+
+    def rate(self, key: str, against: str = "ndofs") -> float:
+        """Least-squares slope of log(error) against log(ndofs) (or log(h)).
+
+        With ``against="ndofs"`` in 2D, an O(h^k) error shows a slope of about -k/2.
+        """
+        x = self.ndofs if against == "ndofs" else self.h
+        if against not in ("ndofs", "h"):
+            raise ValueError(f"against must be 'ndofs' or 'h', not {against!r}")
+        e = self.error(key)
+        if len(e) < 2:
+            raise ValueError("a rate needs at least two steps")
+        return float(np.polyfit(np.log(x), np.log(e), 1)[0])
+
+    def to_dict(self) -> dict:
+        """JSON-serializable form: ``{"settings": ..., "steps": [...]}``."""
+        return {"settings": dict(self.settings), "steps": [s.to_dict() for s in self.steps]}
+
+
+# ----------------------------------------------------------------- timing
+class TimedClassifier:
+    """A classifier proxy that accumulates the wall time of its predictions.
+
+    Forwards every attribute to the wrapped classifier; ``predict`` and
+    ``predict_proba`` are timed into :attr:`seconds` and counted in
+    :attr:`n_polygons`.
+    """
+
+    def __init__(self, classifier):
+        if not callable(getattr(classifier, "predict", None)):
+            raise ValueError("classifier must have a predict(polygons) method")
+        self._classifier = classifier
+        self.seconds = 0.0
+        self.n_polygons = 0
+
+    @property
+    def labels(self):
+        return self._classifier.labels
+
+    def reset(self) -> None:
+        self.seconds = 0.0
+        self.n_polygons = 0
+
+    def _timed(self, name, polygons, *args, **kwargs):
+        t0 = time.perf_counter()
+        out = getattr(self._classifier, name)(polygons, *args, **kwargs)
+        self.seconds += time.perf_counter() - t0
+        try:
+            self.n_polygons += len(polygons)
+        except TypeError:
+            pass
+        return out
+
+    def predict(self, polygons, *args, **kwargs):
+        return self._timed("predict", polygons, *args, **kwargs)
+
+    def predict_proba(self, polygons, *args, **kwargs):
+        return self._timed("predict_proba", polygons, *args, **kwargs)
+
+    def __getattr__(self, name):
+        # only called for attributes not found on the proxy itself
+        return getattr(self.__dict__["_classifier"], name)
+
+
+_LOADED: dict = {}
+
+
+def _classifier_for(strategy: str, classifier):
+    """The classifier a refinement with ``strategy`` uses, as a name or object.
+
+    ``None`` means the shipped "cnn4" for the CNN strategies and nothing for
+    plain "mp" (which never classifies); a string is a model name or path.
+    """
+    if classifier is None:
+        if strategy == "mp":
+            return None
+        classifier = "cnn4"
+    if isinstance(classifier, str):
+        if classifier not in _LOADED:
+            classify = importlib.import_module("polyrefine.classify")
+            _LOADED[classifier] = classify.load(classifier)
+        return _LOADED[classifier]
+    return classifier
+
+
+def _classifier_name(requested, clf):
+    if clf is None:
+        return None
+    if isinstance(requested, str):
+        return requested
+    if requested is None:
+        return "cnn4"
+    return str(getattr(clf, "name", type(clf).__name__))
+
+
+def _refine_function() -> Callable:
+    mod = importlib.import_module("polyrefine.refine")
+    fn = getattr(mod, "refine", mod)
+    if not callable(fn):
+        raise ValueError("polyrefine.refine provides no refine(mesh, ...) function")
+    return fn
+
+
+def refine_timed(mesh: PolyMesh, strategy: str = "cnn-rp", marked=None, classifier=None,
+                 order: str = "sequential", **kwargs):
+    """Refine once and measure the classification separately.
+
+    Parameters
+    ----------
+    mesh : PolyMesh
+    strategy, marked, order, kwargs
+        Passed to :func:`polyrefine.refine`.
+    classifier : object, str or None
+        See :func:`run`.
+
+    Returns
+    -------
+    new : PolyMesh
+        The refined mesh.
+    times : dict
+        ``{"classify": seconds in predict calls, "refine": the rest}``.
+    n_classified : int
+        Number of polygons passed to the classifier.
+    """
+    clf = _classifier_for(strategy, classifier)
+    timed = None if clf is None else TimedClassifier(clf)
+    refine = _refine_function()
+    t0 = time.perf_counter()
+    new = refine(mesh, strategy=strategy, marked=marked, classifier=timed, order=order, **kwargs)
+    total = time.perf_counter() - t0
+    classify_s = 0.0 if timed is None else timed.seconds
+    n = 0 if timed is None else timed.n_polygons
+    return new, {"classify": classify_s, "refine": max(total - classify_s, 0.0)}, n
+
+
+# ----------------------------------------------------------------- solving
+def problem_kind(problem) -> str:
+    """"stokes", "advection" or "poisson" for a :class:`~polyrefine.problems.Problem`."""
+    if getattr(problem, "is_stokes", False):
+        return "stokes"
+    if getattr(problem, "beta", None) is not None:
+        return "advection"
+    return "poisson"
+
+
+def _as_problem(problem):
+    if isinstance(problem, str):
+        return _problems.get(problem)
+    if not isinstance(problem, _problems.Problem):
+        raise ValueError(f"problem must be a name ({', '.join(_problems.PROBLEMS)}) or a polyrefine.problems.Problem, "
+                         f"not {type(problem).__name__}")
+    return problem
+
+
+def _check_method(method: str, problem, degree):
+    if method not in METHODS:
+        raise ValueError(f"unknown method {method!r}; valid methods: {', '.join(METHODS)}")
+    kind = problem_kind(problem)
+    if method == "vem":
+        if kind == "advection":
+            raise ValueError(f"problem {problem.name!r} has an advection term; the VEM solver handles Poisson only "
+                             "(use method='dg')")
+        if kind == "stokes":
+            raise ValueError(f"problem {problem.name!r} is a Stokes problem; the VEM solver handles Poisson only "
+                             "(use method='dg')")
+        if degree not in (None, 1):
+            raise ValueError(f"the VEM solver is lowest order (degree 1), not degree {degree!r}")
+        degree = 1
+    else:
+        if degree is None:
+            degree = 2 if kind == "stokes" else 1
+        if not isinstance(degree, (int, np.integer)) or degree < 1:
+            raise ValueError(f"degree must be a positive integer, not {degree!r}")
+        if kind == "stokes" and degree < 2:
+            raise ValueError("the Stokes solver needs degree >= 2 (P_p velocity, P_(p-1) pressure)")
+    if float(getattr(problem, "nu", 1.0)) != 1.0:
+        raise ValueError(f"problem {problem.name!r} has nu = {problem.nu}; the solvers assume unit diffusion")
+    return kind, int(degree)
+
+
+def solve(mesh: PolyMesh, problem, method: str = "vem", degree: int | None = None):
+    """Solve ``problem`` on ``mesh`` with ``method`` and time it.
+
+    Parameters
+    ----------
+    mesh : PolyMesh
+    problem : str or Problem
+    method : {"vem", "dg"}
+    degree : int, optional
+        DG polynomial degree (default 1, 2 for Stokes); VEM is degree 1.
+
+    Returns
+    -------
+    solution : object
+        The solver's solution (``ndofs``, ``errors``, ``local_errors``).
+    times : dict
+        ``{"assemble": s or None, "solve": s}`` (see the module docstring).
+    """
+    problem = _as_problem(problem)
+    kind, degree = _check_method(method, problem, degree)
+    t0 = time.perf_counter()
+    if method == "vem":
+        vem = importlib.import_module("polyrefine.vem")
+        sol = vem.solve_poisson(mesh, problem.f, g=problem.g)
+    else:
+        dg = importlib.import_module("polyrefine.dg")
+        if kind == "stokes":
+            sol = dg.solve_stokes(mesh, problem.f, problem.g, degree=degree)
+        elif kind == "advection":
+            sol = dg.solve_advection_diffusion(mesh, problem.beta, problem.f, g=problem.g, degree=degree)
+        else:
+            sol = dg.solve_poisson(mesh, problem.f, g=problem.g, degree=degree)
+    total = time.perf_counter() - t0
+    recorded = getattr(sol, "timings", None)
+    if not isinstance(recorded, dict):
+        recorded = getattr(sol, "info", None)
+    if isinstance(recorded, dict) and recorded.get("solve") is not None:
+        times = {"assemble": recorded.get("assemble"), "solve": float(recorded["solve"])}
+        if times["assemble"] is not None:
+            times["assemble"] = float(times["assemble"])
+    else:
+        times = {"assemble": None, "solve": total}
+    return sol, times
+
+
+# ----------------------------------------------------------------- marking
+def mark(local_errors, fraction: float) -> np.ndarray:
+    """Fixed-fraction marking: the ``ceil(fraction N)`` cells with the largest error.
+
+    Parameters
+    ----------
+    local_errors : array_like of shape (n_cells,)
+        Non-negative local error of each cell.
+    fraction : float in (0, 1]
+
+    Returns
+    -------
+    marked : ndarray of int, sorted
+        Indices of the marked cells. Ties are broken by the lower cell index,
+        so the result is deterministic.
+    """
+    err = np.asarray(local_errors, dtype=float)
+    if err.ndim != 1:
+        raise ValueError(f"local_errors must be one value per cell, got shape {err.shape}")
+    if not np.all(np.isfinite(err)):
+        raise ValueError("local_errors contains NaN or inf")
+    fraction = _check_fraction(fraction)
+    n = err.size
+    # round first: 0.3 * 10 is 3.0000000000000004 in floating point
+    k = min(n, math.ceil(round(fraction * n, 9)))
+    order = np.lexsort((np.arange(n), -err))
+    return np.sort(order[:k])
+
+
+def _check_fraction(fraction) -> float:
+    try:
+        fraction = float(fraction)
+    except (TypeError, ValueError):
+        raise ValueError(f"fraction must be a number in (0, 1], not {fraction!r}") from None
+    if not 0.0 < fraction <= 1.0:
+        raise ValueError(f"fraction must be in (0, 1], not {fraction}")
+    return fraction
+
+
+# ----------------------------------------------------------------- the loop
+def _settings(method, problem, kind, strategy, steps, fraction, degree, order, classifier, clf) -> dict:
+    return {
+        "method": method, "problem": problem.name, "kind": kind, "strategy": strategy, "steps": int(steps),
+        "fraction": float(fraction), "degree": int(degree), "order": order,
+        "classifier": _classifier_name(classifier, clf),
+        "norm": PAPER_NORM.get((method, kind)),
+        "solve_includes_assembly": False,
+    }
+
+
+def _solve_step(hist, k, mesh, problem, method, degree, pending, n_classified, fraction, last, progress):
+    """Solve on ``mesh``, append the step record; return the cells to mark (None = all)."""
+    sol, stimes = solve(mesh, problem, method, degree)
+    if stimes["assemble"] is None:
+        hist.settings["solve_includes_assembly"] = True
+    t0 = time.perf_counter()
+    errors = dict(sol.errors(problem))
+    marked = None
+    if not last and fraction < 1.0:
+        local = np.asarray(sol.local_errors(problem), dtype=float)
+        if local.shape != (mesh.n_cells,):
+            raise ValueError(f"local_errors returned shape {local.shape}, expected ({mesh.n_cells},)")
+        marked = mark(local, fraction)
+    err_s = time.perf_counter() - t0
+    n_marked = 0 if last else (mesh.n_cells if marked is None else int(marked.size))
+    rec = Step(step=k, n_cells=mesh.n_cells, n_points=mesh.n_points, ndofs=int(sol.ndofs), h=mesh.h,
+               errors=errors, n_marked=n_marked, times={**pending, **stimes, "errors": err_s},
+               n_classified=n_classified)
+    hist.steps.append(rec)
+    hist.meshes.append(mesh)
+    hist.marked.append(marked)
+    log.info("%s/%s step %d: %d cells, %d dofs, %s", method, problem.name, k, rec.n_cells, rec.ndofs, errors)
+    if progress is not None:
+        progress(rec)
+    return marked
+
+
+def run(mesh: PolyMesh, problem, method: str = "vem", strategy: str = "cnn-rp", steps: int = 3,
+        fraction: float = 1.0, classifier=None, degree: int | None = None, order: str = "sequential",
+        progress: Callable | None = None) -> History:
+    """Solve, mark, refine, repeat: the paper's uniform and adaptive loops.
+
+    Parameters
+    ----------
+    mesh : PolyMesh
+        Initial mesh of (0, 1)^2.
+    problem : str or Problem
+        A manufactured problem (its exact solution gives the local errors):
+        Poisson ("sine", "boundary_layer"), advection-diffusion
+        ("advection", DG only) or Stokes ("stokes", DG only).
+    method : {"vem", "dg"}
+    strategy : str
+        Refinement strategy, a key of ``polyrefine.refine.STRATEGIES``
+        ("mp", "cnn-mp", "cnn-rp").
+    steps : int
+        Number of refinements; the problem is solved on ``steps + 1`` meshes.
+    fraction : float in (0, 1]
+        Fixed refinement fraction r; 1 is uniform refinement (no error needed
+        to mark).
+    classifier : object, str or None
+        Object with ``predict(polygons)``, or a model name for
+        ``polyrefine.classify.load``; None: "cnn4" for the CNN strategies.
+    degree : int, optional
+        DG degree (default 1; 2 for Stokes). VEM is lowest order.
+    order : {"sequential", "simultaneous"}
+        Passed to :func:`polyrefine.refine`.
+    progress : callable, optional
+        Called as ``progress(step_record)`` after every step.
+
+    Returns
+    -------
+    History
+        ``steps + 1`` records, the meshes and the marked cells of each step.
+
+    Raises
+    ------
+    ValueError
+        Unknown method, a problem the method cannot solve (VEM with advection
+        or Stokes), bad steps / fraction / degree.
+    """
+    if not isinstance(mesh, PolyMesh):
+        raise ValueError(f"mesh must be a PolyMesh, not {type(mesh).__name__}")
+    problem = _as_problem(problem)
+    kind, degree = _check_method(method, problem, degree)
+    fraction = _check_fraction(fraction)
+    steps = _check_steps(steps)
+    clf = _classifier_for(strategy, classifier)
+    hist = History(settings=_settings(method, problem, kind, strategy, steps, fraction, degree, order,
+                                      classifier, clf))
+    current = mesh
+    pending = {"classify": 0.0, "refine": 0.0}
+    n_classified = 0
+    for k in range(steps + 1):
+        last = k == steps
+        marked = _solve_step(hist, k, current, problem, method, degree, pending, n_classified, fraction, last,
+                             progress)
+        if last:
+            break
+        current, pending, n_classified = refine_timed(current, strategy, marked, clf, order)
+    return hist
+
+
+def uniform_meshes(mesh: PolyMesh, strategy: str = "cnn-rp", steps: int = 3, classifier=None,
+                   order: str = "sequential"):
+    """The meshes of ``steps`` uniform refinements, with the cost of each.
+
+    Uniform refinement does not depend on the problem, so one sequence can be
+    solved with several methods and problems by :func:`evaluate`.
+
+    Returns
+    -------
+    meshes : list of PolyMesh
+        ``steps + 1`` meshes, ``meshes[0]`` is ``mesh``.
+    costs : list of dict
+        Per mesh ``{"classify": s, "refine": s, "n_classified": n}`` of the
+        refinement that produced it (zeros for the initial mesh).
+    """
+    if not isinstance(mesh, PolyMesh):
+        raise ValueError(f"mesh must be a PolyMesh, not {type(mesh).__name__}")
+    steps = _check_steps(steps)
+    clf = _classifier_for(strategy, classifier)
+    meshes, costs = [mesh], [{"classify": 0.0, "refine": 0.0, "n_classified": 0}]
+    for _ in range(steps):
+        new, times, n = refine_timed(meshes[-1], strategy, None, clf, order)
+        meshes.append(new)
+        costs.append({**times, "n_classified": n})
+    return meshes, costs
+
+
+def evaluate(meshes, problem, method: str = "vem", degree: int | None = None, costs=None,
+             strategy: str | None = None, classifier=None, order: str = "sequential",
+             progress: Callable | None = None) -> History:
+    """Solve ``problem`` on a given sequence of uniformly refined meshes.
+
+    The same :class:`History` as ``run(..., fraction=1)`` on the mesh sequence
+    that :func:`uniform_meshes` returned.
+
+    Parameters
+    ----------
+    meshes : list of PolyMesh
+    problem, method, degree
+        See :func:`run`.
+    costs : list of dict, optional
+        Refinement costs from :func:`uniform_meshes`, copied into the records.
+    strategy, classifier, order
+        Recorded in ``settings`` only.
+    """
+    meshes = list(meshes)
+    if not meshes or not all(isinstance(m, PolyMesh) for m in meshes):
+        raise ValueError("meshes must be a non-empty list of PolyMesh")
+    if costs is not None and len(costs) != len(meshes):
+        raise ValueError(f"costs has {len(costs)} entries for {len(meshes)} meshes")
+    problem = _as_problem(problem)
+    kind, degree = _check_method(method, problem, degree)
+    hist = History(settings=_settings(method, problem, kind, strategy, len(meshes) - 1, 1.0, degree, order,
+                                      classifier, classifier))
+    for k, m in enumerate(meshes):
+        c = costs[k] if costs is not None else {"classify": 0.0, "refine": 0.0, "n_classified": 0}
+        _solve_step(hist, k, m, problem, method, degree, {"classify": c["classify"], "refine": c["refine"]},
+                    c.get("n_classified", 0), 1.0, k == len(meshes) - 1, progress)
+    return hist
+
+
+def _check_steps(steps) -> int:
+    if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 0:
+        raise ValueError(f"steps must be a non-negative integer, not {steps!r}")
+    return int(steps)
