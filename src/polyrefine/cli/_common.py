@@ -1,0 +1,103 @@
+"""Helpers shared by the subcommands: reading a mesh, atomic output, progress bars, plotting.
+
+Every helper reports bad input as ``ValueError`` or ``OSError`` with a
+message naming the file, which :func:`polyrefine.cli.main` prints as one
+line (exit status 2).
+
+- :func:`read_mesh` -- :func:`polyrefine.io.read` (validated).
+- :func:`atomic_output` -- context manager yielding a temporary path that
+  replaces the output file only if the block succeeds.
+- :func:`check_output` -- fail early (before long work) on an output path
+  whose folder is missing or whose extension is not one of a given set.
+- :func:`progress` -- iterate with a progress bar on stderr (only on a
+  terminal, so captured output and logs stay clean).
+- :func:`agg_formats` -- the image extensions matplotlib can write, with
+  the Agg backend selected (the CLI never opens a window).
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from ..io import atomic_path
+
+__all__ = ["read_mesh", "atomic_output", "check_output", "progress", "agg_formats"]
+
+#: Same as :func:`polyrefine.io.atomic_path`: ``with atomic_output(path) as tmp: write(tmp)``.
+atomic_output = atomic_path
+
+
+def read_mesh(path, validate: bool = True):
+    """Read a mesh file with :func:`polyrefine.io.read`; the mesh has ``cell_data``/``point_data``.
+
+    Raises ``FileNotFoundError`` or ``ValueError`` naming the file.
+    """
+    from ..io import read
+
+    return read(path, validate=validate)
+
+
+def check_output(path, extensions=None, what="output"):
+    """Check an output path before doing the work: its folder exists and its extension is known.
+
+    Parameters
+    ----------
+    path : str or Path
+    extensions : iterable of str, optional
+        Accepted extensions with the dot (case-insensitive), e.g. ``{".png", ".pdf"}``.
+    what : str
+        How the message calls the file.
+
+    Returns
+    -------
+    Path
+    """
+    path = Path(path)
+    if not path.parent.is_dir():
+        raise FileNotFoundError(f"{path}: folder '{path.parent}' does not exist")
+    if path.is_dir():
+        raise IsADirectoryError(f"{path}: is a folder, not a file")
+    if extensions is not None:
+        ext = sorted(e.lower() for e in extensions)
+        if path.suffix.lower() not in ext:
+            raise ValueError(f"{path}: unsupported {what} extension '{path.suffix}' (use one of {', '.join(ext)})")
+    return path
+
+
+def agg_formats() -> set[str]:
+    """Extensions (with the dot) of the image formats matplotlib can save; selects the Agg backend."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib.figure import Figure
+
+    return {f".{e}" for e in Figure().canvas.get_supported_filetypes()}
+
+
+def progress(iterable, total=None, description="working", enabled=None):
+    """Iterate over ``iterable`` with a rich progress bar on stderr.
+
+    Parameters
+    ----------
+    iterable : iterable
+    total : int, optional
+        Number of items (default ``len(iterable)`` when available).
+    description : str
+        Text before the bar.
+    enabled : bool, optional
+        Force the bar on or off; by default it shows only when stderr is a terminal.
+
+    Yields
+    ------
+    The items of ``iterable``.
+    """
+    if enabled is None:
+        enabled = sys.stderr.isatty()
+    if not enabled:
+        yield from iterable
+        return
+    from rich.console import Console
+    from rich.progress import track
+
+    yield from track(iterable, description=description, total=total, console=Console(stderr=True), transient=True)
