@@ -118,3 +118,19 @@ def test_format_table():
         f"{'metric':<32}{'min':>10}{'mean':>10}{'median':>10}{'max':>10}",
         f"{'CR  Circle Ratio':<32}{0.25:>10.4f}{0.5:>10.4f}{0.5:>10.4f}{0.75:>10.4f}",
     ]
+
+
+def test_common_helpers(tmp_path, capsys):
+    from polyrefine.cli import _common
+
+    assert list(_common.progress(range(5), enabled=False)) == [0, 1, 2, 3, 4]
+    assert list(_common.progress(iter(range(3)), total=3, description="x", enabled=True)) == [0, 1, 2]
+    assert capsys.readouterr().out == ""  # the bar goes to stderr
+    with pytest.raises(ValueError, match="unsupported image extension '.gif'"):
+        _common.check_output(tmp_path / "a.gif", {".png"}, "image")
+    assert ".png" in _common.agg_formats() and ".pdf" in _common.agg_formats()
+    with pytest.raises(RuntimeError):
+        with _common.atomic_output(tmp_path / "a.txt") as tmp:
+            tmp.write_text("partial")
+            raise RuntimeError
+    assert files(tmp_path) == []
