@@ -122,8 +122,10 @@ def check_refined(old, new, marked=None):
 
     parents = shapely.polygons([shapely.linearrings(p) for p in old.polygons()])
     kids = shapely.polygons([shapely.linearrings(p) for p in new.polygons()])
-    inter = shapely.area(shapely.intersection(kids, parents[new.parent]))
-    np.testing.assert_allclose(inter, new.areas, rtol=1e-9, atol=1e-14)
+    # snap-rounding overlay (grid_size) is robust where GEOS' floating overlay is not (collinear edges)
+    scale = float(np.abs(old.points).max())
+    inter = shapely.area(shapely.intersection(kids, parents[new.parent], grid_size=1e-12 * scale))
+    np.testing.assert_allclose(inter, new.areas, rtol=1e-8, atol=1e-20)
     if marked is not None:
         mask = np.zeros(old.n_cells, bool)
         mask[marked] = True

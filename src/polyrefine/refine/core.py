@@ -144,31 +144,42 @@ def _complete(keys, ce, qa, qb, offsets, present, kb, complete_mask=None):
         consecutive chain edges over its sub-edges.
     """
     T = len(keys)
-    chain = ce >= 0
-    cek = np.where(chain, ce, 0)
+    ci = np.flatnonzero(ce >= 0)
     if complete_mask is not None:
-        chain &= complete_mask[cek]
-    lo, hi = np.minimum(qa, qb), np.maximum(qa, qb)
-    cand = np.where((qa < qb)[:, None], np.array([1, 2, 3]), np.array([3, 2, 1]))  # (T, 3), in walking order
-    ok = chain[:, None] & (cand > lo[:, None]) & (cand < hi[:, None]) & present[4 * cek[:, None] + cand]
-    if not ok.any():
+        ci = ci[complete_mask[ce[ci]]]
+    cq_a, cq_b, cce = qa[ci], qb[ci], ce[ci]
+    lo, hi = np.minimum(cq_a, cq_b), np.maximum(cq_a, cq_b)
+    cand = np.where((cq_a < cq_b)[:, None], np.array([1, 2, 3]), np.array([3, 2, 1]))  # walking order
+    ok = (cand > lo[:, None]) & (cand < hi[:, None]) & present[4 * cce[:, None] + cand]
+    has = ok.any(axis=1)
+    if not has.any():
         return keys, ce, qa, qb, offsets
-    mat_keys = np.concatenate([keys[:, None], kb + 4 * cek[:, None] + cand], axis=1)
-    mask = np.concatenate([np.ones((T, 1), dtype=bool), ok], axis=1)
-    q_slot = np.concatenate([qa[:, None], cand], axis=1)
-    per_tok = mask.sum(1)
+    ci, ok, cand, cce = ci[has], ok[has], cand[has], cce[has]
+    n_ins = ok.sum(1)
+    per_tok = np.ones(T, dtype=np.int64)
+    per_tok[ci] += n_ins
+    start = np.zeros(T + 1, dtype=np.int64)
+    np.cumsum(per_tok, out=start[1:])
+    total = int(start[-1])
     tok = np.repeat(np.arange(T), per_tok)
-    nk = mat_keys[mask]
-    nq = q_slot[mask]
+    nk = np.empty(total, dtype=np.int64)
+    nq = np.empty(total, dtype=qa.dtype)
+    is_orig = np.zeros(total, dtype=bool)
+    is_orig[start[:-1]] = True
+    nk[start[:-1]] = keys
+    nq[start[:-1]] = qa
+    # inserted slots, in order after their token
+    slot = np.cumsum(ok, axis=1) - 1  # rank of each inserted candidate
+    r, j = np.nonzero(ok)
+    dst = start[ci[r]] + 1 + slot[r, j]
+    nk[dst] = kb + 4 * cce[r] + cand[r, j]
+    nq[dst] = cand[r, j]
     nce = ce[tok]
     # a slot's sub-edge ends at the next slot of the same token, or at the token's own end quarter
     nqb = qb[tok].copy()
-    same = tok[1:] == tok[:-1]
-    nqb[:-1][same] = nq[1:][same]
-    cs = np.concatenate([[0], np.cumsum(per_tok - 1)])
-    sizes = np.diff(offsets) + (cs[offsets[1:]] - cs[offsets[:-1]])
-    noff = np.zeros(len(sizes) + 1, dtype=np.int64)
-    np.cumsum(sizes, out=noff[1:])
+    inner = np.flatnonzero(~is_orig) - 1  # the slot before each inserted one ends at it
+    nqb[inner] = nq[inner + 1]
+    noff = start[offsets]
     return nk, nce, nq, nqb, noff
 
 
@@ -294,42 +305,43 @@ class _Engine:
             self._fallback(cells[i], xy[i], pkeys[i], pce[i], pqa[i], pqb[i], new_keys)
 
     def _emit_children(self, cells, ch, good, pkeys, pce, pqa, pqb, new_keys):
-        n = pkeys.shape[1]
-        # restrict to good parents
-        sel_child = np.isin(ch.child_parent, good)
-        csizes = ch.child_sizes[sel_child]
-        crow, _, coffs = _ragged_positions(ch.child_sizes)
-        tok_sel = sel_child[crow]
-        tok = ch.tokens[tok_sel]
-        tpar = ch.child_parent[crow][tok_sel]  # local parent of each token
-        chain = ch.chain[tok_sel]
-        nxt = ch.next_tokens[tok_sel]
-        keys = np.empty(len(tok), dtype=np.int64)
+        m, n = pkeys.shape
+        crow = np.repeat(np.arange(len(ch.child_sizes)), ch.child_sizes)
+        tpar = ch.child_parent[crow]  # local parent of each token
+        if len(good) == m:
+            csizes, cpar, tok, chain, nxt = ch.child_sizes, ch.child_parent, ch.tokens, ch.chain, ch.next_tokens
+            gpos_t = tpar
+        else:
+            okp = np.zeros(m, dtype=bool)
+            okp[good] = True
+            sel_child = okp[ch.child_parent]
+            csizes, cpar = ch.child_sizes[sel_child], ch.child_parent[sel_child]
+            tok_sel = okp[tpar]
+            tok, chain, nxt, tpar = ch.tokens[tok_sel], ch.chain[tok_sel], ch.next_tokens[tok_sel], tpar[tok_sel]
+            gpos = np.full(m, -1, dtype=np.int64)
+            gpos[good] = np.arange(len(good))
+            gpos_t = gpos[tpar]
         bnd = tok >= 0
         p = np.where(bnd, tok, 0)
-        k = p // 2
-        even = p % 2 == 0
-        e_k = pce[tpar, k]
-        qa_k, qb_k = pqa[tpar, k], pqb[tpar, k]
-        mid = (qa_k + qb_k) // 2
-        keys[bnd & even] = pkeys[tpar, k][bnd & even]
+        k = p >> 1
+        even = (p & 1) == 0
+        fi = tpar * n + k
+        e_k = pce.ravel()[fi]
+        qa_k, qb_k = pqa.ravel()[fi], pqb.ravel()[fi]
+        mid = (qa_k + qb_k) >> 1
         odd = bnd & ~even
-        keys[odd] = self.kb + 4 * e_k[odd] + mid[odd]
+        keys = np.where(even, pkeys.ravel()[fi], self.kb + 4 * e_k + mid)
         # interior points: one block of keys per good parent
-        spec = ~bnd
         n_spec = ch.special_xy.shape[1]
-        gpos = np.full(len(ch.valid), -1, dtype=np.int64)
-        gpos[good] = np.arange(len(good))
-        ikeys = self._new_interior(ch.special_xy[good].reshape(-1, 2)).reshape(len(good), n_spec)
-        keys[spec] = ikeys[gpos[tpar[spec]], -tok[spec] - 1]
+        if n_spec:
+            k0 = self._new_interior(ch.special_xy[good].reshape(-1, 2))[0]
+            spec = ~bnd
+            keys[spec] = k0 + gpos_t[spec] * n_spec + (-tok[spec] - 1)
         # chain data
         ce = np.where(chain, e_k, -1)
-        qa = np.where(even, qa_k, mid)
-        pn = np.where(nxt >= 0, nxt, 0)
-        qb = np.where(even & (pn == (p + 1) % (2 * n)), mid, qb_k)
-        qa = np.where(chain, qa, 0)
-        qb = np.where(chain, qb, 0)
-        self.blocks.append((cells[ch.child_parent[sel_child]], None, csizes, keys, ce, qa, qb))
+        qa = np.where(chain, np.where(even, qa_k, mid), 0)
+        qb = np.where(chain, np.where(even & (nxt == p + 1), mid, qb_k), 0)
+        self.blocks.append((cells[cpar], None, csizes, keys, ce, qa, qb))
         new_keys.append(keys[odd])
 
     # ----------------------------------------------------------- fallback
@@ -567,7 +579,11 @@ def build_children(xy, lp, rule, center="area"):
             (tok, chain, nxt, sizes, cpar), (wtok, np.zeros(m * lp, bool), wnxt, np.full(m, lp), np.arange(m)), m
         )
     child_xy = _token_xy(xy, special, tok, sizes, cpar)
-    valid = _valid(xy, child_xy, sizes, cpar, m)
+    if rule == "cnn-rp" and lp >= 5:
+        star = np.zeros(m, dtype=bool)
+    else:
+        star = geometry.is_convex(xy.reshape(-1, 2), np.arange(0, m * n + 1, n))
+    valid = _valid(xy, child_xy, sizes, cpar, m, star)
     return Children(tok, chain, nxt, sizes, cpar, special, valid, child_xy)
 
 
@@ -619,24 +635,34 @@ def _inner_polygon(xy, c, rxy, lp):
 
 
 def _token_xy(xy, special, tok, sizes, cpar):
-    ext = _extended(xy)
+    m, n2 = xy.shape[0], 2 * xy.shape[1]
     row = np.repeat(cpar, sizes)
-    out = np.empty((len(tok), 2))
-    b = tok >= 0
-    out[b] = ext[row[b], tok[b]]
-    if special.shape[1]:
-        out[~b] = special[row[~b], -tok[~b] - 1]
-    return out
+    ns = special.shape[1]
+    # one table per parent: extended boundary then special points
+    table = np.concatenate([_extended(xy), special], axis=1).reshape(-1, 2)
+    idx = np.where(tok >= 0, tok, n2 - 1 - tok)
+    return table[row * (n2 + ns) + idx]
 
 
-def _valid(xy, child_xy, sizes, cpar, m):
-    """Per parent: all children simple, not degenerate, absolute areas adding up to the parent's."""
+def _valid(xy, child_xy, sizes, cpar, m, star_shaped):
+    """Per parent: all children simple, not degenerate, absolute areas adding up to the parent's.
+
+    ``star_shaped`` (m,) marks parents whose children are simple by
+    construction: a convex parent refined by [c, r_i, chain, r_{i+1}] (each
+    child is the parent cut by a sector around the interior point c) or by
+    the triangle rule (convex corner pieces and a triangle). Their children
+    need only the area test; the others also get the exact simplicity test.
+    """
     offs = np.zeros(len(sizes) + 1, dtype=np.int64)
     np.cumsum(sizes, out=offs[1:])
     a = geometry.signed_area(child_xy, offs)
     n = xy.shape[1]
     parea = geometry.signed_area(xy.reshape(-1, 2), np.arange(0, m * n + 1, n))
-    simple = geometry.is_simple(child_xy, offs)
+    simple = np.ones(len(sizes), dtype=bool)
+    check = np.flatnonzero(~star_shaped[cpar])
+    if len(check):
+        row, pos, soffs = _ragged_positions(sizes[check])
+        simple[check] = geometry.is_simple(child_xy[offs[check][row] + pos], soffs)
     good_child = simple & (a > MIN_CHILD_AREA * parea[cpar]) & np.isfinite(a)
     bad = np.bincount(cpar, weights=(~good_child).astype(float), minlength=m) > 0
     tot = np.bincount(cpar, weights=np.abs(a), minlength=m)
@@ -734,9 +760,13 @@ def refine_mesh(mesh, rule, marked=None, labeler=None, order="sequential", cente
     keys, ce, qa, qb, offs, parent = eng.assemble()
     keys, _, _, _, offs = _complete(keys, ce, qa, qb, offs, eng.present, eng.kb)
     # final point numbering: input points keep their indices, then new points in key order
-    newk = np.unique(keys[keys >= eng.np0])
+    used = np.zeros(eng.ki + eng.n_interior, dtype=bool)
+    used[keys] = True
+    used[: eng.np0] = True
+    newid = np.cumsum(used) - 1
+    newk = np.flatnonzero(used[eng.np0 :]) + eng.np0
     pts = np.concatenate([mesh.points, eng.coords(newk)])
-    conn = np.where(keys < eng.np0, keys, eng.np0 + np.searchsorted(newk, keys))
+    conn = newid[keys]
     new = PolyMesh(pts, (conn, offs), parent=parent)
     t3 = time.perf_counter()
     return RefineResult(
