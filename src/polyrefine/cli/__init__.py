@@ -19,6 +19,7 @@ __all__ = ["main", "CLIError"]
 # Modules of this package that define subcommands, in the order shown by --help.
 _SUBCOMMANDS = [
     "quality", "plot",
+    "refine",
     "solve",
 ]
 
