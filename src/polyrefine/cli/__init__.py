@@ -19,8 +19,10 @@ __all__ = ["main", "CLIError"]
 # Modules of this package that define subcommands, in the order shown by --help.
 _SUBCOMMANDS = [
     "quality", "plot",
+    "classify", "train",
     "refine",
     "solve",
+    "reproduce",
 ]
 
 

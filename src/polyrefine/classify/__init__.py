@@ -1,0 +1,112 @@
+"""Shape classifiers: which regular polygon does a cell look like? (DESIGN 4.4)
+
+Every classifier follows :class:`Classifier`: ``predict(polygons)`` returns
+one label per polygon, the number of sides of the class (3 = triangle, ...),
+``predict_proba(polygons)`` an ``(n, len(labels))`` array of scores, and
+``labels`` the classes. ``polygons`` is a list of ``(k, 2)`` arrays
+(counter-clockwise), a :class:`~polyrefine.mesh.PolyMesh`, or anything with a
+``polygons()`` method.
+
+- :class:`CNNClassifier`: the paper's CNN on rasterized images, run by ONNX
+  Runtime; :func:`load` gives the shipped models ``"cnn4"`` (labels 3..6),
+  ``"cnn6"`` (3..8) and ``"cnn4-weak"`` (3..6, deliberately undertrained,
+  about 80% test accuracy), or a model directory trained by the user
+  (``polyrefine train --out DIR``). Importing this package never imports
+  PyTorch.
+- :class:`ProcrustesClassifier`: shape analysis, nearest regular polygon in
+  full Procrustes distance.
+- :class:`CornerClassifier`: count of corners whose turning angle exceeds a
+  threshold.
+
+Examples
+--------
+>>> import numpy as np
+>>> from polyrefine import classify
+>>> clf = classify.load("cnn4")
+>>> t = np.linspace(0, 2 * np.pi, 5)[:-1]
+>>> square = np.c_[np.cos(t), np.sin(t)]
+>>> clf.predict([square]).tolist()
+[4]
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from .base import Classifier
+from .cnn import CNNClassifier, read_metadata
+from .corner import CornerClassifier
+from .procrustes import ProcrustesClassifier
+
+__all__ = [
+    "Classifier",
+    "CNNClassifier",
+    "ProcrustesClassifier",
+    "CornerClassifier",
+    "load",
+    "available",
+    "MODELS_DIR",
+    "CLASSICAL",
+]
+
+#: Folder of the shipped models (``<name>.onnx`` + ``<name>.json`` + ``<name>.png``).
+MODELS_DIR = Path(__file__).resolve().parent / "models"
+
+#: Classical classifiers reachable by name through :func:`load` (default labels 3..6).
+CLASSICAL = {"procrustes": ProcrustesClassifier, "corner": CornerClassifier}
+
+
+def available():
+    """Names accepted by :func:`load`: the shipped CNN models, then the classical classifiers."""
+    shipped = sorted(p.stem for p in MODELS_DIR.glob("*.json"))
+    return shipped + sorted(CLASSICAL)
+
+
+def _model_json(path):
+    path = Path(path)
+    if path.is_dir():
+        found = sorted(path.glob("*.json"))
+        if len(found) != 1:
+            what = "no" if not found else f"{len(found)}"
+            raise ValueError(
+                f"model directory {path} holds {what} metadata files (*.json); pass the one to use"
+                + (f": {', '.join(p.name for p in found)}" if found else "")
+            )
+        return found[0]
+    if path.suffix == ".onnx":
+        return path.with_suffix(".json")
+    return path
+
+
+def load(name_or_path, **kwargs):
+    """A ready classifier by name or from a trained model's files.
+
+    Parameters
+    ----------
+    name_or_path : str or Path
+        ``"cnn4"``, ``"cnn6"``, ``"cnn4-weak"`` (shipped CNNs),
+        ``"procrustes"`` or ``"corner"`` (classical, labels 3..6 unless
+        ``labels=`` is given), or the path of a model directory (holding one
+        ``*.json``), of its ``.json`` or of its ``.onnx`` file.
+    **kwargs
+        Passed to the classifier (e.g. ``threads=``, ``batch_size=`` for a
+        CNN, ``labels=`` for a classical one).
+
+    Returns
+    -------
+    Classifier
+
+    Raises
+    ------
+    ValueError
+        Unknown name (the message lists the valid ones), missing files, or an
+        ONNX file whose sha256 does not match its metadata.
+    """
+    if isinstance(name_or_path, str) and name_or_path in CLASSICAL:
+        return CLASSICAL[name_or_path](**kwargs)
+    if isinstance(name_or_path, str) and (MODELS_DIR / f"{name_or_path}.json").is_file():
+        return CNNClassifier(MODELS_DIR / f"{name_or_path}.json", **kwargs)
+    path = Path(name_or_path)
+    if path.exists():
+        return CNNClassifier(_model_json(path), **kwargs)
+    raise ValueError(f"unknown classifier {str(name_or_path)!r}: use one of {', '.join(available())} or a model directory")

@@ -1,0 +1,162 @@
+"""The paper's CNN at inference time, on ONNX Runtime (no PyTorch on this path)."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+import numpy as np
+
+from .. import raster
+from .base import check_labels, ragged_input
+
+__all__ = ["CNNClassifier", "read_metadata"]
+
+FORMAT = "polyrefine-cnn/1"
+
+
+def _sha256(path):
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def read_metadata(json_path):
+    """Metadata of a trained model, with its ONNX file verified.
+
+    Parameters
+    ----------
+    json_path : str or Path
+        The ``<name>.json`` written by :func:`polyrefine.train.train`.
+
+    Returns
+    -------
+    meta : dict
+    onnx_path : Path
+
+    Raises
+    ------
+    ValueError
+        If the metadata is malformed, the ONNX file is missing, or its sha256
+        differs from the one recorded at training time.
+    """
+    json_path = Path(json_path)
+    try:
+        with open(json_path) as f:
+            meta = json.load(f)
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ValueError(f"cannot read model metadata {json_path}: {exc}") from None
+    for key in ("onnx_file", "sha256", "labels", "image_size"):
+        if key not in meta:
+            raise ValueError(f"model metadata {json_path} lacks the key {key!r}")
+    if meta.get("format", FORMAT) != FORMAT:
+        raise ValueError(f"model metadata {json_path} has format {meta['format']!r}, expected {FORMAT!r}")
+    onnx_path = json_path.parent / meta["onnx_file"]
+    if not onnx_path.is_file():
+        raise ValueError(f"model file {onnx_path} (named in {json_path.name}) does not exist")
+    digest = _sha256(onnx_path)
+    if digest != meta["sha256"]:
+        raise ValueError(
+            f"model file {onnx_path} is corrupt or was replaced: sha256 {digest} differs from {meta['sha256']} in {json_path.name}"
+        )
+    return meta, onnx_path
+
+
+class CNNClassifier:
+    """Shape classifier running a trained CNN on ONNX Runtime.
+
+    Usually obtained with :func:`polyrefine.classify.load`.
+
+    Parameters
+    ----------
+    json_path : str or Path
+        Metadata file of the model (its ONNX file lies beside it).
+    threads : int, optional
+        ONNX Runtime intra-op threads (default: ``POLYREFINE_THREADS`` or the
+        usable cores, at most 4).
+    batch_size : int, default 2048
+        Polygons rasterized and classified per ONNX Runtime call; bounds memory
+        at about ``batch_size * image_size**2`` bytes of images.
+
+    Attributes
+    ----------
+    labels : tuple of int
+    image_size : int
+    metadata : dict
+        Everything recorded at training time (accuracy, confusion matrix, ...).
+
+    Notes
+    -----
+    Inference is deterministic: the same polygons give the same output. The
+    images come from :func:`polyrefine.raster.rasterize`, the same function
+    the training used.
+    """
+
+    def __init__(self, json_path, threads=None, batch_size=2048):
+        import onnxruntime as ort
+
+        self.metadata, self.onnx_path = read_metadata(json_path)
+        self.name = self.metadata.get("name", Path(json_path).stem)
+        self.labels = check_labels(self.metadata["labels"])
+        self.image_size = int(self.metadata["image_size"])
+        self.batch_size = int(batch_size)
+        if self.batch_size < 1:
+            raise ValueError(f"batch_size must be >= 1, got {batch_size}")
+        if threads is None:
+            threads = raster._threads()
+        opts = ort.SessionOptions()
+        opts.intra_op_num_threads = int(threads)
+        opts.inter_op_num_threads = 1
+        opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+        opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+        self._session = ort.InferenceSession(str(self.onnx_path), sess_options=opts, providers=["CPUExecutionProvider"])
+        inp = self._session.get_inputs()[0]
+        self._input = inp.name
+        if inp.type != "tensor(uint8)":
+            raise ValueError(f"model {self.onnx_path} takes {inp.type}, expected tensor(uint8) images")
+
+    def __repr__(self):
+        acc = self.metadata.get("test_accuracy")
+        acc = f", test_accuracy={acc:.3f}" if acc is not None else ""
+        return f"CNNClassifier({self.name!r}, labels={self.labels}{acc})"
+
+    def proba_images(self, images):
+        """Class probabilities of images, shape (n, len(labels)).
+
+        Parameters
+        ----------
+        images : ndarray of shape (n, image_size, image_size), uint8
+        """
+        images = np.ascontiguousarray(images, dtype=np.uint8)
+        if images.ndim != 3 or images.shape[1:] != (self.image_size, self.image_size):
+            raise ValueError(f"images must have shape (n, {self.image_size}, {self.image_size}), got {images.shape}")
+        if len(images) == 0:
+            return np.zeros((0, len(self.labels)), dtype=np.float32)
+        return np.concatenate(
+            [self._session.run(None, {self._input: images[b0 : b0 + self.batch_size]})[0] for b0 in range(0, len(images), self.batch_size)]
+        )
+
+    def predict_proba(self, polygons):
+        """Class probabilities, ndarray of shape (n, len(labels)), float32.
+
+        Parameters
+        ----------
+        polygons : list of ndarray of shape (k_i, 2), PolyMesh, or anything
+            :func:`polyrefine.raster.as_ragged` accepts.
+        """
+        xy, offsets = ragged_input(polygons)
+        n = len(offsets) - 1
+        out = np.empty((n, len(self.labels)), dtype=np.float32)
+        for b0 in range(0, n, self.batch_size):
+            b1 = min(n, b0 + self.batch_size)
+            sub = (xy[offsets[b0] : offsets[b1]], offsets[b0 : b1 + 1] - offsets[b0])
+            out[b0:b1] = self._session.run(None, {self._input: raster.rasterize(sub, size=self.image_size)})[0]
+        return out
+
+    def predict(self, polygons):
+        """Labels (numbers of sides), ndarray of shape (n,), int64."""
+        return np.asarray(self.labels, dtype=np.int64)[self.predict_proba(polygons).argmax(axis=1)]
+

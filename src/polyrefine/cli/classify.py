@@ -1,0 +1,37 @@
+"""``polyrefine classify FILE [--model NAME] [-o OUT]``: label every cell by its shape."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def register(subparsers):
+    p = subparsers.add_parser(
+        "classify",
+        help="classify the shape of every cell of a mesh",
+        description="Label every cell of a mesh with the regular polygon it looks like (3 = triangle, ...); "
+        "prints the label histogram and, with -o, writes the mesh with the labels as cell data 'label'.",
+    )
+    p.add_argument("file", help="mesh file (any format polyrefine.io reads)")
+    p.add_argument("--model", default="cnn4",
+                   help="cnn4 (default), cnn6, cnn4-weak, procrustes, corner, or a trained model directory")
+    p.add_argument("-o", "--output", help="write the mesh with cell data 'label' here")
+    p.set_defaults(func=run)
+
+
+def run(args):
+    from .. import classify
+    from ..io import read, write
+
+    clf = classify.load(args.model)
+    mesh = read(args.file)
+    labels = clf.predict(mesh)
+    n = len(labels)
+    print(f"{args.file}: {n} cells classified with {args.model} (labels {', '.join(map(str, clf.labels))})")
+    for L in clf.labels:
+        c = int(np.sum(labels == L))
+        print(f"  {L}: {c:8d} cells  {100 * c / max(n, 1):5.1f}%")
+    if args.output:
+        out = write(args.output, mesh, cell_data={"label": labels.astype(np.int64)})  # atomic
+        print(f"wrote {out}")
+    return 0

@@ -1,0 +1,388 @@
+"""Training of the paper's CNN with PyTorch, export to ONNX (extra ``train``).
+
+This is the only module of polyrefine that imports torch; inference
+(:mod:`polyrefine.classify`) runs the exported ONNX file on ONNX Runtime.
+
+Pipeline of :func:`train` (paper section 4, DESIGN 4.3):
+
+1. dataset: :func:`polyrefine.shapes.generate` (``per_class`` samples of each
+   label), rasterized with :func:`polyrefine.raster.rasterize` -- the very
+   function the classifier uses at inference;
+2. stratified 60/20/20 split into training, validation and test sets;
+3. Adam on the cross-entropy, mini-batches, early stopping when the
+   validation loss has not improved for ``patience`` evaluations (the best
+   weights are kept); each training batch is turned by a random multiple of
+   90 degrees and mirrored at random, which maps the image of a polygon to
+   the image of a rotated or reflected polygon exactly;
+4. export to ONNX (input: ``uint8`` images ``(batch, size, size)``, output:
+   class probabilities ``(batch, n_classes)``, dynamic batch axis) and test
+   accuracy / confusion matrix measured *with ONNX Runtime* on the test split,
+   i.e. with the file that is shipped;
+5. files in ``out``: ``<name>.onnx``, ``<name>.json`` (metadata: labels, image
+   size, dataset parameters, seed, test accuracy, confusion matrix, sha256 of
+   the ONNX file, timings) and ``<name>.png`` (confusion matrix).
+
+Everything is seeded: the same arguments give the same weights.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from . import raster, shapes
+from .shapes import split_indices
+
+__all__ = ["PaperCNN", "train", "RECIPES", "split_indices", "confusion_matrix", "plot_confusion"]
+
+log = logging.getLogger(__name__)
+
+try:
+    import torch
+    from torch import nn
+except ImportError as exc:  # pragma: no cover - exercised only without the extra
+    raise ImportError("polyrefine.train needs PyTorch: pip install 'polyrefine[train]'") from exc
+
+
+#: Feature maps of the six convolution blocks (paper section 4).
+FEATURES = (2, 4, 8, 16, 32, 64)
+
+
+#: How the shipped models were trained: ``train(out, name=name, **RECIPES[name])``
+#: (``benchmarks/train.py`` runs them). ``cnn4-weak`` is the paper's second,
+#: weaker network: the same data and architecture, stopped after a few dozen
+#: Adam steps (about a tenth of an epoch), which lands near 80% test accuracy.
+RECIPES = {
+    "cnn4": dict(labels=(3, 4, 5, 6), per_class=20000, seed=0, max_epochs=4, patience=3, eval_every=125),
+    "cnn6": dict(labels=(3, 4, 5, 6, 7, 8), per_class=20000, seed=0, max_epochs=4, patience=3, eval_every=125),
+    "cnn4-weak": dict(labels=(3, 4, 5, 6), per_class=20000, seed=1, max_steps=45, eval_every=15, patience=100),
+}
+
+
+class PaperCNN(nn.Module):
+    """The paper's network: six blocks Conv3x3 -> BatchNorm -> ReLU, 2x2/2 max-pooling
+    after the first five, feature maps 2, 4, 8, 16, 32, 64, then Linear (logits).
+
+    Parameters
+    ----------
+    n_classes : int
+    size : int, default 64
+        Image side; must be divisible by 32 (five poolings).
+
+    Notes
+    -----
+    ``forward`` takes float images of shape (batch, 1, size, size) and returns
+    logits of shape (batch, n_classes); the softmax of the paper is applied by
+    the cross-entropy in training and inside the exported ONNX graph.
+    """
+
+    def __init__(self, n_classes, size=64):
+        super().__init__()
+        if size % 32:
+            raise ValueError(f"image size must be divisible by 32 (five 2x2 poolings), got {size}")
+        layers = []
+        c_in = 1
+        for i, c_out in enumerate(FEATURES):
+            layers += [nn.Conv2d(c_in, c_out, 3, padding=1), nn.BatchNorm2d(c_out), nn.ReLU(inplace=True)]
+            if i < len(FEATURES) - 1:
+                layers.append(nn.MaxPool2d(2, 2))
+            c_in = c_out
+        self.features = nn.Sequential(*layers)
+        self.classifier = nn.Linear(FEATURES[-1] * (size // 32) ** 2, n_classes)
+
+    def forward(self, x):
+        return self.classifier(torch.flatten(self.features(x), 1))
+
+
+class _Exported(nn.Module):
+    """uint8 images (batch, size, size) -> probabilities, the graph that ships."""
+
+    def __init__(self, net):
+        super().__init__()
+        self.net = net
+
+    def forward(self, images):
+        x = images.unsqueeze(1).to(torch.float32)
+        return torch.softmax(self.net(x), dim=1)
+
+
+def confusion_matrix(true, pred, labels):
+    """Counts ``C[i, j]`` of samples of class ``labels[i]`` predicted as ``labels[j]``."""
+    labels = np.asarray(sorted(labels))
+    true, pred = np.asarray(true), np.asarray(pred)
+    for what, v in (("true", true), ("predicted", pred)):
+        if not np.all(np.isin(v, labels)):
+            raise ValueError(f"{what} labels {sorted(set(v.tolist()) - set(labels.tolist()))} are not in {labels.tolist()}")
+    t = np.searchsorted(labels, true)
+    p = np.searchsorted(labels, pred)
+    return np.bincount(t * len(labels) + p, minlength=len(labels) ** 2).reshape(len(labels), len(labels))
+
+
+def plot_confusion(cm, labels, title=""):
+    """Figure of a confusion matrix, rows = true class, columns = predicted, in percent of the row."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    cm = np.asarray(cm, dtype=np.float64)
+    pct = 100 * cm / np.maximum(cm.sum(axis=1, keepdims=True), 1)
+    fig, ax = plt.subplots(figsize=(1.1 * len(labels) + 1.5, 1.1 * len(labels) + 1))
+    ax.imshow(pct, cmap="Blues", vmin=0, vmax=100)
+    for i in range(len(labels)):
+        for j in range(len(labels)):
+            ax.text(j, i, f"{pct[i, j]:.1f}%\n{int(cm[i, j])}", ha="center", va="center",
+                    color="white" if pct[i, j] > 60 else "black", fontsize=8)
+    ax.set_xticks(range(len(labels)), labels)
+    ax.set_yticks(range(len(labels)), labels)
+    ax.set_xlabel("predicted label")
+    ax.set_ylabel("true label")
+    ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    return fig
+
+
+def _sha256(path):
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def _augment(x, gen):
+    """Random multiple-of-90-degree turn and mirror of a batch (same for the whole batch)."""
+    k = int(torch.randint(0, 4, (1,), generator=gen))
+    if k:
+        x = torch.rot90(x, k, dims=(2, 3))
+    if int(torch.randint(0, 2, (1,), generator=gen)):
+        x = torch.flip(x, dims=(3,))
+    return x.contiguous()  # a rotated view has strides that slow the convolutions down
+
+
+def _evaluate(net, images, labels_idx, batch=4096):
+    net.eval()
+    loss, correct = 0.0, 0
+    with torch.no_grad():
+        for b0 in range(0, len(images), batch):
+            x = images[b0 : b0 + batch].unsqueeze(1).float()
+            y = labels_idx[b0 : b0 + batch]
+            out = net(x)
+            loss += float(nn.functional.cross_entropy(out, y, reduction="sum"))
+            correct += int((out.argmax(1) == y).sum())
+    net.train()
+    return loss / max(len(images), 1), correct / max(len(images), 1)
+
+
+def train(
+    out,
+    labels=(3, 4, 5, 6),
+    per_class=20000,
+    name="model",
+    size=64,
+    params=None,
+    seed=0,
+    batch_size=128,
+    lr=3e-3,
+    max_epochs=30,
+    patience=4,
+    eval_every=None,
+    max_steps=None,
+    augment=True,
+    threads=2,
+    progress=False,
+    notes="",
+):
+    """Generate the dataset, train the paper's CNN, export and test it.
+
+    Parameters
+    ----------
+    out : str or Path
+        Output directory (created); receives ``<name>.onnx``, ``<name>.json``,
+        ``<name>.png``.
+    labels : sequence of int, default (3, 4, 5, 6)
+    per_class : int, default 20000
+        Samples per class before the 60/20/20 split.
+    name : str, default "model"
+    size : int, default 64
+    params : polyrefine.shapes.ShapeParams, optional
+    seed : int, default 0
+        Seeds the dataset, the split, the initialization and the batch order.
+    batch_size : int, default 128
+    lr : float, default 3e-3
+        Adam learning rate.
+    max_epochs : int, default 30
+    patience : int, default 4
+        Early stopping: evaluations without improvement of the validation loss.
+    eval_every : int, optional
+        Training steps between validations (default: once per epoch).
+    max_steps : int, optional
+        Stop after this many training steps (used for the deliberately
+        undertrained ``cnn4-weak``).
+    augment : bool, default True
+        Random 90-degree turns and mirrors of each batch.
+    threads : int, default 2
+        ``torch.set_num_threads``.
+    progress : bool, default False
+        Show a progress bar (rich).
+    notes : str
+        Free text stored in the metadata.
+
+    Returns
+    -------
+    dict
+        The metadata written to ``<name>.json``.
+    """
+    labels = sorted(int(L) for L in labels)
+    if len(labels) < 2:
+        raise ValueError(f"need at least two labels, got {labels}")
+    if per_class < 5:
+        raise ValueError(f"per_class must be >= 5 so that every split is non-empty, got {per_class}")
+    params = shapes.ShapeParams() if params is None else params
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    torch.set_num_threads(int(threads))
+    torch.manual_seed(seed)
+    gen = torch.Generator().manual_seed(seed)
+    rng = np.random.default_rng(seed)
+    t_start = time.perf_counter()
+    cpu_start = time.process_time()
+
+    data = shapes.generate(labels, per_class, params=params, rng=rng)
+    images = torch.from_numpy(raster.rasterize(data.ragged(), size=size))
+    y = torch.from_numpy(np.searchsorted(labels, data.labels))
+    tr, va, te = (torch.from_numpy(i) for i in split_indices(data.labels, rng=rng))
+    x_tr, y_tr, x_va, y_va = images[tr], y[tr], images[va], y[va]
+    t_data = time.perf_counter() - t_start
+    log.info("dataset: %d images in %.1f s", len(images), t_data)
+
+    net = PaperCNN(len(labels), size)
+    opt = torch.optim.Adam(net.parameters(), lr=lr)
+    steps_per_epoch = (len(x_tr) + batch_size - 1) // batch_size
+    eval_every = steps_per_epoch if eval_every is None else int(eval_every)
+    total_steps = max_epochs * steps_per_epoch if max_steps is None else min(int(max_steps), max_epochs * steps_per_epoch)
+    best = (np.inf, None, 0)
+    history = []
+    bad = 0
+    step = 0
+    stopped = "max_epochs" if max_steps is None else "max_steps"
+    bar = None
+    if progress:
+        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+        bar = Progress(TextColumn("training"), BarColumn(), TextColumn("{task.completed}/{task.total} steps {task.fields[info]}"),
+                       TimeElapsedColumn())
+        bar.start()
+        task = bar.add_task("train", total=total_steps, info="")
+    t0 = time.perf_counter()
+    net.train()
+    try:
+        while step < total_steps and stopped != "early":
+            perm = torch.randperm(len(x_tr), generator=gen)
+            for b0 in range(0, len(perm), batch_size):
+                idx = perm[b0 : b0 + batch_size]
+                xb = x_tr[idx].unsqueeze(1).float()
+                if augment:
+                    xb = _augment(xb, gen)
+                loss = nn.functional.cross_entropy(net(xb), y_tr[idx])
+                opt.zero_grad(set_to_none=True)
+                loss.backward()
+                opt.step()
+                step += 1
+                if bar is not None:
+                    bar.update(task, advance=1)
+                if step % eval_every == 0 or step == total_steps:
+                    v_loss, v_acc = _evaluate(net, x_va, y_va)
+                    history.append({"step": step, "val_loss": v_loss, "val_accuracy": v_acc})
+                    log.info("step %d: validation loss %.4f accuracy %.4f", step, v_loss, v_acc)
+                    if bar is not None:
+                        bar.update(task, info=f"val acc {v_acc:.3f}")
+                    if v_loss < best[0]:
+                        best = (v_loss, {k: v.clone() for k, v in net.state_dict().items()}, step)
+                        bad = 0
+                    else:
+                        bad += 1
+                        if bad >= patience:
+                            stopped = "early"
+                            break
+                if step >= total_steps:
+                    break
+    finally:
+        if bar is not None:
+            bar.stop()
+    if best[1] is not None:
+        net.load_state_dict(best[1])
+    net.eval()
+    t_train = time.perf_counter() - t0
+
+    onnx_path = out / f"{name}.onnx"
+    example = torch.zeros((2, size, size), dtype=torch.uint8)
+    with warnings.catch_warnings():
+        # the TorchScript exporter is deprecated in favour of dynamo, which needs onnxscript;
+        # it still produces a plain opset-17 graph with a dynamic batch axis
+        warnings.simplefilter("ignore", DeprecationWarning)
+        torch.onnx.export(
+            _Exported(net).eval(), (example,), str(onnx_path), input_names=["images"], output_names=["probabilities"],
+            dynamic_axes={"images": {0: "batch"}, "probabilities": {0: "batch"}}, opset_version=17, dynamo=False,
+        )
+
+    # test with the exported file on ONNX Runtime: the numbers describe what ships
+    t1 = time.perf_counter()
+    import onnxruntime as ort
+
+    sess = ort.InferenceSession(str(onnx_path), providers=["CPUExecutionProvider"])
+    x_te = images[te].numpy()
+    proba = np.concatenate([sess.run(None, {"images": x_te[b0 : b0 + 4096]})[0] for b0 in range(0, len(x_te), 4096)])
+    pred = np.asarray(labels)[proba.argmax(1)]
+    true = data.labels[te.numpy()]
+    cm = confusion_matrix(true, pred, labels)
+    acc = float(np.trace(cm) / cm.sum())
+    with torch.no_grad():
+        ref = torch.softmax(net(images[te[:256]].unsqueeze(1).float()), 1).numpy()
+    max_dev = float(np.abs(ref - proba[:256]).max())
+    t_test = time.perf_counter() - t1
+    total = time.perf_counter() - t_start
+
+    fig = plot_confusion(cm, labels, f"{name}: test accuracy {100 * acc:.1f}% ({len(te)} images)")
+    fig.savefig(out / f"{name}.png", dpi=110)
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)
+
+    meta = {
+        "name": name,
+        "format": "polyrefine-cnn/1",
+        "onnx_file": onnx_path.name,
+        "sha256": _sha256(onnx_path),
+        "labels": labels,
+        "image_size": size,
+        "input": {"name": "images", "dtype": "uint8", "shape": ["batch", size, size],
+                  "meaning": "polyrefine.raster.rasterize images, 1 inside"},
+        "output": {"name": "probabilities", "shape": ["batch", len(labels)]},
+        "architecture": "paper CNN: 6 x (Conv3x3-BatchNorm-ReLU), MaxPool2x2 after blocks 1-5, "
+                        "features 2-4-8-16-32-64, Linear, Softmax",
+        "dataset": {"generator": "polyrefine.shapes.generate", "per_class": int(per_class), "params": params.to_dict(),
+                    "split": [0.6, 0.2, 0.2], "n_train": len(tr), "n_val": len(va), "n_test": len(te)},
+        "seed": int(seed),
+        "training": {"optimizer": "Adam", "lr": lr, "batch_size": batch_size, "augment": bool(augment),
+                     "max_epochs": max_epochs, "patience": patience, "eval_every": eval_every,
+                     "max_steps": max_steps, "steps": step, "best_step": best[2], "stopped": stopped,
+                     "history": history, "threads": int(threads), "torch": torch.__version__},
+        "test_accuracy": acc,
+        "confusion_matrix": cm.tolist(),
+        "onnx_vs_torch_max_abs_diff": max_dev,
+        "time_s": {"dataset": round(t_data, 2), "train": round(t_train, 2), "test": round(t_test, 2),
+                   "total": round(total, 2),
+                   "cpu": round(time.process_time() - cpu_start, 2)},
+        "notes": notes,
+    }
+    with open(out / f"{name}.json", "w") as f:
+        json.dump(meta, f, indent=1)
+    log.info("%s: test accuracy %.4f, total %.1f s", name, acc, total)
+    return meta

@@ -1,0 +1,101 @@
+import hashlib
+import json
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+pytest.importorskip("onnx")
+
+from polyrefine import classify, raster, shapes  # noqa: E402
+from polyrefine import train as T  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    out = tmp_path_factory.mktemp("tiny")
+    meta = T.train(out, labels=(3, 4, 6), per_class=100, name="tiny", max_epochs=1, batch_size=32, seed=3)
+    return out, meta
+
+
+def test_architecture_is_the_papers():
+    net = T.PaperCNN(4)
+    convs = [m for m in net.modules() if isinstance(m, torch.nn.Conv2d)]
+    assert [c.out_channels for c in convs] == [2, 4, 8, 16, 32, 64]
+    assert all(c.kernel_size == (3, 3) and c.padding == (1, 1) for c in convs)
+    assert sum(isinstance(m, torch.nn.BatchNorm2d) for m in net.modules()) == 6
+    assert sum(isinstance(m, torch.nn.MaxPool2d) for m in net.modules()) == 5
+    n_conv = sum(9 * a * b + b + 2 * b for a, b in zip((1, 2, 4, 8, 16, 32), (2, 4, 8, 16, 32, 64)))
+    assert sum(p.numel() for p in net.parameters()) == n_conv + 64 * 4 * 4 + 4
+    assert net(torch.zeros(5, 1, 64, 64)).shape == (5, 4)
+    with pytest.raises(ValueError):
+        T.PaperCNN(4, size=48)
+
+
+def test_split_is_stratified_60_20_20():
+    labels = np.repeat([3, 4, 5], 100)
+    tr, va, te = T.split_indices(labels, rng=0)
+    assert len(tr) == 180 and len(va) == 60 and len(te) == 60
+    assert len(np.unique(np.concatenate([tr, va, te]))) == 300
+    for part, n in ((tr, 60), (va, 20), (te, 20)):
+        assert np.array_equal(np.bincount(labels[part])[3:], [n, n, n])
+
+
+def test_confusion_matrix():
+    cm = T.confusion_matrix([3, 3, 4, 6], [3, 4, 4, 3], (3, 4, 6))
+    np.testing.assert_array_equal(cm, [[1, 1, 0], [0, 1, 0], [1, 0, 0]])
+    with pytest.raises(ValueError):
+        T.confusion_matrix([5], [3], (3, 4))
+
+
+def test_tiny_training_end_to_end(tiny):
+    out, meta = tiny
+    for ext in (".onnx", ".json", ".png"):
+        assert (out / f"tiny{ext}").is_file()
+    assert json.loads((out / "tiny.json").read_text()) == json.loads(json.dumps(meta))
+    assert meta["sha256"] == hashlib.sha256((out / "tiny.onnx").read_bytes()).hexdigest()
+    assert meta["labels"] == [3, 4, 6] and meta["image_size"] == 64
+    assert meta["dataset"]["n_train"] == 180 and meta["dataset"]["n_test"] == 60
+    cm = np.array(meta["confusion_matrix"])
+    assert cm.sum() == 60 and np.isclose(np.trace(cm) / 60, meta["test_accuracy"])
+    assert meta["onnx_vs_torch_max_abs_diff"] < 1e-4
+    assert meta["training"]["steps"] == 6  # one epoch of 180 images in batches of 32
+    clf = classify.load(out)
+    assert clf.labels == (3, 4, 6)
+    ds = shapes.generate((3, 4, 6), per_class=20, rng=9)
+    pred = clf.predict(ds)
+    assert pred.shape == (60,) and set(pred) <= {3, 4, 6}
+    assert np.allclose(clf.predict_proba(ds).sum(1), 1, atol=1e-5)
+
+
+def test_training_is_deterministic(tiny, tmp_path):
+    out, meta = tiny
+    again = T.train(tmp_path, labels=(3, 4, 6), per_class=100, name="tiny", max_epochs=1, batch_size=32, seed=3)
+    assert again["sha256"] == meta["sha256"]
+    assert again["confusion_matrix"] == meta["confusion_matrix"]
+
+
+def test_training_and_inference_share_the_rasterizer(monkeypatch, tmp_path):
+    calls = []
+    original = raster.rasterize
+
+    def spy(polygons, size=64):
+        calls.append(size)
+        return original(polygons, size=size)
+
+    monkeypatch.setattr(raster, "rasterize", spy)
+    T.train(tmp_path, labels=(3, 4), per_class=10, max_epochs=1, name="m", seed=0)
+    assert calls == [64]
+    classify.load(tmp_path).predict([shapes.regular_polygon(3)])
+    assert calls == [64, 64]
+
+
+def test_cli_train(tmp_path, capsys):
+    from polyrefine.cli import main
+
+    rc = main(["train", "--labels", "3-4", "--per-class", "20", "--out", str(tmp_path), "--max-epochs", "1", "--quiet"])
+    assert rc == 0
+    assert "test accuracy" in capsys.readouterr().out
+    assert classify.load(tmp_path / "model.json").labels == (3, 4)
+    assert main(["train", "--labels", "x", "--out", str(tmp_path)]) == 2
+    assert main(["train", "--labels", "2-4", "--out", str(tmp_path)]) == 2
