@@ -22,7 +22,6 @@ _SUBCOMMANDS = [
     "classify", "train",
     "refine",
     "solve",
-    "reproduce",
 ]
 
 
