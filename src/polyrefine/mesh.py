@@ -306,7 +306,9 @@ class PolyMesh:
             raise MeshError("mesh has no cells")
         bad = np.flatnonzero(~np.isfinite(pts).all(axis=1))
         if len(bad):
-            raise MeshError(f"point {bad[0]} has a non-finite coordinate {pts[bad[0]].tolist()}")
+            users = np.unique(self.cell_index[conn == bad[0]]).tolist()
+            where = f"used by cells {users}" if users else "unused"
+            raise MeshError(f"point {bad[0]} ({where}) has a non-finite coordinate {pts[bad[0]].tolist()}")
         sizes = self.cell_sizes
         bad = np.flatnonzero(sizes < 3)
         if len(bad):
@@ -329,8 +331,9 @@ class PolyMesh:
 
             pairs = cKDTree(pts[used]).query_pairs(1e-12 * scale, output_type="ndarray")
             if len(pairs):
-                i, j = used[pairs[0]]
-                raise MeshError(f"points {i} and {j} are duplicates (coordinates {pts[i].tolist()})")
+                i, j = np.sort(used[pairs[0]])
+                cs = np.unique(ci[(conn == i) | (conn == j)]).tolist()
+                raise MeshError(f"points {i} and {j} are duplicates (coordinates {pts[i].tolist()}, cells {cs})")
         area = self.areas
         tol_area = 1e-14 * scale * scale
         bad = np.flatnonzero(area <= tol_area)
