@@ -1,0 +1,298 @@
+"""PolyMesh: construction, topology on hand-made meshes, and every is_valid failure mode."""
+
+import numpy as np
+import pytest
+
+from polyrefine import geometry
+from polyrefine.mesh import MeshError, PolyMesh
+
+SQUARE = [[0, 0], [1, 0], [1, 1], [0, 1]]
+
+
+def grid(n, m=None):
+    """n x m unit squares as a PolyMesh (points row-major)."""
+    m = n if m is None else m
+    x, y = np.meshgrid(np.arange(n + 1.0), np.arange(m + 1.0))
+    pts = np.stack([x.ravel(), y.ravel()], 1)
+    cells = []
+    for j in range(m):
+        for i in range(n):
+            a = j * (n + 1) + i
+            cells.append([a, a + 1, a + n + 2, a + n + 1])
+    return PolyMesh(pts, cells)
+
+
+def invalid(mesh, pattern):
+    """The mesh is invalid, is_valid returns False and the error matches ``pattern``."""
+    assert mesh.is_valid() is False
+    with pytest.raises(MeshError, match=pattern):
+        mesh.is_valid(raise_=True)
+    with pytest.raises(ValueError):  # MeshError is a ValueError
+        mesh.validate()
+
+
+# ------------------------------------------------------------------ construction
+
+
+def test_list_and_ragged_constructors_agree():
+    a = PolyMesh(SQUARE, [[0, 1, 2], [0, 2, 3]])
+    b = PolyMesh(SQUARE, (np.array([0, 1, 2, 0, 2, 3]), np.array([0, 3, 6])))
+    for m in (a, b):
+        assert m.n_cells == 2 and m.n_points == 4 and len(m) == 2
+        assert m.connectivity.dtype == np.int64 and m.offsets.tolist() == [0, 3, 6]
+        assert m.cell(1).tolist() == [0, 2, 3] and m.cell(-1).tolist() == [0, 2, 3]
+        assert [c.tolist() for c in m.cells()] == [[0, 1, 2], [0, 2, 3]]
+        polys = m.polygons()
+        assert len(polys) == 2 and polys[0].shape == (3, 2)
+        np.testing.assert_array_equal(polys[1], [[0, 0], [1, 1], [0, 1]])
+        assert m.is_valid()
+    with pytest.raises(IndexError):
+        a.cell(2)
+    assert "n_cells=2" in repr(a)
+
+
+def test_mixed_cell_sizes_and_derived_geometry():
+    m = PolyMesh([[0, 0], [2, 0], [2, 1], [1, 1], [0, 1], [1, 2]], [[0, 1, 2, 3, 4], [4, 3, 5]])
+    assert m.cell_sizes.tolist() == [5, 3]
+    np.testing.assert_allclose(m.areas, [2.0, 0.5])
+    np.testing.assert_allclose(m.centroids, [[1, 0.5], [2 / 3, 4 / 3]])
+    np.testing.assert_allclose(m.diameters, [np.sqrt(5), np.sqrt(2)])
+    assert m.h == pytest.approx(np.sqrt(5))
+    assert m.is_valid(raise_=True)  # (1, 1) is a hanging node of cell 0: allowed
+
+
+@pytest.mark.parametrize(
+    "points, cells, pattern",
+    [
+        (np.zeros((3, 3)), [[0, 1, 2]], "shape"),
+        (SQUARE, (np.array([0, 1, 2]), np.array([1, 3])), "offsets"),
+        (SQUARE, (np.array([0, 1, 2]), np.array([0, 2])), "offsets"),
+        (SQUARE, (np.array([0, 1, 2, 3]), np.array([0, 3, 2, 4])), "offsets"),
+    ],
+)
+def test_constructor_rejects_bad_arrays(points, cells, pattern):
+    with pytest.raises(MeshError, match=pattern):
+        PolyMesh(points, cells)
+
+
+def test_parent_length_checked():
+    assert PolyMesh(SQUARE, [[0, 1, 2], [0, 2, 3]], parent=[0, 0]).parent.tolist() == [0, 0]
+    with pytest.raises(MeshError, match="parent"):
+        PolyMesh(SQUARE, [[0, 1, 2], [0, 2, 3]], parent=[0])
+
+
+def test_from_polygons_merges_shared_vertices():
+    polys = [np.array([[0, 0], [1, 0], [1, 1]]), np.array([[0, 0], [1, 1 + 1e-15], [0, 1]])]
+    m = PolyMesh.from_polygons(polys)
+    assert m.n_points == 4 and m.n_edges == 5
+    assert m.is_valid(raise_=True)
+
+
+# ------------------------------------------------------------------ topology
+
+
+def test_topology_of_two_triangles():
+    m = PolyMesh(SQUARE, [[0, 1, 2], [0, 2, 3]])
+    edges = {tuple(e) for e in m.edges.tolist()}
+    assert edges == {(0, 1), (1, 2), (2, 0), (2, 3), (3, 0)}
+    e = [tuple(x) for x in m.edges.tolist()].index((2, 0))  # oriented as in cell 0
+    assert m.edge_cells[e].tolist() == [0, 1]
+    assert sorted(m.edge_cells[:, 1].tolist()) == [-1, -1, -1, -1, 1]
+    assert m.boundary_edges.tolist() == np.flatnonzero(m.edge_cells[:, 1] < 0).tolist()
+    assert len(m.boundary_edges) == 4
+    assert m.boundary_points.tolist() == [0, 1, 2, 3]
+    assert m.cell_neighbors.tolist() == [-1, -1, 1, 0, -1, -1]
+    assert m.cell_edges[2] == m.cell_edges[3] == e
+    assert m.cell_edge_sign.tolist() == [1, 1, 1, -1, 1, 1]
+    np.testing.assert_allclose(m.edge_lengths[e], np.sqrt(2))
+    # normal of the diagonal points out of cell 0 (the lower-right triangle)
+    np.testing.assert_allclose(m.edge_normals[e], [-np.sqrt(0.5), np.sqrt(0.5)])
+
+
+def test_topology_of_grid():
+    m = grid(3, 2)
+    assert m.n_cells == 6 and m.n_points == 12
+    assert m.n_edges == 3 * 3 + 4 * 2  # horizontal + vertical
+    assert len(m.boundary_edges) == 10
+    # cell 4 (middle of the top row): neighbours below (1), right (5), none above, left (3)
+    assert m.cell_neighbors[m.offsets[4] : m.offsets[5]].tolist() == [1, 5, -1, 3]
+    interior = m.edge_cells[:, 1] >= 0
+    assert np.all(m.edge_cells[interior, 0] < m.edge_cells[interior, 1])  # first cell = smaller index
+    np.testing.assert_array_equal(m.boundary_points, [0, 1, 2, 3, 4, 7, 8, 9, 10, 11])
+
+
+def test_topology_invariants_on_random_polygonal_mesh():
+    from polyrefine import meshes
+
+    m = meshes.voronoi(60, rng=3)
+    e, ec = m.edges, m.edge_cells
+    k = np.arange(len(m.connectivity))
+    a, b = m.connectivity, m.connectivity[m.next_index]
+    # each local edge maps to its global edge with the right sign
+    along = (e[m.cell_edges, 0] == a) & (e[m.cell_edges, 1] == b)
+    against = (e[m.cell_edges, 0] == b) & (e[m.cell_edges, 1] == a)
+    assert np.all(along == (m.cell_edge_sign > 0)) and np.all(along | against)
+    # the cell of edge_cells[e, 0] runs along the edge, the other one against it
+    assert np.all(ec[m.cell_edges[along], 0] == m.cell_index[k[along]])
+    assert np.all(ec[m.cell_edges[against], 1] == m.cell_index[k[against]])
+    n_int = int((ec[:, 1] >= 0).sum())
+    assert len(m.connectivity) == 2 * n_int + len(m.boundary_edges)
+    assert m.n_points - m.n_edges + m.n_cells == 1  # Euler characteristic of a disk
+    # neighbours are symmetric
+    pairs = {(int(c), int(n)) for c, n in zip(m.cell_index, m.cell_neighbors) if n >= 0}
+    assert all((n, c) in pairs for c, n in pairs)
+    # sum of outward normals times lengths vanishes on every closed cell
+    s = m.cell_edge_sign[:, None] * m.edge_normals[m.cell_edges] * m.edge_lengths[m.cell_edges, None]
+    np.testing.assert_allclose(np.add.reduceat(s, m.offsets[:-1]), 0, atol=1e-14)
+    # boundary points lie on the square's sides
+    bp = m.points[m.boundary_points]
+    assert np.all(np.min(np.abs(np.concatenate([bp, 1 - bp], 1)), axis=1) == 0)
+
+
+def test_topology_is_cached():
+    m = grid(2)
+    assert m.edges is m.edges and m.cell_neighbors is m.cell_neighbors
+
+
+# ------------------------------------------------------------------ is_valid: valid meshes
+
+
+def test_valid_meshes():
+    assert grid(4).is_valid(raise_=True)
+    lshape = PolyMesh(
+        [[0, 0], [2, 0], [2, 1], [1, 1], [1, 2], [0, 2], [2, 2]], [[0, 1, 2, 3, 4, 5], [3, 2, 6, 4]]
+    )
+    assert lshape.is_valid(raise_=True)  # non-convex cell
+    assert grid(4).validate() is not None
+
+
+# ------------------------------------------------------------------ is_valid: failure modes
+
+
+def test_clockwise_cell_named():
+    invalid(PolyMesh(SQUARE, [[0, 1, 2], [0, 3, 2]]), r"cell 1 is clockwise")
+
+
+def test_self_intersecting_cell_named():
+    t = np.pi / 2 + 2 * np.pi * np.arange(5) / 5
+    star = np.stack([np.cos(t), np.sin(t)], 1) + 5.0
+    pts = np.concatenate([np.array(SQUARE, float), star])
+    # cell 1 is a pentagram: positive signed area, but its edges cross
+    invalid(PolyMesh(pts, [[0, 1, 2, 3], [4, 6, 8, 5, 7]]), r"cell 1 is self-intersecting")
+
+
+def test_bowtie_reported():
+    pts = [[0, 0], [1, 0], [1, 1], [0, 1], [2, 0], [4, 0], [2, 1], [3, 1.5]]
+    # cell 1 crosses itself; its signed area is positive (unequal lobes)
+    m = PolyMesh(pts, [[0, 1, 2, 3], [4, 5, 6, 7]])
+    assert geometry.signed_area(m)[1] > 0
+    invalid(m, r"cell 1 is self-intersecting")
+
+
+def test_zero_area_cell_named():
+    pts = SQUARE + [[2, 0], [3, 0], [4, 0]]
+    invalid(PolyMesh(pts, [[0, 1, 2, 3], [4, 5, 6]]), r"cell 1 has zero area")
+
+
+def test_repeated_vertex_named():
+    invalid(PolyMesh(SQUARE, [[0, 1, 2], [0, 2, 3, 2]]), r"cell 1 repeats vertex 2")
+
+
+def test_index_out_of_range_named():
+    invalid(PolyMesh(SQUARE, [[0, 1, 2], [0, 2, 7]]), r"cell 1 refers to point 7, out of range")
+    invalid(PolyMesh(SQUARE, [[0, 1, 2], [0, -1, 3]]), r"cell 1 refers to point -1")
+
+
+def test_too_few_vertices_named():
+    invalid(PolyMesh(SQUARE, [[0, 1, 2], [0, 2]]), r"cell 1 has 2 vertices")
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_non_finite_point_named(bad):
+    pts = np.array(SQUARE, float)
+    pts[3, 1] = bad
+    invalid(PolyMesh(pts, [[0, 1, 2], [0, 2, 3]]), r"point 3 \(used by cells \[1\]\) has a non-finite")
+
+
+def test_duplicate_points_named():
+    pts = SQUARE + [[1, 1]]  # point 4 duplicates point 2
+    invalid(PolyMesh(pts, [[0, 1, 2], [0, 4, 3]]), r"points 2 and 4 are duplicates .*cells \[0, 1\]")
+
+
+def test_edge_used_three_times_named():
+    pts = [[0, 0], [1, 0], [0.5, 1], [0.5, -1], [0.5, 2]]
+    m = PolyMesh(pts, [[0, 1, 2], [1, 0, 3], [1, 0, 4][::-1]])
+    # third cell [4, 0, 1] uses edge 0-1 again (clockwise check passes: it is CCW)
+    assert np.all(m.areas > 0)
+    invalid(m, r"edge \[0, 1\] is used by 3 cells \[0, 1, 2\]")
+
+
+def test_edge_twice_in_same_direction_named():
+    pts = [[0, 0], [1, 0], [0.5, 1], [0.5, 2]]
+    invalid(PolyMesh(pts, [[0, 1, 2], [0, 1, 3]]), r"cells 0 and 1 traverse edge \[0, 1\] in the same direction")
+
+
+def test_t_junction_named():
+    # left: unit square; right: two squares whose shared point (1, 0.5) lies on the left square's edge
+    pts = SQUARE + [[2, 0], [2, 0.5], [1, 0.5], [2, 1]]
+    m = PolyMesh(pts, [[0, 1, 2, 3], [1, 4, 5, 6], [6, 5, 7, 2]])
+    invalid(m, r"T-junction: point 6 lies on edge \[1, 2\] of cell 0")
+    # inserting the point into cell 0 (a hanging node) makes the mesh valid
+    assert PolyMesh(pts, [[0, 1, 6, 2, 3], [1, 4, 5, 6], [6, 5, 7, 2]]).is_valid(raise_=True)
+
+
+def test_overlap_around_interior_vertex_named():
+    # seven CCW triangles around point 0 whose angles sum to 4 pi: the fan wraps twice
+    k = 7
+    t = 4 * np.pi * np.arange(k) / k
+    pts = np.concatenate([[[0, 0]], np.stack([np.cos(t), np.sin(t)], 1)])
+    cells = [[0, 1 + i, 1 + (i + 1) % k] for i in range(k)]
+    m = PolyMesh(pts, cells)
+    assert np.all(m.areas > 0)
+    invalid(m, r"cells \[0, 1, 2, 3, 4, 5, 6\] overlap around point 0.*720")
+
+
+def test_overlap_of_separate_cells():
+    pts = SQUARE + [[0.5, 0.5], [1.5, 0.5], [1.5, 1.5], [0.5, 1.5]]
+    invalid(PolyMesh(pts, [[0, 1, 2, 3], [4, 5, 6, 7]]), r"overlap|loops")
+
+
+def test_overlap_by_union_area():
+    # a triangle lying inside a square: with holes allowed, only the area of the union can tell
+    pts = SQUARE + [[0.25, 0.25], [0.75, 0.25], [0.5, 0.75]]
+    m = PolyMesh(pts, [[0, 1, 2, 3], [4, 5, 6]])
+    invalid(m, r"2 loops")
+    assert m.is_valid(allow_holes=True) is False
+    with pytest.raises(MeshError, match=r"sum of cell areas 1\.125 exceeds the area of their union 1\b"):
+        m.is_valid(raise_=True, allow_holes=True)
+
+
+def test_overlap_at_boundary_point_named():
+    # an open fan of CCW triangles around boundary point 0 sweeping 6 * 4 pi / 7 > 2 pi
+    t = 4 * np.pi * np.arange(7) / 7
+    pts = np.concatenate([[[0, 0]], np.stack([np.cos(t), np.sin(t)], 1)])
+    m = PolyMesh(pts, [[0, 1 + i, 2 + i] for i in range(6)])
+    assert np.all(m.areas > 0)
+    invalid(m, r"cells \[0, 1, 2, 3, 4, 5\] overlap at boundary point 0")
+
+
+def test_gap_detected():
+    m = grid(3)
+    keep = [c for i, c in enumerate(m.cells()) if i != 4]  # remove the centre square
+    holed = PolyMesh(m.points, keep)
+    invalid(holed, r"gap")
+    assert holed.is_valid(allow_holes=True)
+
+
+def test_disconnected_cells_detected():
+    pts = SQUARE + [[3, 0], [4, 0], [4, 1], [3, 1]]
+    invalid(PolyMesh(pts, [[0, 1, 2, 3], [4, 5, 6, 7]]), r"2 loops")
+
+
+def test_pinched_boundary_named():
+    pts = SQUARE + [[2, 1], [2, 2], [1, 2]]
+    invalid(PolyMesh(pts, [[0, 1, 2, 3], [2, 4, 5, 6]]), r"cells \[0, 1\] meet only at point 2")
+
+
+def test_empty_mesh_invalid():
+    invalid(PolyMesh(SQUARE, []), "no cells")
