@@ -190,3 +190,21 @@ def test_bad_input():
     with pytest.raises(ValueError, match="cell 1 has 2 vertices"):
         quality.metrics([SQ, SQ[:2]])
     assert all(len(v) == 0 for v in quality.metrics([]).values())
+
+
+def test_certified_and_full_enumeration_agree():
+    # the fast path (duality + certificate) and the fallback (every candidate centre) give the same radii
+    rng = np.random.default_rng(6)
+    polys = [random_convex(rng, int(rng.integers(3, 16))) for _ in range(300)]
+    polys += [np.array([[0, 0], [a, 0], [a, 1], [0, 1]]) for a in (1.0, 2.0, 30.0)]
+    polys += [regular(n) for n in range(3, 13)]
+    polys += [np.array([[0, 0], [0.5, 0], [1, 0], [1, 0.5], [1, 1], [0.5, 1], [0, 1], [0, 0.5]])]
+    xy, off = geometry.ragged(polys)
+    sizes = np.diff(off)
+    fast = quality.inscribed_radius(xy, off)
+    full = np.empty(len(polys))
+    for k in np.unique(sizes):
+        ids = np.flatnonzero(sizes == k)
+        full[ids] = quality._inradius_convex_full(xy, off, ids, int(k))
+    np.testing.assert_allclose(fast, full, rtol=1e-12, atol=1e-15)
+    assert fast[-1] == pytest.approx(0.5, rel=1e-14)

@@ -21,9 +21,12 @@ edge in two, lowering ER and NPD but leaving CR and APR unchanged.
 
 The largest inscribed circle (CR) is computed exactly for convex cells with
 at most ``_EXACT_MAX_VERTICES`` vertices: it is the optimum of the linear
-program max r subject to dist(x, line_i) >= r for every edge line, attained
-where three edge lines are active, so every triple of edges gives a candidate
-centre and the answer is the largest true inscribed radius among them. Other
+program max r subject to dist(x, line_i) >= r for every edge line, whose
+optimal basis is three edge lines with non-negative KKT multipliers. By
+duality the optimum is the smallest radius of the circles tangent to such a
+triple; the centre of the minimizer is checked (its distance to every edge
+line must be that radius), and cells that fail the check fall back to
+evaluating every candidate centre. Other
 cells (non-convex, or with many vertices) use
 :func:`shapely.maximum_inscribed_circle` with a tolerance of ``rtol`` times
 the cell's diameter; the distance to the boundary is 1-Lipschitz, so the
@@ -174,55 +177,139 @@ def inscribed_radius(xy, offsets=None, rtol: float = 1e-7) -> np.ndarray:
     return out
 
 
-def _inradius_convex(xy, offsets, ids, k):
-    """Exact inscribed radius of the convex k-gons ``ids`` by enumerating triples of edges.
+def _edge_lines(xy, offsets, sel, k):
+    """Inward unit normals and offsets of the edge lines of the k-gons ``sel``: n_i . x = c_i.
 
-    The LP ``max r  s.t.  n_i . x - c_i >= r`` (n_i inward unit normals) has an
-    optimal basis of three edges whose normals have the origin in their convex
-    hull (the KKT condition). Only such triples, admitted with a loose
-    tolerance, are solved; each gives a centre x whose true inscribed radius
-    ``min_i (n_i . x - c_i)`` is a lower bound, and the optimal basis attains
-    the optimum, so the largest of them is the answer.
+    Coordinates are taken relative to each polygon's vertex mean (small
+    numbers, little cancellation). Returns ``nx, ny, c`` of shape (m, k); a
+    zero-length edge gets a line that constrains nothing.
     """
-    tri = np.array(list(combinations(range(k), 3)), dtype=np.int64)  # (T, 3)
+    p = xy[offsets[sel][:, None] + np.arange(k)]  # (m, k, 2)
+    p = p - p.mean(axis=1, keepdims=True)
+    e = np.roll(p, -1, axis=1) - p
+    length = np.hypot(e[..., 0], e[..., 1])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        nx, ny = -e[..., 1] / length, e[..., 0] / length  # inward for a CCW polygon
+    c = nx * p[..., 0] + ny * p[..., 1]
+    dead = ~(length > 0)
+    nx[dead], ny[dead], c[dead] = 0.0, 0.0, -np.inf
+    return nx, ny, c
+
+
+def _triple_solve(nx, ny, c, i1, i2, i3, per_row=False):
+    """Circle tangent to three edge lines: rows (nx_i, ny_i, -1) . (x, y, r) = c_i.
+
+    ``i1, i2, i3`` index the last axis of ``nx, ny, c`` (m, k): the same
+    triples for every row, shape (T,), or with ``per_row`` one triple per
+    row, shape (m,). Returns ``x, y, r, lam`` where ``lam`` (3, ...) are the
+    barycentric coordinates of the origin in the triangle of the three
+    normals: the KKT multipliers of the LP, all >= 0 exactly when the triple
+    can be an optimal basis. Singular triples give NaN.
+    """
+    if per_row:
+        rows = np.arange(len(nx))
+
+        def take(a, i):
+            return a[rows, i]
+
+    else:
+
+        def take(a, i):
+            return a[:, i]
+
+    nx1, nx2, nx3 = take(nx, i1), take(nx, i2), take(nx, i3)
+    ny1, ny2, ny3 = take(ny, i1), take(ny, i2), take(ny, i3)
+    c1, c2, c3 = take(c, i1), take(c, i2), take(c, i3)
+    z12 = nx1 * ny2 - ny1 * nx2
+    z23 = nx2 * ny3 - ny2 * nx3
+    z31 = nx3 * ny1 - ny3 * nx1
+    d = z12 + z23 + z31  # minus the determinant of the system
+    with np.errstate(invalid="ignore", divide="ignore"):
+        d = np.where(np.abs(d) > 1e-12, d, np.nan)
+        x = (c1 * (ny2 - ny3) + c2 * (ny3 - ny1) + c3 * (ny1 - ny2)) / d
+        y = -(c1 * (nx2 - nx3) + c2 * (nx3 - nx1) + c3 * (nx1 - nx2)) / d
+        r = -(c1 * z23 + c2 * z31 + c3 * z12) / d
+        lam = np.stack([z23 / d, z31 / d, z12 / d])
+    return x, y, r, lam
+
+
+def _inradius_convex(xy, offsets, ids, k):
+    """Exact inscribed radius of the convex k-gons ``ids``: LP duality with a certificate.
+
+    The LP ``max r  s.t.  n_i . x - c_i >= r`` (n_i inward unit normals) has
+    an optimal basis of three edges whose KKT multipliers are >= 0 (the
+    origin lies in the triangle of their normals). For every such triple the
+    circle tangent to its three lines has radius ``r_t >= r*`` (weak
+    duality), so ``r* = min_t r_t``. The minimizing triple's centre x is then
+    checked: its true inscribed radius ``min_i (n_i . x - c_i)`` must equal
+    ``r_t`` (then it is optimal). Cells that fail the check (round-off in
+    degenerate configurations) go to :func:`_inradius_convex_full`.
+    """
+    tri = np.array(list(combinations(range(k), 3)), dtype=np.int64)
     i1, i2, i3 = tri.T
-    out = np.full(len(ids), -np.inf)
+    iu, ju = np.triu_indices(k, 1)
+    pair = np.full((k, k), -1, dtype=np.int64)
+    pair[iu, ju] = np.arange(len(iu))
+    p12, p23, p13 = pair[i1, i2], pair[i2, i3], pair[i1, i3]
+    out = np.empty(len(ids))
     chunk = max(1, _CHUNK_ELEMENTS // (len(tri) * 4))
+    retry = []
     for s in range(0, len(ids), chunk):
         sel = ids[s : s + chunk]
-        m = len(sel)
-        p = xy[offsets[sel][:, None] + np.arange(k)]  # (m, k, 2)
-        # local coordinates around the vertex mean: small numbers, little cancellation
-        p = p - p.mean(axis=1, keepdims=True)
-        e = np.roll(p, -1, axis=1) - p
-        length = np.hypot(e[..., 0], e[..., 1])
+        nx, ny, c = _edge_lines(xy, offsets, sel, k)
+        # cross products of all pairs of normals once, then per triple only gathers
+        zp = nx[:, iu] * ny[:, ju] - ny[:, iu] * nx[:, ju]  # (m, P)
+        z12, z23, z31 = zp[:, p12], zp[:, p23], -zp[:, p13]  # (m, T)
+        d = z12 + z23
+        d += z31
+        num = c[:, i1] * z23
+        num += c[:, i2] * z31
+        num += c[:, i3] * z12
+        # KKT multipliers z / d >= 0 (up to round-off: z d >= -eps d^2) and a regular system
+        tol = -1e-12 * d * d
+        ok = (z12 * d >= tol) & (z23 * d >= tol) & (z31 * d >= tol) & (np.abs(d) > 1e-12)
         with np.errstate(invalid="ignore", divide="ignore"):
-            nx, ny = -e[..., 1] / length, e[..., 0] / length  # inward unit normals of a CCW polygon
-        c = nx * p[..., 0] + ny * p[..., 1]  # edge line i: nx_i x + ny_i y = c_i
-        dead = ~(length > 0)  # a zero-length edge constrains nothing
-        nx[dead], ny[dead], c[dead] = 0.0, 0.0, -np.inf
-        nx1, nx2, nx3 = nx[:, i1], nx[:, i2], nx[:, i3]  # (m, T)
-        ny1, ny2, ny3 = ny[:, i1], ny[:, i2], ny[:, i3]
-        z12 = nx1 * ny2 - ny1 * nx2
-        z23 = nx2 * ny3 - ny2 * nx3
-        z31 = nx3 * ny1 - ny3 * nx1
-        tol = 1e-9
-        spans = ((z12 >= -tol) & (z23 >= -tol) & (z31 >= -tol)) | ((z12 <= tol) & (z23 <= tol) & (z31 <= tol))
-        # Cramer's rule for rows (nx_i, ny_i, -1) . (x, y, r) = c_i; the determinant is -det
-        det = z12 + z23 + z31
-        spans &= np.abs(det) > 1e-12
-        cell, t = np.nonzero(spans)
-        c1, c2, c3 = c[cell, i1[t]], c[cell, i2[t]], c[cell, i3[t]]
-        a1, a2, a3 = (nx1[cell, t], ny1[cell, t]), (nx2[cell, t], ny2[cell, t]), (nx3[cell, t], ny3[cell, t])
-        d = det[cell, t]
-        x = (c1 * (a2[1] - a3[1]) + c2 * (a3[1] - a1[1]) + c3 * (a1[1] - a2[1])) / d
-        y = -(c1 * (a2[0] - a3[0]) + c2 * (a3[0] - a1[0]) + c3 * (a1[0] - a2[0])) / d
-        value = (nx[cell] * x[:, None] + ny[cell] * y[:, None] - c[cell]).min(axis=1)
-        best = np.full(m, -np.inf)
+            r = -num / d
+        r[~(ok & np.isfinite(r))] = np.inf
+        best = np.argmin(r, axis=1)
+        rows = np.arange(len(sel))
+        x, y, rb, _ = _triple_solve(nx, ny, c, i1[best], i2[best], i3[best], per_row=True)
+        with np.errstate(invalid="ignore"):
+            value = (nx * x[:, None] + ny * y[:, None] - c).min(axis=1)
+            scale = np.where(np.isfinite(c), np.abs(c), 0.0).max(axis=1)  # polygon size
+            ok = np.isfinite(r[rows, best]) & (np.abs(value - rb) <= 1e-12 * scale)
+        out[s : s + len(sel)] = np.where(ok, value, np.nan)
+        retry.append(s + np.flatnonzero(~ok))
+    retry = np.concatenate(retry) if retry else np.zeros(0, dtype=np.int64)
+    if len(retry):
+        out[retry] = _inradius_convex_full(xy, offsets, ids[retry], k)
+    return np.maximum(out, 0.0)
+
+
+def _inradius_convex_full(xy, offsets, ids, k):
+    """Exact inscribed radius of convex k-gons by evaluating every candidate centre.
+
+    Every triple whose KKT multipliers are >= -1e-9 gives a centre x whose
+    true inscribed radius ``min_i (n_i . x - c_i)`` is a lower bound of the
+    optimum; an optimal basis is among them, so the largest is the answer.
+    Slower than :func:`_inradius_convex` (k evaluations per triple) but
+    needs no certificate.
+    """
+    tri = np.array(list(combinations(range(k), 3)), dtype=np.int64)
+    i1, i2, i3 = tri.T
+    out = np.full(len(ids), -np.inf)
+    chunk = max(1, _CHUNK_ELEMENTS // (len(tri) * 8))
+    for s in range(0, len(ids), chunk):
+        sel = ids[s : s + chunk]
+        nx, ny, c = _edge_lines(xy, offsets, sel, k)
+        x, y, r, lam = _triple_solve(nx, ny, c, i1, i2, i3)
+        cell, t = np.nonzero((lam >= -1e-9).all(axis=0) & np.isfinite(r))
+        value = (nx[cell] * x[cell, t][:, None] + ny[cell] * y[cell, t][:, None] - c[cell]).min(axis=1)
+        best = np.full(len(sel), -np.inf)
         if len(cell):
             starts = np.flatnonzero(np.r_[True, cell[1:] != cell[:-1]])
             best[cell[starts]] = np.maximum.reduceat(value, starts)
-        out[s : s + m] = best
+        out[s : s + len(sel)] = best
     return np.maximum(out, 0.0)
 
 
