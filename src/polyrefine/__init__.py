@@ -11,6 +11,7 @@ __version__ = "0.1.0"
 from . import geometry, problems
 from . import raster, shapes, classify
 from .mesh import PolyMesh
+from . import meshes
 from . import io, plot, quality
 from . import refine
 from . import refine

@@ -1,0 +1,764 @@
+"""Generators of polygonal meshes of the unit square (0, 1)^2.
+
+The paper (section 5) starts from four coarse grids of (0, 1)^2: triangles,
+a Voronoi grid, a smoothed (PolyMesher-like, Lloyd) Voronoi grid and a grid
+of non-convex cells, with 32, 9, 10 and 14 cells. :func:`paper_meshes`
+rebuilds them deterministically; :func:`paper_adaptive_meshes` gives the
+finer set used for the adaptive tests (section 6).
+
+Every generator is deterministic for a given ``rng`` (passed to
+:func:`numpy.random.default_rng`) and returns a mesh for which
+:meth:`PolyMesh.is_valid` holds. The Voronoi generators are vectorized
+(one Delaunay triangulation, then NumPy on the ragged arrays) and build
+10^6 cells in seconds.
+
+The registry :data:`GENERATORS` maps a name to a callable
+``f(n=None, rng=None) -> PolyMesh`` (``n=None`` gives the paper's size);
+:func:`generate` looks a name up and raises ValueError listing the valid
+names for an unknown one.
+"""
+
+from __future__ import annotations
+
+import logging
+import numbers
+
+import numpy as np
+
+from . import geometry
+from .mesh import PolyMesh, _merge_points
+
+__all__ = [
+    "triangles",
+    "voronoi",
+    "smoothed_voronoi",
+    "nonconvex",
+    "paper_meshes",
+    "paper_adaptive_meshes",
+    "collapse_short_edges",
+    "lloyd_error",
+    "GENERATORS",
+    "generate",
+    "PAPER_SEEDS",
+]
+
+log = logging.getLogger(__name__)
+
+#: Seeds of the random meshes in :func:`paper_meshes` and :func:`paper_adaptive_meshes`.
+#: Each was picked once among 0..99 as the one whose mesh has the largest
+#: smallest-edge / largest-edge ratio (the paper shows meshes without tiny
+#: edges); they are fixed here so the meshes never change.
+PAPER_SEEDS = {
+    "voronoi": 7,
+    "smoothed_voronoi": 87,
+    "voronoi_adaptive": 29,
+    "smoothed_voronoi_adaptive": 34,
+}
+
+# Voronoi edges shorter than this fraction of the mean cell size sqrt(1 / n)
+# are collapsed in every Voronoi mesh: they come from (nearly) cocircular
+# seeds and would otherwise be within the tolerances of is_valid.
+_TINY_EDGE = 1e-5
+
+
+# ---------------------------------------------------------------------------
+# argument checks
+
+
+def _positive_int(value, name, minimum=1):
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise ValueError(f"{name} must be an integer, got {value!r}")
+    value = int(value)
+    if value < minimum:
+        raise ValueError(f"{name} must be at least {minimum}, got {value}")
+    return value
+
+
+def _nonnegative_float(value, name):
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number, got {value!r}") from None
+    if not np.isfinite(value) or value < 0:
+        raise ValueError(f"{name} must be finite and non-negative, got {value}")
+    return value
+
+
+# ---------------------------------------------------------------------------
+# structured meshes
+
+
+def triangles(n=4, diagonal="/"):
+    """Structured triangles: n x n squares of (0, 1)^2, each split along a diagonal.
+
+    Parameters
+    ----------
+    n : int
+        Squares per side; the mesh has ``2 n^2`` triangles (n = 4: the
+        paper's 32).
+    diagonal : {"/", "\\\\", "alternate"}
+        ``"/"`` splits every square from its lower-left to its upper-right
+        corner, ``"\\\\"`` along the other diagonal, ``"alternate"`` switches
+        in a checkerboard pattern.
+
+    Returns
+    -------
+    PolyMesh
+        ``(n + 1)^2`` points, ``2 n^2`` counter-clockwise triangles; the
+        two triangles of square (i, j) (column i, row j) are cells
+        ``2 (j n + i)`` and ``2 (j n + i) + 1``.
+
+    Examples
+    --------
+    >>> triangles(4).n_cells
+    32
+    """
+    n = _positive_int(n, "n")
+    if diagonal not in ("/", "\\", "alternate"):
+        raise ValueError(f"diagonal must be '/', '\\\\' or 'alternate', got {diagonal!r}")
+    t = np.arange(n + 1) / n
+    gx, gy = np.meshgrid(t, t, indexing="xy")
+    points = np.stack([gx.ravel(), gy.ravel()], axis=1)
+    j, i = np.divmod(np.arange(n * n), n)
+    a = j * (n + 1) + i  # lower-left corner of square (i, j)
+    b, c, d = a + 1, a + n + 2, a + n + 1
+    slash = np.stack([np.stack([a, b, c], 1), np.stack([a, c, d], 1)], axis=1)
+    back = np.stack([np.stack([a, b, d], 1), np.stack([b, c, d], 1)], axis=1)
+    if diagonal == "/":
+        tri = slash
+    elif diagonal == "\\":
+        tri = back
+    else:
+        tri = np.where(((i + j) % 2 == 0)[:, None, None], slash, back)
+    conn = tri.reshape(-1)
+    offsets = np.arange(0, len(conn) + 1, 3, dtype=np.int64)
+    return PolyMesh(points, (conn, offsets))
+
+
+def nonconvex(n=3, rows=None, amplitude=0.5):
+    """A staggered grid of non-convex chevron ("arrow") cells of (0, 1)^2.
+
+    The square is cut into ``rows`` horizontal layers by zigzag lines
+    ``y = i / rows + a * tri(x)``, where ``tri`` is a triangle wave with
+    valleys at ``x = j / n`` and peaks (height ``a = amplitude / rows``) at
+    ``x = (j + 1/2) / n``; the bottom and top sides stay straight. Odd
+    layers are cut by vertical segments at the valleys into ``n`` chevrons
+    whose lower side has a reflex vertex (the peak below pokes into the
+    cell); even layers are cut at the peaks (plus the two sides), giving
+    ``n - 1`` downward chevrons (reflex vertex on their upper side) and two
+    half-width trapezoids on the left and right sides. Every cell not on
+    the left or right side is non-convex when ``rows`` is even (with an odd
+    count the top layer is made of convex pentagons).
+
+    Parameters
+    ----------
+    n : int
+        Chevrons per odd layer (n >= 1).
+    rows : int, optional
+        Number of layers (>= 2); default ``n + 1``. The mesh has
+        ``n * rows + ceil(rows / 2)`` cells: n = 3, rows = 4 gives the
+        paper's 14.
+    amplitude : float
+        Height of the zigzag relative to the layer height, in (0, 1).
+
+    Returns
+    -------
+    PolyMesh
+
+    Examples
+    --------
+    >>> from polyrefine import geometry
+    >>> m = nonconvex(3, rows=4)
+    >>> m.n_cells, int((~geometry.is_convex(m)).sum())
+    (14, 10)
+    """
+    n = _positive_int(n, "n")
+    rows = n + 1 if rows is None else _positive_int(rows, "rows", minimum=2)
+    amplitude = float(amplitude)
+    if not 0.0 < amplitude < 1.0:
+        raise ValueError(f"amplitude must lie in (0, 1), got {amplitude}")
+    nk = 2 * n + 1  # zigzag vertices per line, x = k / (2 n)
+    shifted_cuts = np.concatenate([[0], np.arange(1, 2 * n, 2), [2 * n]])
+    plain_cuts = np.arange(0, 2 * n + 1, 2)
+
+    def cuts(r):  # even layers are cut at the peaks
+        return shifted_cuts if r % 2 == 0 else plain_cuts
+
+    present = np.ones((rows + 1, nk), dtype=bool)
+    present[0] = False
+    present[0, cuts(0)] = True
+    present[rows] = False
+    present[rows, cuts(rows - 1)] = True
+    idx = np.full((rows + 1, nk), -1, dtype=np.int64)
+    idx[present] = np.arange(int(present.sum()))
+    line, kk = np.nonzero(present)  # row-major: same order as the numbering
+    h = 1.0 / rows
+    bump = np.where((line > 0) & (line < rows) & (kk % 2 == 1), amplitude * h, 0.0)
+    points = np.stack([kk / (2 * n), line * h + bump], axis=1)
+
+    conns, sizes = [], []
+    t = np.arange(3)
+    for r in range(rows):  # loop over layers; the cells of a layer are batched
+        c = cuts(r)
+        k0, k1 = c[:-1, None], c[1:, None]
+        kb = k0 + t  # lower chain, left to right
+        kt = k1 - t  # upper chain, right to left
+        bottom = np.where(kb <= k1, idx[r, np.minimum(kb, nk - 1)], -1)
+        top = np.where(kt >= k0, idx[r + 1, np.maximum(kt, 0)], -1)
+        m = np.concatenate([bottom, top], axis=1)
+        valid = m >= 0
+        conns.append(m[valid])
+        sizes.append(valid.sum(axis=1))
+    conn = np.concatenate(conns)
+    offsets = np.concatenate([[0], np.cumsum(np.concatenate(sizes))]).astype(np.int64)
+    return PolyMesh(points, (conn, offsets))
+
+
+# ---------------------------------------------------------------------------
+# Voronoi meshes
+
+
+def _seeds(n_cells, rng):
+    """``n_cells`` distinct uniform points strictly inside (0, 1)^2."""
+    from scipy.spatial import cKDTree
+
+    seeds = rng.random((n_cells, 2))
+    for _ in range(100):
+        bad = np.zeros(n_cells, dtype=bool)
+        bad |= (seeds <= 0.0).any(axis=1)
+        pairs = cKDTree(seeds).query_pairs(1e-9, output_type="ndarray")
+        bad[pairs[:, 1]] = True
+        if not bad.any():
+            return seeds
+        seeds[bad] = rng.random((int(bad.sum()), 2))
+    raise RuntimeError("could not draw distinct seeds")  # pragma: no cover
+
+
+def _circumcenters(a, b, c):
+    """Circumcentres of the triangles (a, b, c), each of shape (m, 2)."""
+    b = b - a
+    c = c - a
+    bb = (b * b).sum(1)
+    cc = (c * c).sum(1)
+    d = 2.0 * (b[:, 0] * c[:, 1] - b[:, 1] * c[:, 0])
+    ux = (c[:, 1] * bb - b[:, 1] * cc) / d
+    uy = (b[:, 0] * cc - c[:, 0] * bb) / d
+    return a + np.stack([ux, uy], axis=1)
+
+
+def _clipped_voronoi(seeds):
+    """Voronoi cells of ``seeds`` restricted to (0, 1)^2, by reflection.
+
+    The seeds near each side are mirrored across it (PolyMesher's trick:
+    the bisector of a seed and its mirror is the side). A cell computed
+    with only some mirrors is exact as soon as it is bounded and lies in
+    the square (every omitted mirror is farther from the square than its
+    seed), so the band of mirrored seeds starts at 3 mean cell sizes
+    (PolyMesher uses 1.5, which random seeds often defeat) and doubles
+    until that holds for every cell (all seeds are mirrored in the end,
+    which is always exact).
+
+    Parameters
+    ----------
+    seeds : ndarray of shape (n, 2), distinct points inside (0, 1)^2
+
+    Returns
+    -------
+    points : ndarray of shape (m, 2)
+        Voronoi vertices (circumcentres of the Delaunay triangles); the
+        vertices on a side are put exactly on it.
+    conn : ndarray of shape (n_idx,)
+    offsets : ndarray of shape (n + 1,)
+        Ragged cells, cell i being the clipped cell of ``seeds[i]``,
+        counter-clockwise. Coincident vertices (cocircular seeds) may remain.
+    """
+    from scipy.spatial import Delaunay
+
+    n = len(seeds)
+    dist = np.stack([seeds[:, 0], 1.0 - seeds[:, 0], seeds[:, 1], 1.0 - seeds[:, 1]], axis=1)
+    factor = 3.0
+    while True:
+        alpha = factor / np.sqrt(n)
+        mirrors, origin, side = [seeds], [np.arange(n)], [np.full(n, -1)]
+        for s in range(4):
+            sel = np.flatnonzero(dist[:, s] < alpha)
+            p = seeds[sel].copy()
+            axis = s // 2
+            p[:, axis] = (2.0 * (s % 2)) - p[:, axis]  # x -> -x, x -> 2 - x
+            mirrors.append(p)
+            origin.append(sel)
+            side.append(np.full(len(sel), s))
+        allp = np.concatenate(mirrors)
+        origin = np.concatenate(origin)
+        side = np.concatenate(side)
+        tri = Delaunay(allp)
+        ok, reason = True, ""
+        if np.any(tri.convex_hull < n):
+            ok, reason = False, "a seed on the hull"
+        simp = tri.simplices
+        s_flat = simp.ravel()
+        t_flat = np.repeat(np.arange(len(simp)), 3)
+        keep = s_flat < n
+        s_cell, t_cell = s_flat[keep], t_flat[keep]
+        counts = np.bincount(s_cell, minlength=n)
+        if ok and np.any(counts < 3):
+            raise ValueError("seeds are not distinct or not in general position")
+        used, inverse = np.unique(t_cell, return_inverse=True)
+        st = simp[used]
+        cc = _circumcenters(allp[st[:, 0]], allp[st[:, 1]], allp[st[:, 2]])
+        # a triangle holding a seed and its own mirror across side s has its
+        # circumcentre on that side: put it there exactly
+        o, sd = origin[st], side[st]
+        for i, j in ((0, 1), (0, 2), (1, 2)):
+            same = o[:, i] == o[:, j]
+            for a_, b_ in ((i, j), (j, i)):
+                pair = same & (sd[:, a_] == -1) & (sd[:, b_] >= 0)
+                sides = sd[pair, b_]
+                axis = sides // 2
+                cc[np.flatnonzero(pair), axis] = (sides % 2).astype(np.float64)
+        if ok and (np.any(cc < -1e-12) or np.any(cc > 1 + 1e-12) or not np.isfinite(cc).all()):
+            ok, reason = False, "a cell leaving the square"
+        if ok or factor * np.sqrt(n) > 4 * n:
+            if not ok:  # every seed was mirrored: exact in exact arithmetic
+                raise ValueError(f"Voronoi construction failed ({reason}); seeds must lie inside (0, 1)^2")
+            break
+        log.debug("mirror band %.3g too narrow (%s); widening", alpha, reason)
+        factor *= 2.0
+    np.clip(cc, 0.0, 1.0, out=cc)
+    # order each fan of triangles around its seed: the triangles' centroids
+    # are in the same cyclic order as the cell's vertices
+    g = (allp[simp[t_cell, 0]] + allp[simp[t_cell, 1]] + allp[simp[t_cell, 2]]) / 3.0 - seeds[s_cell]
+    ang = np.arctan2(g[:, 1], g[:, 0])
+    order = np.lexsort((ang, s_cell))
+    conn = inverse[order].astype(np.int64)
+    offsets = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(counts, out=offsets[1:])
+    # cocircular seeds give several triangles with one circumcentre; this is
+    # always so on the sides (a seed, a neighbour and their mirrors form an
+    # isosceles trapezoid): merge coincident vertices, then drop the repeats,
+    # which are consecutive in each cell
+    cc, remap = _merge_points(cc, 1e-11)
+    conn = remap[conn]
+    nxt = geometry.next_index(offsets)
+    stay = conn != conn[nxt]
+    sizes = np.bincount(geometry.cell_index(offsets)[stay], minlength=n)
+    offsets = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(sizes, out=offsets[1:])
+    return cc, conn[stay], offsets
+
+
+def lloyd_error(areas, seeds, centroids):
+    """PolyMesher's convergence measure of a Lloyd iteration.
+
+    ``err = sqrt(sum_i A_i^2 |z_i - c_i|^2) * N / (sum_i A_i)^1.5`` with
+    cell areas ``A_i``, seeds ``z_i`` and cell centroids ``c_i``; it is
+    scale invariant and zero for a centroidal Voronoi tessellation.
+
+    Parameters
+    ----------
+    areas : ndarray of shape (N,)
+    seeds, centroids : ndarray of shape (N, 2)
+
+    Returns
+    -------
+    float
+    """
+    areas = np.asarray(areas, dtype=np.float64)
+    d2 = ((np.asarray(seeds) - np.asarray(centroids)) ** 2).sum(axis=1)
+    return float(np.sqrt(np.sum(areas**2 * d2)) * len(areas) / areas.sum() ** 1.5)
+
+
+def voronoi(n_cells, rng=None, *, collapse=0.0):
+    """Bounded Voronoi mesh of (0, 1)^2 from uniformly random seeds.
+
+    Each cell is the Voronoi cell of one seed intersected with the square
+    (seeds reflected across the sides). Vertices from (nearly) cocircular
+    seeds are merged by collapsing edges shorter than 1e-5 times the mean
+    cell size, so that the mesh passes :meth:`PolyMesh.is_valid`.
+
+    Parameters
+    ----------
+    n_cells : int
+        Number of seeds = number of cells (>= 2).
+    rng : None, int or numpy.random.Generator
+        Passed to :func:`numpy.random.default_rng`.
+    collapse : float
+        Also collapse edges shorter than ``collapse`` times the square root
+        of the smaller adjacent cell area, where the cells stay valid
+        (see :func:`collapse_short_edges`); 0 keeps the plain Voronoi grid.
+
+    Returns
+    -------
+    PolyMesh
+        ``n_cells`` convex, counter-clockwise cells; cell i belongs to the
+        i-th seed drawn.
+
+    Examples
+    --------
+    >>> m = voronoi(50, rng=1)
+    >>> m.n_cells, bool(abs(m.areas.sum() - 1) < 1e-12)
+    (50, True)
+    """
+    n_cells = _positive_int(n_cells, "n_cells", minimum=2)
+    collapse = _nonnegative_float(collapse, "collapse")
+    rng = np.random.default_rng(rng)
+    seeds = _seeds(n_cells, rng)
+    return _voronoi_mesh(seeds, collapse)
+
+
+def _voronoi_mesh(seeds, collapse, raw=None):
+    pts, conn, offsets = _clipped_voronoi(seeds) if raw is None else raw
+    mesh = PolyMesh(pts, (conn, offsets))
+    tiny = _TINY_EDGE / np.sqrt(len(seeds))
+    return collapse_short_edges(mesh, fraction=collapse, min_length=tiny)
+
+
+def smoothed_voronoi(n_cells, rng=None, iterations=100, tol=5e-6, *, collapse=0.1, return_info=False):
+    """Centroidal (Lloyd-smoothed) Voronoi mesh of (0, 1)^2, as PolyMesher builds it.
+
+    Starting from uniform random seeds, each Lloyd iteration builds the
+    bounded Voronoi diagram and moves every seed to the area centroid of
+    its cell, until PolyMesher's error (:func:`lloyd_error`) drops below
+    ``tol`` or ``iterations`` updates were done. The mesh is the Voronoi
+    diagram of the final seeds, whose edges shorter than ``collapse`` times
+    the local cell size are then collapsed where every affected cell stays
+    valid (the boundary square is kept exactly).
+
+    Parameters
+    ----------
+    n_cells : int
+        Number of cells (>= 2).
+    rng : None, int or numpy.random.Generator
+    iterations : int
+        Maximum number of Lloyd updates (0 gives :func:`voronoi`).
+    tol : float
+        Stopping tolerance on the Lloyd error (PolyMesher uses 5e-6).
+    collapse : float
+        Small-edge threshold relative to the square root of the smaller
+        adjacent cell area (see :func:`collapse_short_edges`).
+    return_info : bool
+        Also return a dict with ``"iterations"`` (updates done),
+        ``"errors"`` (Lloyd error of every diagram built, list of float) and
+        ``"converged"`` (bool).
+
+    Returns
+    -------
+    PolyMesh, or (PolyMesh, dict) if ``return_info``
+    """
+    n_cells = _positive_int(n_cells, "n_cells", minimum=2)
+    if isinstance(iterations, bool) or not isinstance(iterations, numbers.Integral) or iterations < 0:
+        raise ValueError(f"iterations must be a non-negative integer, got {iterations!r}")
+    tol = _nonnegative_float(tol, "tol")
+    collapse = _nonnegative_float(collapse, "collapse")
+    rng = np.random.default_rng(rng)
+    seeds = _seeds(n_cells, rng)
+    raw = _clipped_voronoi(seeds)
+    errors = []
+    done = 0
+    converged = False
+    while True:
+        pts, conn, offsets = raw
+        xy = pts[conn]
+        areas = geometry.signed_area(xy, offsets)
+        cent = geometry.centroid(xy, offsets)
+        err = lloyd_error(areas, seeds, cent)
+        errors.append(err)
+        log.info("Lloyd iteration %d: error %.3e", done, err)
+        if err < tol:
+            converged = True
+            break
+        if done >= iterations:
+            break
+        seeds = cent
+        raw = _clipped_voronoi(seeds)
+        done += 1
+    mesh = _voronoi_mesh(seeds, collapse, raw=raw)
+    if return_info:
+        return mesh, {"iterations": done, "errors": errors, "converged": converged}
+    return mesh
+
+
+# ---------------------------------------------------------------------------
+# small-edge collapse
+
+
+def collapse_short_edges(mesh, fraction=0.1, min_length=0.0, max_rounds=20):
+    """Collapse short edges where every affected cell stays valid.
+
+    An edge is short if it is shorter than ``max(min_length, fraction *
+    sqrt(A))``, ``A`` being the smaller area of its (one or two) cells. Its
+    two end points become one: at the midpoint for an interior edge, at the
+    boundary end point for an edge reaching the boundary, and for an edge
+    on the boundary at the end point that is not a straight boundary point
+    (a boundary point where the cells' angles sum to pi lies on a straight
+    stretch of the boundary, so removing it keeps the domain); edges
+    joining two corners or two boundary points through the interior stay.
+    Collapses are done in rounds of collapses that share no cell. One is
+    undone if a cell it touches would get fewer than 3 vertices, a
+    repeated vertex, a non-positive area or a self-intersection, or if the
+    angles around the merged point would no longer sum to 2 pi (pi ... on
+    the boundary, as before). Nothing is done in place.
+
+    Parameters
+    ----------
+    mesh : PolyMesh
+    fraction : float
+        Threshold relative to the local cell size.
+    min_length : float
+        Absolute threshold.
+    max_rounds : int
+
+    Returns
+    -------
+    PolyMesh
+        A new mesh with unused points removed (or ``mesh`` itself when no
+        edge is short).
+    """
+    from scipy import sparse
+
+    fraction = _nonnegative_float(fraction, "fraction")
+    min_length = _nonnegative_float(min_length, "min_length")
+    pts = mesh.points.copy()
+    conn = mesh.connectivity
+    offsets = mesh.offsets
+    n_pts = len(pts)
+    rejected = np.zeros(0, dtype=np.int64)  # keys lo * n_pts + hi of collapses that failed
+    changed = False
+    for _ in range(max_rounds):
+        m = PolyMesh(pts, (conn, offsets))
+        edges, ec = m.edges, m.edge_cells
+        if len(edges) == 0:
+            break
+        areas = m.areas
+        a_min = np.where(ec[:, 1] >= 0, np.minimum(areas[ec[:, 0]], areas[np.maximum(ec[:, 1], 0)]), areas[ec[:, 0]])
+        thr = np.maximum(min_length, fraction * np.sqrt(np.maximum(a_min, 0.0)))
+        cand = np.flatnonzero(m.edge_lengths < thr)
+        if len(cand) == 0:
+            break
+        a, b = edges[cand, 0], edges[cand, 1]
+        key = np.minimum(a, b) * n_pts + np.maximum(a, b)
+        fresh = ~np.isin(key, rejected)
+        cand, a, b, key = cand[fresh], a[fresh], b[fresh], key[fresh]
+        if len(cand) == 0:
+            break
+        on_bnd_edge = ec[cand, 1] < 0
+        bnd = np.zeros(n_pts, dtype=bool)
+        bnd[edges[ec[:, 1] < 0].ravel()] = True
+        ang = geometry.interior_angles(m.xy, offsets)
+        angle_sum = np.bincount(conn, weights=ang, minlength=n_pts)
+        straight = bnd & (np.abs(angle_sum - np.pi) < 1e-8)
+        ba, bb = bnd[a], bnd[b]
+        # keep, drop: the surviving point and the removed one; target: new position
+        keep_pt = np.full(len(cand), -1, dtype=np.int64)
+        drop_pt = np.full(len(cand), -1, dtype=np.int64)
+        target = 0.5 * (pts[a] + pts[b])
+        inner = ~ba & ~bb
+        keep_pt[inner], drop_pt[inner] = a[inner], b[inner]
+        s = ~ba & bb
+        keep_pt[s], drop_pt[s], target[s] = b[s], a[s], pts[b[s]]
+        s = ba & ~bb
+        keep_pt[s], drop_pt[s], target[s] = a[s], b[s], pts[a[s]]
+        s = ba & bb & on_bnd_edge & straight[a]
+        keep_pt[s], drop_pt[s], target[s] = b[s], a[s], pts[b[s]]
+        s = ba & bb & on_bnd_edge & ~straight[a] & straight[b]
+        keep_pt[s], drop_pt[s], target[s] = a[s], b[s], pts[a[s]]
+        ok = keep_pt >= 0
+        rejected = np.concatenate([rejected, key[~ok]])
+        cand, a, b, key = cand[ok], a[ok], b[ok], key[ok]
+        keep_pt, drop_pt, target = keep_pt[ok], drop_pt[ok], target[ok]
+        if len(cand) == 0:
+            break
+        # cells touched by each collapse (cells holding either end point)
+        nc = len(cand)
+        cp = sparse.csr_matrix(
+            (np.ones(2 * nc), (np.tile(np.arange(nc), 2), np.concatenate([a, b]))), shape=(nc, n_pts)
+        )
+        pc = sparse.csr_matrix((np.ones(len(conn)), (conn, m.cell_index)), shape=(n_pts, m.n_cells))
+        touch = (cp @ pc).tocoo()
+        rows, cols = touch.row, touch.col
+        # choose collapses that are the shortest among those touching each of their cells
+        rank = np.empty(nc, dtype=np.int64)
+        rank[np.argsort(m.edge_lengths[cand], kind="stable")] = np.arange(nc)
+        best = np.full(m.n_cells, nc, dtype=np.int64)
+        np.minimum.at(best, cols, rank[rows])
+        chosen = np.ones(nc, dtype=bool)
+        np.logical_and.at(chosen, rows, best[cols] == rank[rows])
+        sel = np.flatnonzero(chosen)
+        expected = np.where(bnd[keep_pt], angle_sum[keep_pt], 2 * np.pi)
+        new = _apply_collapses(pts, conn, offsets, keep_pt[sel], drop_pt[sel], target[sel])
+        # only the touched cells can change: check those
+        touched = np.unique(cols[chosen[rows]])
+        take, sub_off = _subset(new[2], touched)
+        sub_conn = new[1][take]
+        bad_cells = np.zeros(m.n_cells, dtype=bool)
+        bad_cells[touched] = _bad_cells(new[0], sub_conn, sub_off)
+        sub_ang = geometry.interior_angles(new[0][sub_conn], sub_off)
+        new_sum = np.bincount(sub_conn, weights=sub_ang, minlength=n_pts)
+        fail = np.abs(new_sum[keep_pt[sel]] - expected[sel]) > 1e-8
+        cell_fail = np.zeros(nc, dtype=bool)
+        hit = chosen[rows] & bad_cells[cols]
+        cell_fail[rows[hit]] = True
+        fail |= cell_fail[sel]
+        if fail.any():
+            rejected = np.concatenate([rejected, key[sel[fail]]])
+            sel = sel[~fail]
+            new = _apply_collapses(pts, conn, offsets, keep_pt[sel], drop_pt[sel], target[sel])
+        if len(sel) == 0:
+            continue
+        pts, conn, offsets = new
+        changed = True
+    if not changed:
+        return mesh
+    used = np.unique(conn)
+    renumber = np.full(n_pts, -1, dtype=np.int64)
+    renumber[used] = np.arange(len(used))
+    return PolyMesh(pts[used], (renumber[conn], offsets))
+
+
+def _apply_collapses(pts, conn, offsets, keep, drop, target):
+    """Merge ``drop[i]`` into ``keep[i]`` placed at ``target[i]``; drop consecutive repeats."""
+    pts = pts.copy()
+    pts[keep] = target
+    remap = np.arange(len(pts))
+    remap[drop] = keep
+    c = remap[conn]
+    nxt = geometry.next_index(offsets)
+    stay = c != c[nxt]
+    ci = geometry.cell_index(offsets)
+    sizes = np.bincount(ci[stay], minlength=len(offsets) - 1)
+    new_off = np.zeros(len(offsets), dtype=np.int64)
+    np.cumsum(sizes, out=new_off[1:])
+    return pts, c[stay], new_off
+
+
+def _subset(offsets, cells):
+    """Ragged positions and offsets of the sub-mesh made of ``cells``."""
+    sizes = np.diff(offsets)[cells]
+    sub_off = np.zeros(len(cells) + 1, dtype=np.int64)
+    np.cumsum(sizes, out=sub_off[1:])
+    take = np.repeat(offsets[cells] - sub_off[:-1], sizes) + np.arange(sub_off[-1])
+    return take, sub_off
+
+
+def _bad_cells(pts, conn, offsets):
+    """Cells with < 3 vertices, a repeated vertex, non-positive area or a self-intersection."""
+    sizes = np.diff(offsets)
+    bad = sizes < 3
+    ci = geometry.cell_index(offsets)
+    order = np.lexsort((conn, ci))
+    rep = (conn[order][1:] == conn[order][:-1]) & (ci[order][1:] == ci[order][:-1])
+    bad[ci[order][1:][rep]] = True
+    xy = pts[conn]
+    area = geometry.signed_area(xy, offsets)
+    scale = max(float(np.abs(pts).max()), 1.0) if len(pts) else 1.0
+    bad |= area <= 1e-13 * scale * scale
+    ok = np.flatnonzero(~bad)
+    if len(ok):
+        take, sub_off = _subset(offsets, ok)
+        bad[ok[~geometry.is_simple(xy[take], sub_off)]] = True
+    return bad
+
+
+# ---------------------------------------------------------------------------
+# the paper's meshes and the registry
+
+
+def paper_meshes():
+    """The paper's four coarse grids of (0, 1)^2 (section 5, Table 1).
+
+    Returns
+    -------
+    dict
+        ``"triangles"`` (32 cells, :func:`triangles` with n = 4),
+        ``"voronoi"`` (9 cells), ``"smoothed_voronoi"`` (10 cells, Lloyd
+        until PolyMesher's tolerance) and ``"nonconvex"`` (14 cells,
+        :func:`nonconvex` with n = 3 and 4 layers). The random ones use
+        :data:`PAPER_SEEDS`, so the result is always the same.
+    """
+    return {
+        "triangles": triangles(4),
+        "voronoi": voronoi(9, rng=PAPER_SEEDS["voronoi"]),
+        "smoothed_voronoi": smoothed_voronoi(10, rng=PAPER_SEEDS["smoothed_voronoi"]),
+        "nonconvex": nonconvex(3, rows=4),
+    }
+
+
+def paper_adaptive_meshes():
+    """The finer initial grids of the paper's adaptive tests (section 6.2-6.4).
+
+    The paper shows these grids (Figure "fine grids") without giving their
+    sizes; here they are about four times finer than :func:`paper_meshes`
+    (twice as fine in each direction): ``"triangles"`` 128 cells (n = 8),
+    ``"voronoi"`` 36, ``"smoothed_voronoi"`` 40 and ``"nonconvex"`` 52
+    (n = 6, 8 layers).
+
+    Returns
+    -------
+    dict with the keys of :func:`paper_meshes`
+    """
+    return {
+        "triangles": triangles(8),
+        "voronoi": voronoi(36, rng=PAPER_SEEDS["voronoi_adaptive"]),
+        "smoothed_voronoi": smoothed_voronoi(40, rng=PAPER_SEEDS["smoothed_voronoi_adaptive"]),
+        "nonconvex": nonconvex(6, rows=8),
+    }
+
+
+def _gen_triangles(n=None, rng=None):
+    return triangles(4 if n is None else n)
+
+
+def _gen_voronoi(n=None, rng=None):
+    if n is None:
+        return voronoi(9, rng=PAPER_SEEDS["voronoi"] if rng is None else rng)
+    return voronoi(n, rng=rng)
+
+
+def _gen_smoothed(n=None, rng=None):
+    if n is None:
+        return smoothed_voronoi(10, rng=PAPER_SEEDS["smoothed_voronoi"] if rng is None else rng)
+    return smoothed_voronoi(n, rng=rng)
+
+
+def _gen_nonconvex(n=None, rng=None):
+    return nonconvex(3 if n is None else n)
+
+
+#: Mesh generators with one signature ``f(n=None, rng=None) -> PolyMesh``.
+#: ``n`` is the number of cells for the Voronoi meshes, the squares per side
+#: for ``"triangles"`` (2 n^2 cells) and the chevrons per layer for
+#: ``"nonconvex"`` (n + 1 layers); ``n=None`` gives the paper's mesh.
+GENERATORS = {
+    "triangles": _gen_triangles,
+    "voronoi": _gen_voronoi,
+    "smoothed-voronoi": _gen_smoothed,
+    "smoothed_voronoi": _gen_smoothed,
+    "nonconvex": _gen_nonconvex,
+}
+
+
+def generate(name, n=None, rng=None):
+    """Build a mesh by generator name (see :data:`GENERATORS`).
+
+    Parameters
+    ----------
+    name : str
+        One of ``GENERATORS``.
+    n : int, optional
+        Size parameter of that generator; None gives the paper's mesh.
+    rng : None, int or numpy.random.Generator
+
+    Returns
+    -------
+    PolyMesh
+
+    Raises
+    ------
+    ValueError
+        For an unknown name (the message lists the valid ones) or a bad size.
+    """
+    try:
+        gen = GENERATORS[name]
+    except (KeyError, TypeError):
+        raise ValueError(f"unknown mesh generator {name!r}; valid names: {', '.join(sorted(GENERATORS))}") from None
+    return gen(n, rng)
