@@ -18,6 +18,7 @@ __all__ = ["main", "CLIError"]
 
 # Modules of this package that define subcommands, in the order shown by --help.
 _SUBCOMMANDS = [
+    "mesh",
     "quality", "plot",
     "classify", "train",
     "refine",
