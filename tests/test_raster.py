@@ -120,6 +120,12 @@ def test_batches_threads_and_input_forms_agree(monkeypatch):
             return polys
 
     np.testing.assert_array_equal(rasterize(Mesh(), size=16), many)
+
+    from polyrefine import PolyMesh
+
+    pts = np.array([[0, 0], [1, 0], [2, 0], [2, 1], [1, 1], [0, 1]], dtype=float)
+    mesh = PolyMesh(pts, [[0, 1, 4, 5], [1, 2, 3], [1, 3, 4]])
+    np.testing.assert_array_equal(rasterize(mesh, size=16), rasterize(mesh.polygons(), size=16))
     same_k = np.stack([regular(6, a) for a in (0.1, 0.2)])
     np.testing.assert_array_equal(rasterize(same_k), rasterize(list(same_k)))
 

@@ -69,7 +69,10 @@ or tuple ``(xy, offsets)``
     ValueError
         If a polygon is not an array of shape (k, 2) with k >= 3 and finite values.
     """
-    if hasattr(polygons, "polygons") and callable(polygons.polygons):
+    if all(hasattr(polygons, a) for a in ("points", "connectivity", "offsets")):
+        # a PolyMesh: its ragged arrays directly, no list of per-cell arrays
+        polygons = (np.asarray(polygons.points)[np.asarray(polygons.connectivity)], np.asarray(polygons.offsets))
+    elif hasattr(polygons, "polygons") and callable(polygons.polygons):
         polygons = polygons.polygons()
     if isinstance(polygons, tuple) and len(polygons) == 2 and np.ndim(polygons[1]) == 1 and np.ndim(polygons[0]) == 2:
         xy = np.ascontiguousarray(polygons[0], dtype=np.float64)

@@ -55,13 +55,14 @@ FEATURES = (2, 4, 8, 16, 32, 64)
 
 
 #: How the shipped models were trained: ``train(out, name=name, **RECIPES[name])``
-#: (``benchmarks/train.py`` runs them). ``cnn4-weak`` is the paper's second,
-#: weaker network: the same data and architecture, stopped after a few dozen
-#: Adam steps (about a tenth of an epoch), which lands near 80% test accuracy.
+#: (``benchmarks/train.py`` runs them, one torch thread). ``cnn4-weak`` is the
+#: paper's second, weaker network: exactly the first 125 Adam steps (a third
+#: of an epoch) of the ``cnn4`` run -- same seed, data and batch order --
+#: stopped at its first validation, which lands near 80% accuracy.
 RECIPES = {
     "cnn4": dict(labels=(3, 4, 5, 6), per_class=20000, seed=0, max_epochs=4, patience=3, eval_every=125),
-    "cnn6": dict(labels=(3, 4, 5, 6, 7, 8), per_class=20000, seed=0, max_epochs=4, patience=3, eval_every=125),
-    "cnn4-weak": dict(labels=(3, 4, 5, 6), per_class=20000, seed=1, max_steps=45, eval_every=15, patience=100),
+    "cnn6": dict(labels=(3, 4, 5, 6, 7, 8), per_class=20000, seed=0, max_epochs=3, patience=3, eval_every=125),
+    "cnn4-weak": dict(labels=(3, 4, 5, 6), per_class=20000, seed=0, max_epochs=4, max_steps=125, eval_every=125, patience=1),
 }
 
 

@@ -111,7 +111,9 @@ class CNNClassifier:
         opts.intra_op_num_threads = int(threads)
         opts.inter_op_num_threads = 1
         opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
-        opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+        # EXTENDED, not ALL: the NCHWc layout that ALL adds pads the 1- and 2-channel
+        # maps of the first blocks to 8 channels, which measured 30% slower
+        opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_EXTENDED
         self._session = ort.InferenceSession(str(self.onnx_path), sess_options=opts, providers=["CPUExecutionProvider"])
         inp = self._session.get_inputs()[0]
         self._input = inp.name
