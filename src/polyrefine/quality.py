@@ -97,10 +97,10 @@ def metrics(mesh, rtol: float = 1e-7) -> dict[str, np.ndarray]:
     diam, min_dist = _vertex_distances(xy, offsets)
     h = diam.max()
     area = geometry.area(xy, offsets)
-    perim = geometry.perimeter(xy, offsets)
     angles = geometry.interior_angles(xy, offsets)
     lengths = geometry.edge_lengths(xy, offsets)
     starts = offsets[:-1]
+    perim = np.add.reduceat(lengths, starts)
     radius = inscribed_radius(xy, offsets, rtol=rtol)
     with np.errstate(invalid="ignore", divide="ignore"):
         out = {
@@ -340,9 +340,12 @@ def _vertex_distances(xy, offsets):
         chunk = max(1, _CHUNK_ELEMENTS // len(iu))
         for s in range(0, len(ids), chunk):
             sel = ids[s : s + chunk]
-            p = xy[offsets[sel][:, None] + np.arange(k)]  # (m, k, 2)
-            d = p[:, iu] - p[:, ju]
-            dist = np.hypot(d[..., 0], d[..., 1])  # (m, k (k - 1) / 2)
-            dmax[sel] = dist.max(axis=1)
-            dmin[sel] = dist.min(axis=1)
-    return dmax, dmin
+            idx = offsets[sel][:, None] + np.arange(k)
+            x, y = xy[idx, 0], xy[idx, 1]  # (m, k)
+            dx = x[:, iu] - x[:, ju]
+            dy = y[:, iu] - y[:, ju]
+            d2 = dx * dx
+            d2 += dy * dy  # (m, k (k - 1) / 2) squared distances; one sqrt per cell below
+            dmax[sel] = d2.max(axis=1)
+            dmin[sel] = d2.min(axis=1)
+    return np.sqrt(dmax), np.sqrt(dmin)
