@@ -579,11 +579,10 @@ def build_children(xy, lp, rule, center="area"):
             (tok, chain, nxt, sizes, cpar), (wtok, np.zeros(m * lp, bool), wnxt, np.full(m, lp), np.arange(m)), m
         )
     child_xy = _token_xy(xy, special, tok, sizes, cpar)
-    if rule == "cnn-rp" and lp >= 5:
-        star = np.zeros(m, dtype=bool)
-    else:
-        star = geometry.is_convex(xy.reshape(-1, 2), np.arange(0, m * n + 1, n))
+    star = geometry.is_convex(xy.reshape(-1, 2), np.arange(0, m * n + 1, n))
     valid = _valid(xy, child_xy, sizes, cpar, m, star)
+    if rule == "cnn-rp" and lp >= 5:
+        valid &= ~star | _spokes_ok(rxy, W)
     return Children(tok, chain, nxt, sizes, cpar, special, valid, child_xy)
 
 
@@ -644,14 +643,84 @@ def _token_xy(xy, special, tok, sizes, cpar):
     return table[row * (n2 + ns) + idx]
 
 
+CLEARANCE = 1e-9
+"""Outside convex parents, a child's vertex must stay this far (relative to the parent's size or
+distance from the origin, whichever is larger) from the child's other edges: the mesh check
+flags closer points as T-junctions (at 1e-10 of the mesh's scale)."""
+
+
+def _scale(xy):
+    """Length scale of each polygon (m, k, 2) for tolerances: its extent or its distance from the origin."""
+    ext = xy.max(axis=1) - xy.min(axis=1)
+    return np.maximum(ext.max(axis=1), np.abs(xy).max(axis=(1, 2)))
+
+
+def _pt_seg_dist(p, a, b):
+    """Distance from points p to segments a-b (broadcast over leading axes)."""
+    d = b - a
+    L2 = (d * d).sum(-1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        t = np.clip(np.where(L2 > 0, ((p - a) * d).sum(-1) / L2, 0.0), 0.0, 1.0)
+    q = a + t[..., None] * d
+    return np.hypot(p[..., 0] - q[..., 0], p[..., 1] - q[..., 1])
+
+
+def _clearance(xy, offsets, tol):
+    """Per polygon: every vertex is farther than ``tol`` (per polygon) from every edge not incident to it."""
+    out = np.ones(len(offsets) - 1, dtype=bool)
+    for k, ids, idx in geometry._by_size(offsets):
+        if k < 4:
+            continue
+        p = xy[idx]  # (m, k, 2)
+        a, b = p, np.roll(p, -1, axis=1)
+        dist = _pt_seg_dist(p[:, :, None, :], a[:, None, :, :], b[:, None, :, :])  # (m, vertex, edge)
+        v = np.arange(k)
+        incident = (v[:, None] == v[None, :]) | (v[:, None] == (v[None, :] + 1) % k)
+        dist[:, incident] = np.inf
+        out[ids] = dist.min(axis=(1, 2)) > tol[ids]
+    return out
+
+
+def _spokes_ok(rxy, W):
+    """Simplicity of the pieces [r_i, chain, r_{i+1}, w_{i+1}, w_i] of a convex parent, shape (m,).
+
+    In a convex parent the chain is part of the boundary, every spoke
+    ``w_i -> r_i`` lies in the interior except its end ``r_i`` and the inner
+    polygon is strictly inside, so a piece is simple exactly when its two
+    spokes do not meet and each spoke leaves the (convex) inner polygon
+    outward at ``w_i``.
+    """
+    a = np.roll(W, -1, axis=1) - W  # w_{i+1} - w_i
+    b = np.roll(W, 1, axis=1) - W  # w_{i-1} - w_i
+    d = rxy - W
+    cr = lambda u, v: u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
+    outward = (cr(a, d) < 0) | (cr(d, b) < 0)
+    W1, r1 = np.roll(W, -1, axis=1), np.roll(rxy, -1, axis=1)
+    cross = geometry._segments_intersect(W, rxy, W1, r1)
+    # margins: neighbouring inner vertices and the next spoke stay clear of each spoke
+    tol = CLEARANCE * _scale(rxy)[:, None]
+    gap = np.minimum.reduce(
+        [
+            _pt_seg_dist(W1, W, rxy),
+            _pt_seg_dist(np.roll(W, 1, axis=1), W, rxy),
+            _pt_seg_dist(W, W1, r1),
+            _pt_seg_dist(rxy, W1, r1),
+            _pt_seg_dist(W1, W, rxy),
+            _pt_seg_dist(r1, W, rxy),
+        ]
+    )
+    return (outward & ~cross & (gap > tol)).all(axis=1)
+
+
 def _valid(xy, child_xy, sizes, cpar, m, star_shaped):
     """Per parent: all children simple, not degenerate, absolute areas adding up to the parent's.
 
-    ``star_shaped`` (m,) marks parents whose children are simple by
-    construction: a convex parent refined by [c, r_i, chain, r_{i+1}] (each
-    child is the parent cut by a sector around the interior point c) or by
-    the triangle rule (convex corner pieces and a triangle). Their children
-    need only the area test; the others also get the exact simplicity test.
+    ``star_shaped`` (m,) marks convex parents, whose children are simple by
+    construction: [c, r_i, chain, r_{i+1}] is the parent cut by a sector
+    around the interior point c; the triangle rule gives convex corner
+    pieces and a triangle; the pieces of the inner-polygon rule are checked
+    by :func:`_spokes_ok` instead. Their children need only the area test;
+    the others also get the exact simplicity test.
     """
     offs = np.zeros(len(sizes) + 1, dtype=np.int64)
     np.cumsum(sizes, out=offs[1:])
@@ -662,7 +731,8 @@ def _valid(xy, child_xy, sizes, cpar, m, star_shaped):
     check = np.flatnonzero(~star_shaped[cpar])
     if len(check):
         row, pos, soffs = _ragged_positions(sizes[check])
-        simple[check] = geometry.is_simple(child_xy[offs[check][row] + pos], soffs)
+        cxy = child_xy[offs[check][row] + pos]
+        simple[check] = geometry.is_simple(cxy, soffs) & _clearance(cxy, soffs, CLEARANCE * _scale(xy)[cpar[check]])
     good_child = simple & (a > MIN_CHILD_AREA * parea[cpar]) & np.isfinite(a)
     bad = np.bincount(cpar, weights=(~good_child).astype(float), minlength=m) > 0
     tot = np.bincount(cpar, weights=np.abs(a), minlength=m)
@@ -701,7 +771,7 @@ def best_diagonal(xy):
     np.cumsum(sizes, out=offs[1:])
     area = geometry.signed_area(hxy, offs)
     total = geometry.signed_area(xy[None].reshape(-1, 2), np.array([0, n]))[0]
-    simple = geometry.is_simple(hxy, offs)
+    simple = geometry.is_simple(hxy, offs) & _clearance(hxy, offs, np.full(len(sizes), CLEARANCE * _scale(xy[None])[0]))
     ok = (simple & (area > MIN_CHILD_AREA * total)).reshape(-1, 2).all(axis=1)
     if not ok.any():
         return None
@@ -747,8 +817,9 @@ def refine_mesh(mesh, rule, marked=None, labeler=None, order="sequential", cente
         labels = np.full(mesh.n_cells, -1, dtype=np.int64)
         cells = np.flatnonzero(mask)
         if len(cells):
-            polys = mesh.polygons()
-            got = np.asarray(labeler([polys[i] for i in cells]))
+            xy, off = mesh.xy, mesh.offsets
+            # slices are views: much cheaper than np.split for many cells
+            got = np.asarray(labeler([xy[off[i] : off[i + 1]] for i in cells.tolist()]))
             if got.shape != (len(cells),):
                 raise ValueError(f"classifier returned labels of shape {got.shape} for {len(cells)} polygons")
             if not np.all(np.isfinite(got)) or np.any(got != np.round(got)) or np.any(got < 3):

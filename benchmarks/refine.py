@@ -1,0 +1,196 @@
+"""Refinement benchmarks: speed and scaling, and a randomized validity / fallback census.
+
+Usage::
+
+    python benchmarks/refine.py speed [--sizes 10000 100000 1000000] [--model cnn4] [--repeat 3]
+    python benchmarks/refine.py stress [--runs 10000] [--seed 0]
+
+``speed``: uniform MP and CNN-RP on Voronoi meshes of each size, in both
+orders. The refinement time excludes classification (timed separately: one
+batched ``predict`` of all cells) and the input validation; times are CPU
+seconds (``time.process_time``, the best of ``--repeat`` runs), which stay
+meaningful on a shared machine; wall seconds are printed too. The scaling
+exponent is the slope of log(time) against log(cells) (1 = linear).
+
+``stress``: ``--runs`` refine() calls on random small meshes (Voronoi,
+Lloyd-smoothed, non-convex chevrons, perturbed quads and triangles, random
+star-shaped polygons), random marked subsets, random strategy, order,
+centre, and either corner-count labels or random labels 3..9; every result
+is checked with ``is_valid(raise_=True)`` and per-parent area conservation
+(relative 1e-12). Prints how many cells needed the diagonal-split fallback
+and how many (halves of) cells had to stay unrefined.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+import polyrefine as pr
+from polyrefine import meshes
+
+
+def _classifier(name):
+    from polyrefine import classify
+
+    try:
+        return classify.load(name), name
+    except (ValueError, OSError, KeyError) as exc:
+        print(f"# classifier {name!r} unavailable ({exc}); using 'corner'", file=sys.stderr)
+        return classify.load("corner"), "corner"
+
+
+class _Fixed:
+    """Replays labels computed once, so refinement timings exclude classification."""
+
+    def __init__(self, labels):
+        self.labels_ = labels
+
+    def predict(self, polygons):
+        return self.labels_[: len(polygons)]
+
+
+def speed(sizes, model, repeat):
+    clf, name = _classifier(model)
+    print(f"# refinement speed, Voronoi meshes, classifier {name}; CPU s = best of {repeat} (wall s in brackets)")
+    print(f"{'cells':>9} {'strategy':>8} {'order':>12} {'out cells':>10} {'CPU s':>8} {'wall s':>8} {'in cells/s':>11} {'out cells/s':>11} {'waves':>6}")
+    rows = []
+    for n in sizes:
+        t = time.perf_counter()
+        mesh = meshes.voronoi(n, rng=0)
+        gen = time.perf_counter() - t
+        _ = mesh.edges
+        t = time.process_time()
+        tw = time.perf_counter()
+        labels = np.asarray(clf.predict(mesh.polygons()))
+        tc, tcw = time.process_time() - t, time.perf_counter() - tw
+        print(f"# n={n}: generated in {gen:.1f} s; classification of {n} cells: {tc:.2f} CPU s ({tcw:.2f} wall s), "
+              f"{n / max(tcw, 1e-9):.0f} cells/s wall; labels {np.bincount(labels)[3:].tolist()} for 3..")
+        for strategy in ["mp", "cnn-rp"]:
+            for order in ["simultaneous", "sequential"]:
+                best, bestw = np.inf, np.inf
+                for _ in range(repeat):
+                    t, tw = time.process_time(), time.perf_counter()
+                    res = pr.refine.run(mesh, strategy, classifier=_Fixed(labels), order=order, validate=False)
+                    best = min(best, time.process_time() - t)
+                    bestw = min(bestw, time.perf_counter() - tw)
+                out = res.mesh.n_cells
+                rows.append((n, strategy, order, best))
+                print(f"{n:>9} {strategy:>8} {order:>12} {out:>10} {best:>8.3f} {bestw:>8.3f} {n / best:>11.0f} {out / best:>11.0f} {res.n_waves:>6}")
+                del res
+    if len(sizes) > 1:
+        print("# scaling exponent d log(CPU time) / d log(cells):")
+        for strategy in ["mp", "cnn-rp"]:
+            for order in ["simultaneous", "sequential"]:
+                r = [(n, t) for (n, s, o, t) in rows if s == strategy and o == order]
+                slope = np.polyfit(np.log([a for a, _ in r]), np.log([b for _, b in r]), 1)[0]
+                print(f"#   {strategy:>6} {order:>12}: {slope:.3f}")
+
+
+def _random_mesh(rng):
+    kind = rng.integers(6)
+    seed = int(rng.integers(1 << 30))
+    if kind == 0:
+        return "voronoi", meshes.voronoi(int(rng.integers(4, 30)), rng=seed)
+    if kind == 1:
+        return "lloyd", meshes.smoothed_voronoi(int(rng.integers(4, 20)), rng=seed, iterations=10)
+    if kind == 2:
+        return "nonconvex", meshes.nonconvex(int(rng.integers(1, 5)))
+    if kind == 3:
+        return "triangles", meshes.triangles(int(rng.integers(1, 5)))
+    if kind == 4:
+        n = int(rng.integers(2, 6))
+        x = np.linspace(0, 1, n + 1)
+        X, Y = np.meshgrid(x, x)
+        pts = np.c_[X.ravel(), Y.ravel()]
+        inner = (pts > 0).all(1) & (pts < 1).all(1)
+        pts[inner] += rng.uniform(-0.3, 0.3, (inner.sum(), 2)) / n
+        cells = []
+        for j in range(n):
+            for i in range(n):
+                a = j * (n + 1) + i
+                q = [a, a + 1, a + n + 2, a + n + 1]
+                cells += [q] if rng.random() < 0.5 else [[q[0], q[1], q[2]], [q[0], q[2], q[3]]]
+        return "perturbed", pr.PolyMesh(pts, cells)
+    while True:
+        n = int(rng.integers(3, 16))
+        t = np.sort(rng.uniform(0, 2 * np.pi, n))
+        r = rng.uniform(0.1, 1.0, n)
+        m = pr.PolyMesh(np.stack([r * np.cos(t), r * np.sin(t)], -1), [np.arange(n)])
+        if m.is_valid():
+            return "star", m
+
+
+class _RandomLabels:
+    def __init__(self, rng):
+        self.rng = rng
+
+    def predict(self, polygons):
+        return self.rng.integers(3, 10, len(polygons))
+
+
+def stress(runs, seed):
+    from polyrefine.classify import CornerClassifier
+
+    rng = np.random.default_rng(seed)
+    corner = CornerClassifier()
+    stats = {}
+    failures = 0
+    t0 = time.perf_counter()
+    for k in range(runs):
+        kind, mesh = _random_mesh(rng)
+        strategy = ["mp", "cnn-mp", "cnn-rp"][rng.integers(3)]
+        order = ["sequential", "simultaneous"][rng.integers(2)]
+        center = ["area", "vertex-mean"][rng.integers(2)]
+        clf = _RandomLabels(rng) if rng.random() < 0.5 else corner
+        marked = np.flatnonzero(rng.random(mesh.n_cells) < [1.0, 0.5, 0.2][rng.integers(3)])
+        try:
+            res = pr.refine.run(mesh, strategy, marked=marked, classifier=clf, order=order, center=center)
+            new = res.mesh
+            new.is_valid(raise_=True)
+            pa = np.bincount(new.parent, weights=new.areas, minlength=mesh.n_cells)
+            if not np.allclose(pa, mesh.areas, rtol=1e-12, atol=0):
+                raise AssertionError("area not conserved per parent")
+        except Exception as exc:  # report and continue: the census counts failures
+            failures += 1
+            print(f"FAIL run {k}: {kind} {strategy} {order} {center}: {exc!r}"[:300])
+            continue
+        s = stats.setdefault((kind, strategy), [0, 0, 0, 0])
+        s[0] += 1
+        s[1] += len(marked)
+        s[2] += res.n_fallback
+        s[3] += int(res.kept.sum())
+    dt = time.perf_counter() - t0
+    print(f"# {runs} randomized refinements in {dt:.0f} s, {failures} failures (invalid mesh or area not conserved)")
+    print(f"{'mesh':>10} {'strategy':>8} {'runs':>6} {'cells':>8} {'fallback':>9} {'%':>6} {'kept':>6}")
+    tot = np.zeros(4, dtype=np.int64)
+    for (kind, strategy), s in sorted(stats.items()):
+        tot += s
+        print(f"{kind:>10} {strategy:>8} {s[0]:>6} {s[1]:>8} {s[2]:>9} {100 * s[2] / max(s[1], 1):>6.2f} {s[3]:>6}")
+    print(f"{'all':>10} {'':>8} {tot[0]:>6} {tot[1]:>8} {tot[2]:>9} {100 * tot[2] / max(tot[1], 1):>6.2f} {tot[3]:>6}")
+    return failures
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    sub = p.add_subparsers(dest="cmd", required=True)
+    s = sub.add_parser("speed")
+    s.add_argument("--sizes", type=int, nargs="+", default=[10_000, 100_000, 1_000_000])
+    s.add_argument("--model", default="cnn4")
+    s.add_argument("--repeat", type=int, default=3)
+    t = sub.add_parser("stress")
+    t.add_argument("--runs", type=int, default=10_000)
+    t.add_argument("--seed", type=int, default=0)
+    a = p.parse_args(argv)
+    if a.cmd == "speed":
+        speed(a.sizes, a.model, a.repeat)
+        return 0
+    return 1 if stress(a.runs, a.seed) else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
