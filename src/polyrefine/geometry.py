@@ -188,7 +188,7 @@ def perimeter(xy, offsets=None):
 def _by_size(offsets):
     """Yield ``(k, polygon indices, (m, k) ragged index matrix)`` per distinct vertex count k."""
     sizes = np.diff(offsets)
-    for k in np.unique(sizes):
+    for k in np.flatnonzero(np.bincount(sizes)):  # np.unique is hash-based and slow in NumPy 2.4
         ids = np.flatnonzero(sizes == k)
         yield int(k), ids, offsets[ids][:, None] + np.arange(k)
 

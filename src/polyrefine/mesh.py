@@ -25,6 +25,7 @@ coerces types; :meth:`PolyMesh.is_valid` runs the full check.
 
 from __future__ import annotations
 
+import itertools
 from functools import cached_property
 
 import numpy as np
@@ -246,7 +247,7 @@ class PolyMesh:
     @cached_property
     def boundary_points(self) -> np.ndarray:
         """Sorted indices of the points on the boundary."""
-        return np.unique(self.edges[self.boundary_edges])
+        return _unique(self.edges[self.boundary_edges].ravel())
 
     @cached_property
     def edge_lengths(self) -> np.ndarray:
@@ -324,7 +325,7 @@ class PolyMesh:
         if dup.any():
             k = order[1:][dup][0]
             raise MeshError(f"cell {ci[k]} repeats vertex {conn[k]}")
-        used = np.unique(conn)
+        used = _unique(conn)
         scale = _scale(pts[used])
         if len(used) > 1:
             from scipy.spatial import cKDTree
@@ -380,18 +381,19 @@ class PolyMesh:
         from scipy.spatial import cKDTree
 
         pts = self.points
-        used = np.unique(self.connectivity)
+        used = _unique(self.connectivity)
         tree = cKDTree(pts[used])
         edges = self.edges
         a, b = pts[edges[:, 0]], pts[edges[:, 1]]
         mid = 0.5 * (a + b)
         rad = 0.5 * self.edge_lengths
-        hits = tree.query_ball_point(mid, rad * (1 + 1e-9))
-        lens = np.fromiter((len(h) for h in hits), dtype=np.int64, count=len(hits))
+        hits = tree.query_ball_point(mid, rad * (1 + 1e-9), return_sorted=False)
+        # flatten the lists of hits at C speed (one asarray per edge is 20x slower)
+        lens = np.fromiter(map(len, hits), dtype=np.int64, count=len(hits))
         cand_e = np.repeat(np.arange(len(edges)), lens)
         if len(cand_e) == 0:
             return
-        cand_p = used[np.concatenate([np.asarray(h, dtype=np.int64) for h in hits if len(h)])]
+        cand_p = used[np.fromiter(itertools.chain.from_iterable(hits), dtype=np.int64, count=len(cand_e))]
         keep = (cand_p != edges[cand_e, 0]) & (cand_p != edges[cand_e, 1])
         cand_e, cand_p = cand_e[keep], cand_p[keep]
         if len(cand_e) == 0:
@@ -472,6 +474,16 @@ def _cycles(nxt, starts):
             v = nxt[v]
         loops.append(np.array(loop))
     return loops
+
+
+def _unique(values):
+    """Sorted unique values of an array (np.unique without outputs is hash-based and slow in NumPy 2.4)."""
+    s = np.sort(np.asarray(values).ravel())
+    if len(s) == 0:
+        return s
+    keep = np.ones(len(s), dtype=bool)
+    keep[1:] = s[1:] != s[:-1]
+    return s[keep]
 
 
 def _scale(pts):
