@@ -26,7 +26,7 @@ import numbers
 import numpy as np
 
 from . import geometry
-from .mesh import PolyMesh, _merge_points
+from .mesh import PolyMesh, _merge_points, _unique
 
 __all__ = [
     "triangles",
@@ -587,7 +587,7 @@ def collapse_short_edges(mesh, fraction=0.1, min_length=0.0, max_rounds=20):
         expected = np.where(bnd[keep_pt], angle_sum[keep_pt], 2 * np.pi)
         new = _apply_collapses(pts, conn, offsets, keep_pt[sel], drop_pt[sel], target[sel])
         # only the touched cells can change: check those
-        touched = np.unique(cols[chosen[rows]])
+        touched = _unique(cols[chosen[rows]])
         take, sub_off = _subset(new[2], touched)
         sub_conn = new[1][take]
         bad_cells = np.zeros(m.n_cells, dtype=bool)
@@ -609,7 +609,7 @@ def collapse_short_edges(mesh, fraction=0.1, min_length=0.0, max_rounds=20):
         changed = True
     if not changed:
         return mesh
-    used = np.unique(conn)
+    used = _unique(conn)
     renumber = np.full(n_pts, -1, dtype=np.int64)
     renumber[used] = np.arange(len(used))
     return PolyMesh(pts[used], (renumber[conn], offsets))
