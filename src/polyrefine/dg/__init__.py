@@ -24,10 +24,12 @@ from . import basis, quadrature
 from .poisson import assemble, solve_advection_diffusion, solve_poisson
 from .solution import DGSolution, StokesSolution
 from .space import DGSpace, locate, max_kb
+from .stokes import solve_stokes
 
 __all__ = [
     "solve_poisson",
     "solve_advection_diffusion",
+    "solve_stokes",
     "assemble",
     "DGSpace",
     "DGSolution",

@@ -184,6 +184,17 @@ class StokesSolution:
         pc = self.pressure
         nbp = pc.shape[1]
 
+        def ph_at(phi, cells):
+            return np.einsum("tqi,ti->tq", phi[..., :nbp], pc[cells])
+
+        def means(pts, w, cells, phi, dphi):
+            p = _pair(problem.p(pts[..., 0], pts[..., 1]), w.shape)
+            return np.stack([(w * (p - ph_at(phi, cells))).sum(1), w.sum(1)], axis=1)
+
+        m = sp.cell_integrals(order, means).sum(0)
+        # the pressures are compared up to a constant: shift by the mean difference
+        shift = m[0] / m[1]
+
         def kernel(pts, w, cells, phi, dphi):
             x, y = pts[..., 0], pts[..., 1]
             u1, u2 = problem.u(x, y)
@@ -197,21 +208,14 @@ class StokesSolution:
                 gey = _pair(ge[1], x.shape) - guh[..., 1]
                 l2 = l2 + (w * e**2).sum(1)
                 h1 = h1 + (w * (gex**2 + gey**2)).sum(1)
-            ph = np.einsum("tqi,ti->tq", phi[..., :nbp], pc[cells])
-            p = _pair(problem.p(x, y), x.shape)
-            out = [l2, h1, (w * p).sum(1), (w * ph).sum(1), (w * (p - ph) ** 2).sum(1), (w * (p - ph)).sum(1), w.sum(1)]
-            return np.stack(out, axis=1)
+            ep = _pair(problem.p(x, y), x.shape) - ph_at(phi, cells) - shift
+            return np.stack([l2, h1, (w * ep**2).sum(1)], axis=1)
 
         vol = sp.cell_integrals(order, kernel)
-        l2, h1 = vol[:, 0], vol[:, 1]
-        area = vol[:, 6].sum()
-        # ||(p - mean p) - (ph - mean ph)||^2 = ||p - ph||^2 - area * mean(p - ph)^2, cellwise with the global shift
-        shift = (vol[:, 2].sum() - vol[:, 3].sum()) / area
-        p2 = vol[:, 4] - 2 * shift * vol[:, 5] + shift**2 * vol[:, 6]
         first = lambda x, y: problem.u(x, y)[0]  # noqa: E731
         second = lambda x, y: problem.u(x, y)[1]  # noqa: E731
         jump = _jump_terms(sp, order, [v[0], v[1]], [first, second])
-        return l2, h1, jump, np.maximum(p2, 0.0)
+        return vol[:, 0], vol[:, 1], jump, vol[:, 2]
 
     def errors(self, problem) -> dict:
         """Global errors: ``"velocity_h1"``, ``"velocity_l2"``, ``"velocity_dg"``, ``"pressure_l2"``.
