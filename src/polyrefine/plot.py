@@ -34,8 +34,8 @@ def plot_mesh(
     label=None,
     facecolor="white",
     edgecolor="black",
-    linewidth=0.8,
-    vertex_size=3.0,
+    linewidth=None,
+    vertex_size=None,
     vertex_color="black",
     title=None,
 ):
@@ -60,8 +60,10 @@ def plot_mesh(
         Add a colour bar when ``cell_values`` is given.
     label : str, optional
         Colour-bar label (default: the name when ``cell_values`` is a str).
-    facecolor, edgecolor, linewidth : style of the cells without values.
-    vertex_size, vertex_color : style of the vertex dots.
+    facecolor, edgecolor, linewidth : style of the cells; ``linewidth``
+        defaults to a width that shrinks with the number of cells.
+    vertex_size, vertex_color : style of the vertex dots (marker size in
+        points; default shrinks with the number of cells, 4 for a coarse mesh).
     title : str, optional
 
     Returns
@@ -76,6 +78,12 @@ def plot_mesh(
     from matplotlib.collections import PolyCollection
 
     values, name = _cell_values(mesh, cell_values)
+    # keep dense meshes readable: sizes scale with the typical cell width
+    density = 1.0 / np.sqrt(max(mesh.n_cells, 1))
+    if linewidth is None:
+        linewidth = float(np.clip(10 * density, 0.1, 1.0))
+    if vertex_size is None:
+        vertex_size = float(np.clip(30 * density, 0.3, 4.0))
     if ax is None:
         ax = _new_figure(figsize=(5, 5)).add_subplot()
     coll = PolyCollection(
