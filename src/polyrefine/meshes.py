@@ -525,6 +525,13 @@ def collapse_short_edges(mesh, fraction=0.1, min_length=0.0, max_rounds=20):
     rejected = np.zeros(0, dtype=np.int64)  # keys lo * n_pts + hi of collapses that failed
     changed = False
     for _ in range(max_rounds):
+        # cheap test on the ragged local edges before building the topology:
+        # an edge is short only if it is short for each of its cells
+        xy = pts[conn]
+        ci = geometry.cell_index(offsets)
+        own = np.sqrt(np.maximum(geometry.signed_area(xy, offsets), 0.0))
+        if not np.any(geometry.edge_lengths(xy, offsets) < np.maximum(min_length, fraction * own)[ci]):
+            break
         m = PolyMesh(pts, (conn, offsets))
         edges, ec = m.edges, m.edge_cells
         if len(edges) == 0:
@@ -544,8 +551,14 @@ def collapse_short_edges(mesh, fraction=0.1, min_length=0.0, max_rounds=20):
         on_bnd_edge = ec[cand, 1] < 0
         bnd = np.zeros(n_pts, dtype=bool)
         bnd[edges[ec[:, 1] < 0].ravel()] = True
-        ang = geometry.interior_angles(m.xy, offsets)
-        angle_sum = np.bincount(conn, weights=ang, minlength=n_pts)
+        # angle sums at the end points only (same formula as geometry.interior_angles)
+        is_end = np.zeros(n_pts, dtype=bool)
+        is_end[a] = is_end[b] = True
+        ent = np.flatnonzero(is_end[conn])
+        u = xy[m.prev_index[ent]] - xy[ent]
+        v = xy[m.next_index[ent]] - xy[ent]
+        ang = np.mod(np.arctan2(-(u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]), (u * v).sum(1)), 2 * np.pi)
+        angle_sum = np.bincount(conn[ent], weights=ang, minlength=n_pts)
         straight = bnd & (np.abs(angle_sum - np.pi) < 1e-8)
         ba, bb = bnd[a], bnd[b]
         # keep, drop: the surviving point and the removed one; target: new position
