@@ -4,6 +4,7 @@ Usage::
 
     python benchmarks/refine.py speed [--sizes 10000 100000 1000000] [--model cnn4] [--repeat 3]
     python benchmarks/refine.py stress [--runs 10000] [--seed 0]
+    python benchmarks/refine.py table1 [--model cnn4] [--order sequential]
 
 ``speed``: uniform MP and CNN-RP on Voronoi meshes of each size, in both
 orders. The refinement time excludes classification (timed separately: one
@@ -175,6 +176,37 @@ def stress(runs, seed):
     return failures
 
 
+PAPER_TABLE1 = {
+    "mp": (6371, 2719, 3328, 4502),
+    "cnn-rp": (2048, 685, 784, 1574),
+    "cnn-mp": (1201, 536, 667, 849),
+}
+
+
+def table1(models, orders, centers=("area",)):
+    """The paper's Table 1: cells after three uniform refinements of the four coarse grids."""
+    grids = meshes.paper_meshes()
+    names = list(grids)
+    print(f"# Table 1: cells after 3 uniform refinements; initial {[g.n_cells for g in grids.values()]} ({', '.join(names)})")
+    print(f"{'strategy':>8} {'classifier':>12} {'order':>12} {'centre':>11} | " + " ".join(f"{n[:12]:>12}" for n in names) + " | fallbacks")
+    for strategy in ["mp", "cnn-rp", "cnn-mp"]:
+        print(f"{strategy:>8} {'paper':>12} {'':>12} {'':>11} | " + " ".join(f"{v:>12}" for v in PAPER_TABLE1[strategy]))
+        for model in models if strategy != "mp" else ["-"]:
+            clf = None if model == "-" else _classifier(model)[0]
+            for order in orders:
+                for center in centers:
+                    counts, fb = [], 0
+                    for g in grids.values():
+                        m = g
+                        for _ in range(3):
+                            res = pr.refine.run(m, strategy, classifier=clf, order=order, center=center)
+                            m = res.mesh
+                            fb += res.n_fallback
+                        m.is_valid(raise_=True)
+                        counts.append(m.n_cells)
+                    print(f"{strategy:>8} {model:>12} {order:>12} {center:>11} | " + " ".join(f"{v:>12}" for v in counts) + f" | {fb}")
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="cmd", required=True)
@@ -185,7 +217,14 @@ def main(argv=None):
     t = sub.add_parser("stress")
     t.add_argument("--runs", type=int, default=10_000)
     t.add_argument("--seed", type=int, default=0)
+    u = sub.add_parser("table1")
+    u.add_argument("--model", nargs="+", default=["cnn4"])
+    u.add_argument("--order", nargs="+", default=["sequential", "simultaneous"])
+    u.add_argument("--center", nargs="+", default=["area"])
     a = p.parse_args(argv)
+    if a.cmd == "table1":
+        table1(a.model, a.order, a.center)
+        return 0
     if a.cmd == "speed":
         speed(a.sizes, a.model, a.repeat)
         return 0

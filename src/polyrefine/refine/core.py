@@ -144,6 +144,8 @@ def _complete(keys, ce, qa, qb, offsets, present, kb, complete_mask=None):
         consecutive chain edges over its sub-edges.
     """
     T = len(keys)
+    if not present.any():
+        return keys, ce, qa, qb, offsets
     ci = np.flatnonzero(ce >= 0)
     if complete_mask is not None:
         ci = ci[complete_mask[ce[ci]]]
