@@ -56,7 +56,7 @@ NAMES = {
     "NPD": "Normalized Point Distance",
 }
 
-# Above this vertex count the C(k, 3) * k cost of the exact method exceeds shapely's.
+# Above this vertex count the C(k, 3) edge triples of the exact method cost about as much as shapely's search.
 _EXACT_MAX_VERTICES = 24
 # Bound on the number of float64 temporaries of one batch (memory, not speed).
 _CHUNK_ELEMENTS = 2_000_000
@@ -314,6 +314,7 @@ def _inradius_convex_full(xy, offsets, ids, k):
 
 
 def _inradius_shapely(xy, offsets, ids, rtol):
+    """Inscribed radius of polygons ``ids`` by shapely's maximum_inscribed_circle, to ``rtol * diam``."""
     import shapely
 
     sizes = np.diff(offsets)[ids]
