@@ -24,6 +24,7 @@ midpoint of edge ``k`` (from vertex ``k`` to vertex ``k + 1``).
 
 from __future__ import annotations
 
+from functools import lru_cache
 from itertools import combinations
 from math import comb
 
@@ -101,16 +102,22 @@ def approximating_polygon(xy, L, method="auto"):
     return _heuristic(xy, lp)
 
 
+@lru_cache(maxsize=256)
+def _subsets(n, lp):
+    """All increasing lp-subsets of range(n) (C, lp) and their index pairs (C, pairs) x 2, cached."""
+    subsets = np.array(list(combinations(range(n), lp)), dtype=np.int64)
+    ia, ib = np.triu_indices(lp, 1)
+    return subsets, subsets[:, ia] * n + subsets[:, ib]
+
+
 def _exact(xy, lp):
     m, n, _ = xy.shape
-    subsets = np.array(list(combinations(range(n), lp)), dtype=np.int64)  # (C, lp)
-    ia, ib = np.triu_indices(lp, 1)
-    pa, pb = subsets[:, ia], subsets[:, ib]  # (C, pairs)
+    subsets, pairs = _subsets(n, lp)
     out = np.empty((m, lp), dtype=np.int64)
-    chunk = max(1, _CHUNK // max(1, pa.size))
+    chunk = max(1, _CHUNK // max(1, pairs.size))
     for s in range(0, m, chunk):
-        D = _distances(xy[s : s + chunk])  # (c, n, n)
-        score = D[:, pa, pb].sum(-1)  # (c, C)
+        D = _distances(xy[s : s + chunk]).reshape(-1, n * n)  # (c, n * n)
+        score = D[:, pairs].sum(-1)  # (c, C)
         out[s : s + chunk] = subsets[np.argmax(score, axis=1)]
     return out
 
