@@ -1,0 +1,185 @@
+"""Classification speed and accuracy: CNN on ONNX Runtime vs eager PyTorch, and vs classical classifiers.
+
+Usage::
+
+    .venv/bin/python benchmarks/classify.py [--cells 20000] [--quick]
+
+Prints
+
+1. end-to-end polygons/s (rasterize + classify) of ``classify.load("cnn4")``
+   on the cells of a Voronoi mesh, for a few ONNX Runtime thread / batch
+   settings;
+2. in the same run, the baseline: the same weights in a plain eager PyTorch
+   forward pass (``torch.no_grad``, batches of 256) with per-polygon
+   rasterization in a Python loop, and the ratio;
+3. accuracy and speed of cnn4, cnn4-weak, Procrustes and corner counting on
+   the test split of cnn4 (regenerated from its metadata: same seed, same
+   parameters) and on cells of refined meshes with known labels
+   (children of MP refinement, which are quadrilaterals; children of CNN-RP
+   refinement of a triangle mesh, which are triangles), plus the label
+   histogram of each classifier on Voronoi cells (no ground truth there).
+
+PyTorch is needed only for the baseline (the extra ``train``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+import numpy as np
+
+from polyrefine import classify, meshes, raster, shapes
+
+
+def timed(fn, *args, repeat=3):
+    best = np.inf
+    out = None
+    for _ in range(repeat):
+        t = time.perf_counter()
+        out = fn(*args)
+        best = min(best, time.perf_counter() - t)
+    return best, out
+
+
+def torch_baseline(meta_json, polys):
+    """Eager PyTorch forward of the same weights, rasterizing one polygon at a time."""
+    import onnx
+    import torch
+    from onnx import numpy_helper
+
+    from polyrefine.train import PaperCNN
+
+    torch.set_num_threads(min(2, len(os.sched_getaffinity(0))))
+    clf = classify.load("cnn4")
+    model = onnx.load(str(clf.onnx_path))
+    init = {i.name: numpy_helper.to_array(i) for i in model.graph.initializer}
+    convs = [n for n in model.graph.node if n.op_type == "Conv"]
+    gemm = [n for n in model.graph.node if n.op_type == "Gemm"][0]
+    net = PaperCNN(len(clf.labels), clf.image_size)
+    tconvs = [m for m in net.modules() if isinstance(m, torch.nn.Conv2d)]
+    bns = [m for m in net.modules() if isinstance(m, torch.nn.BatchNorm2d)]
+    with torch.no_grad():
+        # the export folded each BatchNorm into its convolution: copy the folded
+        # weights and make the BatchNorms identities (same function, same weights)
+        for tc, bn, node in zip(tconvs, bns, convs):
+            tc.weight.copy_(torch.from_numpy(init[node.input[1]]))
+            tc.bias.copy_(torch.from_numpy(init[node.input[2]]))
+            bn.weight.fill_(1.0)
+            bn.bias.zero_()
+            bn.running_mean.zero_()
+            bn.running_var.fill_(1.0 - bn.eps)
+        net.classifier.weight.copy_(torch.from_numpy(init[gemm.input[1]]))
+        net.classifier.bias.copy_(torch.from_numpy(init[gemm.input[2]]))
+    net.eval()
+
+    def run(polys):
+        imgs = np.stack([raster.rasterize([p])[0] for p in polys])  # the per-polygon loop
+        out = []
+        with torch.no_grad():
+            for b0 in range(0, len(imgs), 256):
+                x = torch.from_numpy(imgs[b0 : b0 + 256]).unsqueeze(1).float()
+                out.append(torch.softmax(net(x), 1).numpy())
+        return np.concatenate(out)
+
+    return run
+
+
+def refined_cells(n_voronoi, rng):
+    """Cells with a known label: MP children (quadrilaterals) and CNN-RP children of triangles."""
+    from polyrefine import refine
+
+    vor = meshes.voronoi(n_voronoi, rng=rng)
+    mp = refine.refine(vor, strategy="mp")
+    tri = meshes.triangles(12)
+    # a second refinement sees the hanging nodes the first one left on neighbours
+    rp = refine.refine(refine.refine(tri, strategy="cnn-rp", classifier=classify.load("cnn4")), strategy="cnn-rp",
+                       classifier=classify.load("cnn4"))
+    mp_polys = mp.polygons()
+    rp_polys = rp.polygons()
+    return {
+        "MP children of Voronoi cells (4)": (mp_polys, np.full(len(mp_polys), 4)),
+        "CNN-RP x2 children of triangles (3)": (rp_polys, np.full(len(rp_polys), 3)),
+    }
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--cells", type=int, default=20000)
+    ap.add_argument("--quick", action="store_true", help="fewer cells and repeats")
+    args = ap.parse_args()
+    n = 2000 if args.quick else args.cells
+    rng = np.random.default_rng(0)
+    print(f"usable cores: {len(os.sched_getaffinity(0))}, load average: {os.getloadavg()[0]:.2f}")
+    mesh = meshes.voronoi(n, rng=rng)
+    polys = mesh.polygons()
+    nv = np.diff(mesh.offsets)
+    print(f"Voronoi mesh: {mesh.n_cells} cells, {nv.min()}-{nv.max()} vertices (mean {nv.mean():.1f})")
+
+    # 0. the rasterizer alone: Voronoi cells, and random star-shaped 4-12-gons
+    t_r, _ = timed(raster.rasterize, polys)
+    print(f"\nrasterize only, Voronoi cells: {n / t_r:,.0f} polygons/s")
+    k = rng.integers(4, 13, n)
+    stars = [np.c_[r * np.cos(t), r * np.sin(t)] for t, r in
+             ((np.sort(rng.uniform(0, 2 * np.pi, kk)), rng.uniform(0.5, 1.0, kk)) for kk in k)]
+    t_s, _ = timed(raster.rasterize, stars)
+    print(f"rasterize only, random 4-12-gons: {n / t_s:,.0f} polygons/s")
+
+    # 1. end-to-end throughput of the shipped path, a few settings
+    best = None
+    for threads in (1, 2):
+        for batch in (256, 1024, 4096):
+            clf = classify.load("cnn4", threads=threads, batch_size=batch)
+            t, pred = timed(clf.predict, polys)
+            print(f"cnn4 threads={threads} batch_size={batch:5d}: {n / t:9,.0f} polygons/s")
+            if best is None or t < best[0]:
+                best = (t, threads, batch, pred)
+    t_default, pred = timed(classify.load("cnn4").predict, polys)
+    print(f"cnn4 defaults: {n / t_default:,.0f} polygons/s")
+
+    # 2. eager PyTorch baseline with per-polygon rasterization
+    try:
+        base = torch_baseline(None, polys)
+    except ImportError as exc:
+        print(f"\n(no baseline: {exc})")
+    else:
+        t_b, proba_b = timed(base, polys, repeat=1 if not args.quick else 2)
+        agree = np.mean(np.asarray(classify.load("cnn4").labels)[proba_b.argmax(1)] == pred)
+        print(f"\neager PyTorch + per-polygon rasterization: {n / t_b:,.0f} polygons/s (same labels: {100 * agree:.2f}%)")
+        print(f"ratio ONNX Runtime path (defaults) / baseline: {t_b / t_default:.1f}x")
+
+    # 3. accuracy / speed table
+    cnn4 = classify.load("cnn4")
+    m = cnn4.metadata
+    from polyrefine.shapes import split_indices
+
+    srng = np.random.default_rng(m["seed"])
+    data = shapes.generate(m["labels"], m["dataset"]["per_class"], params=shapes.ShapeParams(**m["dataset"]["params"]), rng=srng)
+    _, _, te = split_indices(data.labels, rng=srng)
+    if args.quick:
+        te = te[:2000]
+    test = data.subset(te)
+    sets = {"test split of cnn4": (test.polygons(), test.labels)}
+    try:
+        sets.update(refined_cells(500 if args.quick else 2000, rng))
+    except Exception as exc:  # refinement module not available or failing: say so, keep the rest
+        print(f"(no refined-mesh cells: {type(exc).__name__}: {exc})")
+    clfs = {"cnn4": cnn4, "cnn4-weak": classify.load("cnn4-weak"), "procrustes": classify.ProcrustesClassifier(),
+            "corner": classify.CornerClassifier()}
+    print("\n| classifier | " + " | ".join(f"{k} acc." for k in sets) + " | polygons/s (test split) |")
+    print("|---|" + "---|" * (len(sets) + 1))
+    for name, clf in clfs.items():
+        accs = []
+        for polys_s, truth in sets.values():
+            accs.append(100 * np.mean(clf.predict(polys_s) == truth))
+        t, _ = timed(clf.predict, sets["test split of cnn4"][0], repeat=2)
+        print(f"| {name} | " + " | ".join(f"{a:.2f}%" for a in accs) + f" | {len(te) / t:,.0f} |")
+    print("\nlabel histogram on the Voronoi cells (no ground truth):")
+    for name, clf in clfs.items():
+        h = np.bincount(clf.predict(polys), minlength=7)[3:7]
+        print(f"  {name:10s} " + "  ".join(f"{L}: {100 * c / n:5.1f}%" for L, c in zip(range(3, 7), h)))
+
+
+if __name__ == "__main__":
+    main()
