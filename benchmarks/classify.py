@@ -15,8 +15,7 @@ Prints
 3. accuracy and speed of cnn4, cnn4-weak, Procrustes and corner counting on
    the test split of cnn4 (regenerated from its metadata: same seed, same
    parameters) and on cells of refined meshes with known labels
-   (children of MP refinement, which are quadrilaterals; children of CNN-RP
-   refinement of a triangle mesh, which are triangles), plus the label
+   (see :func:`refined_cells`), plus the label
    histogram of each classifier on Voronoi cells (no ground truth there).
 
 PyTorch is needed only for the baseline (the extra ``train``).
@@ -87,20 +86,31 @@ def torch_baseline(meta_json, polys):
 
 
 def refined_cells(n_voronoi, rng):
-    """Cells with a known label: MP children (quadrilaterals) and CNN-RP children of triangles."""
+    """Cells of refined meshes whose label is known.
+
+    - children of MP refinement of a Voronoi mesh are quadrilaterals, but next
+      to a Voronoi vertex of interior angle near 180 degrees they look like
+      triangles; so the set is reported whole and restricted to children whose
+      four corners all turn by at least 45 degrees (unambiguous quadrilaterals);
+    - children of MP refinement of a triangle mesh: quadrilaterals (kites);
+    - children of two CNN-RP refinements of a triangle mesh: triangles, many
+      with hanging nodes.
+    """
     from polyrefine import refine
 
     vor = meshes.voronoi(n_voronoi, rng=rng)
-    mp = refine.refine(vor, strategy="mp")
+    mp = refine.refine(vor, strategy="mp").polygons()
+    clear = classify.CornerClassifier(threshold=45).count(mp) == 4
     tri = meshes.triangles(12)
-    # a second refinement sees the hanging nodes the first one left on neighbours
-    rp = refine.refine(refine.refine(tri, strategy="cnn-rp", classifier=classify.load("cnn4")), strategy="cnn-rp",
-                       classifier=classify.load("cnn4"))
-    mp_polys = mp.polygons()
-    rp_polys = rp.polygons()
+    mp_tri = refine.refine(tri, strategy="mp").polygons()
+    cnn4 = classify.load("cnn4")
+    rp = refine.refine(refine.refine(tri, strategy="cnn-rp", classifier=cnn4), strategy="cnn-rp", classifier=cnn4).polygons()
+    mp_clear = [p for p, c in zip(mp, clear) if c]
     return {
-        "MP children of Voronoi cells (4)": (mp_polys, np.full(len(mp_polys), 4)),
-        "CNN-RP x2 children of triangles (3)": (rp_polys, np.full(len(rp_polys), 3)),
+        "MP children of Voronoi cells (4)": (mp, np.full(len(mp), 4)),
+        "same, 4 clear corners (4)": (mp_clear, np.full(len(mp_clear), 4)),
+        "MP children of triangles (4)": (mp_tri, np.full(len(mp_tri), 4)),
+        "CNN-RP x2 children of triangles (3)": (rp, np.full(len(rp), 3)),
     }
 
 

@@ -58,7 +58,7 @@ def test_samples_are_simple_ccw_with_aligned_extra_vertices():
 
 
 def test_zero_perturbation_gives_regular_polygons():
-    params = ShapeParams(noise=0.0, max_aspect=1.0, max_extra=0, scale_range=(2.0, 2.0), translate=0.0)
+    params = ShapeParams(noise=0.0, angle_jitter=0.0, max_aspect=1.0, max_extra=0, scale_range=(2.0, 2.0), translate=0.0)
     xy, off = perturbed_polygons(5, 20, params, rng=3)
     for p in np.split(xy, off[1:-1]):
         np.testing.assert_allclose(np.linalg.norm(p, axis=1), 2.0, rtol=1e-12)
@@ -67,7 +67,7 @@ def test_zero_perturbation_gives_regular_polygons():
 
 
 def test_anisotropy_is_bounded():
-    params = ShapeParams(noise=0.0, max_aspect=1.5, max_extra=0, translate=0.0)
+    params = ShapeParams(noise=0.0, angle_jitter=0.0, max_aspect=1.5, max_extra=0, translate=0.0)
     xy, off = perturbed_polygons(4, 200, params, rng=4)
     ratios = []
     for p in np.split(xy, off[1:-1]):
@@ -88,10 +88,30 @@ def test_is_simple_against_brute_force():
     assert not is_simple(bowtie)[0]
 
 
+def test_samples_respect_min_edge_and_min_turn():
+    params = ShapeParams(max_extra=0, min_edge=0.3, min_turn=20.0)
+    xy, off = perturbed_polygons(5, 300, params, rng=8)
+    for p in np.split(xy, off[1:-1]):
+        e = np.linalg.norm(np.roll(p, -1, axis=0) - p, axis=1)
+        assert e.min() >= 0.3 * e.max()
+        a, b = p - np.roll(p, 1, axis=0), np.roll(p, -1, axis=0) - p
+        turn = np.degrees(np.arctan2(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0], np.sum(a * b, axis=1)))
+        assert turn.min() > 20.0
+
+
+def test_angle_jitter_makes_cyclic_polygons():
+    # without noise and stretch, jittered corners stay on the circumcircle but the sides become uneven
+    params = ShapeParams(noise=0.0, angle_jitter=0.3, max_aspect=1.0, max_extra=0, scale_range=(1.0, 1.0), translate=0.0)
+    xy, off = perturbed_polygons(4, 100, params, rng=9)
+    np.testing.assert_allclose(np.linalg.norm(xy, axis=1), 1.0, rtol=1e-12)
+    sides = np.array([np.linalg.norm(np.roll(p, -1, axis=0) - p, axis=1) for p in np.split(xy, off[1:-1])])
+    assert (sides.max(1) / sides.min(1)).max() > 1.5
+
+
 def test_strong_noise_still_valid_samples():
     ds = generate((6,), per_class=200, params=ShapeParams(noise=0.25), rng=6)
     for p in ds.polygons()[:200]:
-        assert brute_simple(p) and signed_area(p) > 0
+        assert shapely.Polygon(p).is_valid and signed_area(p) > 0
 
 
 def test_subset_and_ragged():
@@ -105,7 +125,8 @@ def test_subset_and_ragged():
 
 
 @pytest.mark.parametrize(
-    "kwargs", [dict(noise=-1), dict(max_aspect=0.5), dict(max_extra=-1), dict(margin=0.6), dict(scale_range=(0, 1)), dict(min_turn=90)]
+    "kwargs", [dict(noise=-1), dict(max_aspect=0.5), dict(max_extra=-1), dict(margin=0.6), dict(scale_range=(0, 1)), dict(min_turn=90),
+     dict(angle_jitter=0.5), dict(min_edge=1.0)]
 )
 def test_bad_params(kwargs):
     with pytest.raises(ValueError):

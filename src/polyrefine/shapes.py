@@ -3,7 +3,8 @@
 A sample of class ``L`` starts from the regular ``L``-gon and goes through,
 in this order:
 
-1. a random rotation (uniform angle);
+1. a random rotation (uniform angle), and each corner slid along the
+   circumcircle by up to ``angle_jitter`` of the angular spacing;
 2. Gaussian noise on each of its ``L`` corners, standard deviation
    ``noise`` times the side length;
 3. a mild anisotropic stretch: factor drawn log-uniformly in
@@ -11,7 +12,8 @@ in this order:
 4. a random isotropic scale (log-uniform in ``scale_range``) and translation
    (uniform in ``[-translate, translate]^2``);
 5. rejection (and redraw) of every sample that is self-intersecting,
-   clockwise, or has a corner flatter than ``min_turn`` degrees of turning;
+   clockwise, has a corner flatter than ``min_turn`` degrees of turning, or
+   an edge shorter than ``min_edge`` times its longest;
 6. ``0..max_extra`` extra vertices, each inserted at a uniform position
    (``margin`` away from the ends) of a uniformly chosen edge, exactly on
    that edge: these are the "hanging nodes" of a mesh;
@@ -24,13 +26,15 @@ Voronoi and Lloyd cells, and children of earlier refinements (kites, trapezoids,
 long quadrilaterals). Aligned vertices are exact in step 6 because that is
 what a conforming mesh produces; the rasterizer then sees the same picture
 with or without them, so hanging-node invariance is learnt from the image,
-not from the vertex count. ``noise = 0.12`` of the side length changes
-the corner angles by about ten degrees: irregular enough to cover
-Voronoi-like cells and the kites and trapezoids that refinement produces,
-while a pentagon still differs from a square most of the time. The classes
-then overlap a little, as in the paper (its CNN reached 93%): at 0.12 the
-Procrustes classifier scores about 95% on this data, at 0.08 over 99%
-(too easy to teach robustness), at 0.15 about 87%.
+not from the vertex count. Corner noise alone (``noise``) only makes
+near-regular shapes; the children of mid-point refinement of a Voronoi cell
+are kites with angles near 60, 90, 120, 90 degrees, which are cyclic
+quadrilaterals with arcs 120, 60, 60, 120 degrees, i.e. a square whose
+corners slid by a third of their spacing. ``angle_jitter = 0.35`` covers
+them (a first model trained with noise only called 34% of such clear
+quadrilaterals triangles). ``min_edge = 0.2`` and ``min_turn = 15`` keep
+every corner of a sample visible as a corner, so the label stays the number
+of corners one sees; ``noise = 0.08`` adds irregularity that is not cyclic.
 ``max_aspect = 1.8`` covers the stretch between an equilateral and a right
 isosceles triangle (sqrt(3) = 1.73), i.e. the cells of a structured triangle
 mesh, and the rectangles and rhombi of anisotropic quadrilateral meshes.
@@ -60,6 +64,14 @@ class ShapeParams:
     noise : float
         Standard deviation of the Gaussian corner noise, relative to the side
         length of the regular polygon (the paper's "noise to the vertices").
+    angle_jitter : float
+        Each corner slides along the circumcircle by ``u * 2 pi / L`` with
+        ``u`` uniform in ``[-angle_jitter, angle_jitter]``: cyclic polygons
+        with uneven sides, such as the kites and trapezoids of refined
+        meshes. 0 disables it.
+    min_edge : float
+        Samples whose shortest corner-to-corner edge is below ``min_edge``
+        times the longest are redrawn (two corners that close look like one).
     max_aspect : float
         Largest anisotropic stretch factor (>= 1); 1 disables anisotropy.
     max_extra : int
@@ -77,17 +89,23 @@ class ShapeParams:
         corner is a square).
     """
 
-    noise: float = 0.12
+    noise: float = 0.08
+    angle_jitter: float = 0.35
+    min_edge: float = 0.2
     max_aspect: float = 1.8
     max_extra: int = 4
     margin: float = 0.1
     scale_range: tuple = (1e-2, 1e2)
     translate: float = 10.0
-    min_turn: float = 10.0
+    min_turn: float = 15.0
 
     def __post_init__(self):
         if not (self.noise >= 0):
             raise ValueError(f"noise must be >= 0, got {self.noise}")
+        if not (0 <= self.angle_jitter < 0.5):
+            raise ValueError(f"angle_jitter must lie in [0, 0.5), got {self.angle_jitter}")
+        if not (0 <= self.min_edge < 1):
+            raise ValueError(f"min_edge must lie in [0, 1), got {self.min_edge}")
         if not (self.max_aspect >= 1):
             raise ValueError(f"max_aspect must be >= 1, got {self.max_aspect}")
         if int(self.max_extra) != self.max_extra or self.max_extra < 0:
@@ -205,7 +223,8 @@ def _corners(L, m, params, rng):
     for _ in range(1000):
         n = len(todo)
         phi = rng.uniform(0, 2 * np.pi, n)
-        t = phi[:, None] + 2 * np.pi * np.arange(L) / L
+        u = rng.uniform(-params.angle_jitter, params.angle_jitter, (n, L)) if params.angle_jitter else 0.0
+        t = phi[:, None] + 2 * np.pi * (np.arange(L) + u) / L
         p = np.stack([np.cos(t), np.sin(t)], axis=-1)
         p += rng.normal(0.0, params.noise * side, p.shape)
         alpha = rng.uniform(0, np.pi, n)
@@ -217,7 +236,9 @@ def _corners(L, m, params, rng):
         p *= np.exp(rng.uniform(lo, hi, n))[:, None, None]
         p += rng.uniform(-params.translate, params.translate, (n, 1, 2))
         turn = _turning(p)
+        edges = np.linalg.norm(np.roll(p, -1, axis=1) - p, axis=-1)
         good = is_simple(p) & np.all(turn > min_turn, axis=1) & (np.abs(turn.sum(axis=1) - 2 * np.pi) < 1e-6)
+        good &= edges.min(axis=1) >= params.min_edge * edges.max(axis=1)
         out[todo[good]] = p[good]
         todo = todo[~good]
         if len(todo) == 0:
