@@ -23,6 +23,7 @@ _SUBCOMMANDS = [
     "classify", "train",
     "refine",
     "solve",
+    "reproduce",
 ]
 
 

@@ -1,0 +1,34 @@
+"""``polyrefine reproduce --out DIR [--quick]``: the paper's study end to end."""
+
+from __future__ import annotations
+
+import sys
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "reproduce",
+        help="run the paper's whole study and write a report with every table, figure and verdict",
+        description="Reproduce Antonietti & Manuzzi (2022), sections 5-6, on the shipped models: Table 1, refined "
+                    "meshes, quality metrics, confusion matrices, convergence of VEM and PolyDG (uniform and "
+                    "adaptive; Poisson, advection-diffusion, Stokes), the 93%% vs 80%% network comparison and the "
+                    "classification-time share. Writes DIR/report.md, DIR/figures/*.png and DIR/results.json.",
+    )
+    p.add_argument("--out", required=True, metavar="DIR", help="report folder (replaced if it holds a previous report)")
+    p.add_argument("--quick", action="store_true",
+                   help="smaller run (fewer steps, coarse initial meshes for the adaptive studies), every section")
+    p.add_argument("--jobs", "-j", type=int, default=None, metavar="N",
+                   help="worker processes for the convergence runs (default: usable cores, at most 4)")
+    p.add_argument("--no-progress", action="store_true", help="do not show progress bars")
+    p.set_defaults(func=_run)
+
+
+def _run(args) -> int:
+    from ..reproduce import run
+
+    results = run(args.out, quick=args.quick, progress=not args.no_progress, jobs=args.jobs)
+    v = results["verdicts"]
+    n = sum(x["verdict"] == "reproduced" for x in v.values())
+    print(f"wrote {args.out}/report.md, {len(results['figures'])} figures and results.json: "
+          f"{n} of {len(v)} claims reproduced ({results['timings']['total_seconds']:.0f} s)", file=sys.stdout)
+    return 0

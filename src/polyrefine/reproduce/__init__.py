@@ -1,0 +1,259 @@
+"""The paper's whole study end to end: ``polyrefine reproduce --out DIR [--quick]``.
+
+:func:`run` computes every table and figure of the paper's sections 5-6
+(:mod:`.study`), decides each claim (:mod:`.verdicts`), draws the figures
+(:mod:`.figures`) and writes into ``DIR``:
+
+- ``report.md``: a verdict summary, then one section per table / figure with
+  a short text and the numbers that decide each claim;
+- ``figures/*.png``: every figure as its own PNG;
+- ``results.json``: every number behind every table, figure and verdict.
+  All of it is deterministic except the key ``timings`` (wall times and the
+  classification-share verdicts that depend on them).
+
+The folder is built in a temporary sibling directory and renamed into place
+at the end, so a failed run leaves no half-written report.
+
+Examples
+--------
+>>> import polyrefine as pr
+>>> results = pr.reproduce.run("results", quick=True)      # doctest: +SKIP
+>>> results["verdicts"]["count_ratio_mp_cnn_mp"]["verdict"]  # doctest: +SKIP
+'reproduced'
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import logging
+import os
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from . import figures, report, study, verdicts
+from .study import FULL, QUICK, Config, compute
+
+__all__ = ["run", "default_jobs", "Config", "FULL", "QUICK", "compute", "study", "verdicts", "figures", "report"]
+
+log = logging.getLogger(__name__)
+
+#: Files that mark a folder as a previous reproduction report (safe to replace).
+_REPORT_FILES = ("report.md", "results.json")
+
+
+def _check_target(out: Path) -> None:
+    if out.exists():
+        if not out.is_dir():
+            raise ValueError(f"--out {out} exists and is not a directory")
+        entries = list(out.iterdir())
+        if entries and not all((out / f).exists() for f in _REPORT_FILES):
+            raise ValueError(f"--out {out} is a non-empty directory that does not hold a previous report; "
+                             "refusing to replace it")
+
+
+def _replace(tmp: Path, out: Path) -> None:
+    """Move the finished report into place; an older report is removed only after."""
+    old = None
+    if out.exists():
+        old = out.with_name(f".{out.name}.old-{os.getpid()}")
+        os.replace(out, old)
+    os.replace(tmp, out)
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
+
+
+def _json_default(x):
+    if isinstance(x, np.integer):
+        return int(x)
+    if isinstance(x, np.floating):
+        return float(x)
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    raise TypeError(f"not JSON serializable: {type(x).__name__}")
+
+
+def classification_shares(timings: dict) -> dict:
+    """classify / (assemble + solve) per refinement step of the uniform Poisson study.
+
+    Returns ``shares[method][mesh][strategy]``: list over steps 1.. (step 0,
+    the initial mesh, has no refinement).
+    """
+    out = {}
+    for meth, by_mesh in timings["convergence"]["poisson_uniform"].items():
+        for mesh, by_s in by_mesh.items():
+            for s, steps in by_s.items():
+                if s == "mp":
+                    continue
+                out.setdefault(meth, {}).setdefault(mesh, {})[s] = [
+                    t["classify"] / max((t.get("assemble") or 0.0) + t["solve"], 1e-12) for t in steps[1:]]
+    return out
+
+
+def _draw(st, R, fig_dir: Path, prog) -> dict:
+    """All figures; returns key -> path relative to the report folder."""
+    figs = {}
+    names = list(st.coarse)
+    k = R["table1"]["steps"]
+    S = study.STRATEGIES
+    jobs = ["refined_uniform", "refined_adaptive", "sample_cells"] + [f"quality_{m}" for m in names] + \
+           [f"confusion_{n}" for n in R["confusion"]] + \
+           ["conv_poisson_uniform", "conv_poisson_adaptive", "conv_weak_network", "conv_advection", "conv_stokes"]
+    task = prog.add("figures", len(jobs))
+
+    def out(key):
+        figs[key] = f"figures/{key}.png"
+        prog.describe(task, f"figures: {key}")
+        return fig_dir / f"{key}.png"
+
+    cols = ["initial grid"] + [figures.LABEL[s] for s in S]
+    figures.mesh_grid({m: [st.coarse[m]] + [st.uniform[("cnn4", m, s)][k] for s in S] for m in names}, cols,
+                      out("refined_uniform"), f"{k} uniform refinements")
+    prog.advance(task)
+    ad = R["convergence"]["poisson_adaptive"]
+    figures.mesh_grid({m: [st.fine[m]] + [st.adaptive[("poisson_adaptive", "dg", m, s)][-1] for s in S]
+                       for m in names}, cols, out("refined_adaptive"),
+                      f"{ad['steps']} adaptive steps, r = {ad['fraction']}, PolyDG, \"boundary_layer\"")
+    prog.advance(task)
+    figures.sample_cells(st.samples, out("sample_cells"))
+    prog.advance(task)
+    for m in names:
+        figures.quality(st.quality_values[m], m, out(f"quality_{m}"))
+        prog.advance(task)
+    for n, c in R["confusion"].items():
+        figures.confusion(c, n, out(f"confusion_{n}"))
+        prog.advance(task)
+
+    conv = R["convergence"]
+    sty = figures.STRATEGY_STYLE
+
+    def series(curves, norm, strategies=S, suffix="", dashed=False):
+        res = {}
+        for s in strategies:
+            st_ = {k_: v for k_, v in sty[s].items() if k_ != "label"}
+            if dashed:
+                st_["linestyle"] = "--"
+                st_["markerfacecolor"] = "none"
+            res[sty[s]["label"] + suffix] = (curves[s]["ndofs"], curves[s]["errors"][norm], st_)
+        return res
+
+    def nt(norm):
+        return figures.NORM_TITLE.get(norm, norm)
+
+    for key, fk in (("poisson_uniform", "conv_poisson_uniform"), ("poisson_adaptive", "conv_poisson_adaptive")):
+        c = conv[key]["curves"]
+        panels = {m: [(nt("h1"), series(c["vem"][m], "h1")), (nt("dg"), series(c["dg"][m], "dg"))] for m in names}
+        figures.convergence_grid(panels, ["VEM", "PolyDG"], out(fk), conv[key]["title"])
+        prog.advance(task)
+    strong, weak = conv["poisson_uniform"]["curves"], conv["weak_network"]["curves"]
+    panels = {}
+    for m in names:
+        row = []
+        for meth, norm in (("vem", "h1"), ("dg", "dg")):
+            sr = series(strong[meth][m], norm, study.CNN_STRATEGIES, " (cnn4)")
+            sr.update(series(weak[meth][m], norm, study.CNN_STRATEGIES, " (cnn4-weak)", dashed=True))
+            row.append((nt(norm), sr))
+        panels[m] = row
+    figures.convergence_grid(panels, ["VEM", "PolyDG"], out("conv_weak_network"), conv["weak_network"]["title"])
+    prog.advance(task)
+    panels = {m: [(nt("dg"), series(conv["advection_uniform"]["curves"]["dg"][m], "dg")),
+                  (nt("dg"), series(conv["advection_adaptive"]["curves"]["dg"][m], "dg"))] for m in names}
+    figures.convergence_grid(panels, ["uniform", f"adaptive r = {conv['advection_adaptive']['fraction']}"],
+                             out("conv_advection"), "Advection-diffusion, PolyDG")
+    prog.advance(task)
+    su, sa = conv["stokes_uniform"]["curves"]["dg"], conv["stokes_adaptive"]["curves"]["dg"]
+    panels = {m: [(nt("velocity_h1"), series(su[m], "velocity_h1")), (nt("pressure_l2"), series(su[m], "pressure_l2")),
+                  (nt("velocity_h1"), series(sa[m], "velocity_h1")), (nt("pressure_l2"), series(sa[m], "pressure_l2"))]
+              for m in names}
+    fr = conv["stokes_adaptive"]["fraction"]
+    figures.convergence_grid(panels, ["uniform: velocity", "uniform: pressure", f"adaptive r = {fr}: velocity",
+                                      f"adaptive r = {fr}: pressure"], out("conv_stokes"), "Stokes, PolyDG")
+    prog.advance(task)
+    return figs
+
+
+def default_jobs() -> int:
+    """Worker processes by default: the usable cores, at most 4."""
+    try:
+        n = len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover (not Linux)
+        n = os.cpu_count() or 1
+    return max(1, min(n, 4))
+
+
+def run(out, quick: bool = False, progress: bool = True, config: Config | None = None,
+        jobs: int | None = None) -> dict:
+    """Run the study and write ``out/report.md``, ``out/figures/*.png``, ``out/results.json``.
+
+    Parameters
+    ----------
+    out : str or Path
+        Report folder; replaced if it holds a previous report, refused if it
+        is a non-empty folder of something else.
+    quick : bool
+        The smaller configuration :data:`QUICK` (every section present).
+    progress : bool
+        Show rich progress bars on stderr.
+    config : Config, optional
+        Overrides ``quick``.
+    jobs : int, optional
+        Worker processes for the convergence runs (default :func:`default_jobs`;
+        1 runs everything in this process). The numbers do not depend on it.
+
+    Returns
+    -------
+    dict
+        The contents of ``results.json``.
+    """
+    config = config or (QUICK if quick else FULL)
+    jobs = default_jobs() if jobs is None else int(jobs)
+    if jobs < 1:
+        raise ValueError(f"jobs must be >= 1, not {jobs}")
+    out = Path(out)
+    _check_target(out)
+    parent = out.absolute().parent
+    parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=parent))
+    t0 = time.perf_counter()
+    try:
+        ctx = _progress_context(progress)
+        with ctx as prog:
+            st = compute(config, prog, n_jobs=jobs)
+            R, T = st.results, st.timings
+            R["verdicts"] = verdicts.decide_all(R)
+            T["classification_share"] = classification_shares(T)
+            T["solve_includes_assembly"] = sorted({
+                f"{meth}" for key, c in R["convergence"].items() for meth, by_m in c["curves"].items()
+                for by_s in by_m.values() for cur in by_s.values() if cur["solve_includes_assembly"]})
+            timing_verdicts = verdicts.classification_share_claims(T["classification_share"])
+            R["timing_verdicts"] = timing_verdicts
+            fig_dir = tmp / "figures"
+            fig_dir.mkdir()
+            figs = _draw(st, R, fig_dir, prog)
+            R["figures"] = figs
+        elapsed = time.perf_counter() - t0
+        T["total_seconds"] = elapsed
+        T["jobs"] = jobs
+        # the machine-dependent part lives under "timings" only
+        R_out = {k: v for k, v in R.items() if k != "timing_verdicts"}
+        R_out["timings"] = {**T, "verdicts": timing_verdicts}
+        (tmp / "results.json").write_text(json.dumps(R_out, indent=1, default=_json_default, allow_nan=False) + "\n")
+        (tmp / "report.md").write_text(report.render(R, T, figs, elapsed))
+        _replace(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    log.info("reproduce: wrote %s in %.1f s", out, elapsed)
+    return R_out
+
+
+def _progress_context(progress: bool):
+    if progress:
+        from .progress import RichProgress
+
+        return RichProgress()
+    return contextlib.nullcontext(study._NullProgress())

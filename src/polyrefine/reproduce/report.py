@@ -1,0 +1,341 @@
+"""The Markdown report of a reproduction run.
+
+:func:`render` turns the numbers (``results``), the machine-dependent
+``timings`` and the figure paths into ``report.md``: a verdict summary,
+then one section per table / figure of the paper with a short text.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .study import CNN_STRATEGIES, MESH_TITLES, METRICS, STRATEGIES
+
+__all__ = ["render", "SECTIONS"]
+
+LABEL = {"mp": "MP", "cnn-rp": "CNN-RP", "cnn-mp": "CNN-MP"}
+METHOD = {"vem": "VEM", "dg": "PolyDG"}
+
+#: Section headings of the report, in order (tests check them).
+SECTIONS = (
+    "Summary of verdicts",
+    "Table 1: cells after three uniform refinements",
+    "Refined meshes",
+    "Sample cells refined by each strategy",
+    "Quality metrics",
+    "Confusion matrices",
+    "Poisson, uniform refinement",
+    "Poisson, adaptive refinement",
+    "93% vs 80% network",
+    "Advection-diffusion",
+    "Stokes",
+    "Timing: classification as a share of solve time",
+    "Differences from the paper",
+)
+
+
+def _mesh(m):
+    return MESH_TITLES.get(m, m)
+
+
+def _f(x, nd=2):
+    if x is None:
+        return "n/a"
+    return f"{x:.{nd}f}"
+
+
+def _g(x):
+    return "n/a" if x is None else f"{x:.3g}"
+
+
+def _table(header, rows):
+    out = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    out += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
+    return "\n".join(out)
+
+
+def _img(figs, key, alt):
+    return f"![{alt}]({figs[key]})" if key in figs else f"*(figure {key} missing)*"
+
+
+def _verdict_cell(v):
+    return f"**{v['verdict']}**" + (f" ({v['n_reproduced']}/{v['n_items']})" if "n_items" in v else "")
+
+
+def _error_claim_table(claim):
+    rows = []
+    for mesh, by_s in claim["per_mesh"].items():
+        for s, c in by_s.items():
+            rng = c.get("ndofs_range")
+            rows.append([_mesh(mesh), LABEL[s], _f(c["mean_ratio"], 3), _f(c["end_ratio"], 3),
+                         "n/a" if rng is None else f"{rng[0]:.0f}-{rng[1]:.0f}", c["verdict"]])
+    return _table(["mesh", "strategy", "err/err_MP (mean)", "at largest common ndofs", "ndofs range", "verdict"],
+                  rows)
+
+
+def _more_for_vem_table(claim):
+    rows = []
+    for mesh, by_s in claim["per_mesh"].items():
+        for s, c in by_s.items():
+            rows.append([_mesh(mesh), LABEL[s], _f(c["ratio_vem"], 3), _f(c["ratio_dg"], 3),
+                         _f(c["vem_over_dg"], 3), c["verdict"]])
+    return _table(["mesh", "strategy", "VEM err/err_MP", "PolyDG err/err_MP", "VEM / PolyDG", "verdict"], rows)
+
+
+def _rates(curves, norm):
+    rows = []
+    for mesh, by_s in curves.items():
+        rows.append([_mesh(mesh)] + [_f(by_s[s]["rate"].get(norm), 2) if s in by_s and by_s[s]["rate"].get(norm)
+                                     is not None else "n/a" for s in STRATEGIES])
+    return rows
+
+
+def _last_errors(curves, norm):
+    rows = []
+    for mesh, by_s in curves.items():
+        rows.append([_mesh(mesh)] + [f"{by_s[s]['ndofs'][-1]} / {_g(by_s[s]['errors'][norm][-1])}" if s in by_s
+                                     else "n/a" for s in STRATEGIES])
+    return rows
+
+
+def render(results: dict, timings: dict, figs: dict, elapsed: float | None = None) -> str:
+    """The report as a Markdown string; ``figs`` maps figure keys to relative PNG paths."""
+    R, V = results, results["verdicts"]
+    cfg = R["config"]
+    L = []
+    add = L.append
+    add("# Reproduction of Antonietti & Manuzzi (J. Comput. Phys. 2022) with polyrefine\n")
+    add(f"Mode **{cfg['mode']}** (`polyrefine reproduce --out DIR{' --quick' if cfg['mode'] == 'quick' else ''}`): "
+        f"{cfg['table_steps']} uniform refinements for Table 1, the refined meshes and the quality metrics; "
+        f"{cfg['uniform_steps']} uniform and {cfg['adaptive_steps']} adaptive refinement steps in the convergence "
+        f"studies, adaptive studies from the {'finer' if cfg['adaptive_meshes'] == 'fine' else 'coarse'} initial "
+        f"meshes; PolyDG degree {cfg['dg_degree']} (Stokes: {cfg['stokes_degree']}); refinement order "
+        f"\"{cfg['order']}\"; classifier `cnn4` unless stated. Every number below is in `results.json` "
+        "(timings under its key `timings`, the only machine-dependent part).\n")
+    if cfg["mode"] == "quick":
+        add("> This is the **quick** run (fewer steps, coarse initial meshes for the adaptive studies): the "
+            "verdicts rest on fewer points than the full run's and are indicative only.\n")
+    if elapsed is not None:
+        add(f"Wall time of this run: {elapsed:.0f} s.\n")
+
+    # ---------------------------------------------------------------- summary
+    add("## Summary of verdicts\n")
+    add("Each claim of the paper, the rule that decides it (stated in its section) and the verdict over the "
+        "meshes and strategies it covers (reproduced items / items). \"Inconclusive\" means the two curves are "
+        "within 2% of each other.\n")
+    rows = [[k, v["claim"], _verdict_cell(v)] for k, v in V.items()]
+    rows += [[k, v["claim"] + " *(machine dependent)*", _verdict_cell(v)] for k, v in R["timing_verdicts"].items()]
+    add(_table(["key", "claim", "verdict"], rows) + "\n")
+
+    # ---------------------------------------------------------------- table 1
+    t1 = R["table1"]
+    names = list(t1["initial"])
+    add(f"## Table 1: cells after three uniform refinements\n")
+    if t1["steps"] != 3:
+        add(f"(This run used {t1['steps']} steps.)\n")
+    rows = [["initial grid"] + [f"{t1['initial'][m]} ({t1['paper']['initial'].get(m, 'n/a')})" for m in names]]
+    for s in STRATEGIES:
+        rows.append([LABEL[s]] + [f"{t1['ours'][s][m]} ({t1['paper'][s].get(m, 'n/a')})" for m in names])
+    for key in ("mp/cnn-mp", "mp/cnn-rp"):
+        rows.append([key.upper()] + [f"{t1['ratios'][key][m]:.2f} ({t1['paper_ratios'][key].get(m, float('nan')):.2f})"
+                                     for m in names])
+    add("Ours (paper in parentheses):\n")
+    add(_table(["# cells"] + [_mesh(m) for m in names], rows) + "\n")
+    for key in ("count_ratio_mp_cnn_mp", "count_ratio_mp_cnn_rp"):
+        v = V[key]
+        add(f"- *{v['claim']}* — rule: {v['rule']}. Mean ratio {v['mean_ratio']:.2f} "
+            f"({v['mean_verdict']}); per mesh: "
+            + ", ".join(f"{_mesh(m)} {c['ratio']:.2f} ({c['verdict']})" for m, c in v["per_mesh"].items())
+            + f". **{v['verdict']}**.")
+    add("")
+    per_step = t1["per_step"]
+    add("Cells after each step: " + "; ".join(
+        f"{LABEL[s]} " + ", ".join(f"{_mesh(m)} {'→'.join(map(str, per_step[s][m]))}" for m in names)
+        for s in STRATEGIES) + ".\n")
+    if not all(all(v.values()) for v in t1["valid"].values()):
+        add("**Warning:** some refined meshes failed `is_valid`: " + str(t1["valid"]) + "\n")
+    else:
+        add("All twelve refined meshes pass `PolyMesh.is_valid`.\n")
+
+    # ---------------------------------------------------------------- meshes
+    add("## Refined meshes\n")
+    add("The four coarse meshes and the meshes after three uniform refinements with MP, CNN-RP and CNN-MP "
+        "(the paper's figure of refined grids):\n")
+    add(_img(figs, "refined_uniform", "uniformly refined meshes") + "\n")
+    add("Meshes after the adaptive Poisson study (\"boundary_layer\", r = 0.3, PolyDG), the paper's figure of "
+        "adaptively refined grids:\n")
+    add(_img(figs, "refined_adaptive", "adaptively refined meshes") + "\n")
+
+    # ---------------------------------------------------------------- samples
+    add("## Sample cells refined by each strategy\n")
+    add("For each label L = 3..6, the cell of the coarse meshes (or of their first MP refinement, which adds "
+        "aligned vertices) that `cnn4` gives label L most confidently, preferring cells with more vertices "
+        "than L; black dots are the cell's vertices. Rows: MP, CNN-MP, CNN-RP.\n")
+    add(_img(figs, "sample_cells", "sample cells") + "\n")
+    rows = [[L_, c["source"], c["n_vertices"], c["predicted"]] + [c["children"][s] for s in ("mp", "cnn-mp", "cnn-rp")]
+            for L_, c in R["sample_cells"].items()]
+    add(_table(["label", "cell", "vertices", "cnn4 label", "MP children", "CNN-MP children", "CNN-RP children"], rows)
+        + "\n")
+
+    # ---------------------------------------------------------------- quality
+    add("## Quality metrics\n")
+    add("Distributions of the six metrics (DESIGN 4.8; all in [0, 1], larger is better) on the meshes of "
+        "Table 1.\n")
+    for m in names:
+        add(_img(figs, f"quality_{m}", f"quality {m}") + "\n")
+    q = V["quality_closer_to_1"]
+    rows = []
+    for m in names:
+        for s in STRATEGIES:
+            rows.append([_mesh(m), LABEL[s]] + [_f(R["quality"][m][s][k]["mean"], 3) for k in METRICS])
+    add("Means per cell:\n")
+    add(_table(["mesh", "strategy"] + list(METRICS), rows) + "\n")
+    add(f"- *{q['claim']}* — rule: {q['rule']}. " + "; ".join(
+        f"{_mesh(m)}: " + ", ".join(f"{LABEL[s]} better on {c['n_better']}/6 ({', '.join(c['better_metrics']) or '-'})"
+                                    for s, c in by_s.items())
+        for m, by_s in q["per_mesh"].items()) + f". **{q['verdict']}**.\n")
+
+    # ---------------------------------------------------------------- confusion
+    add("## Confusion matrices\n")
+    add("From the shipped models' metadata (their test splits: 20% of the synthetic dataset).\n")
+    for name in R["confusion"]:
+        add(_img(figs, f"confusion_{name}", f"confusion {name}") + "\n")
+    add(_table(["model", "labels", "test accuracy", "test images"],
+               [[n, f"{c['labels'][0]}..{c['labels'][-1]}", f"{c['accuracy']:.1%}", c["n_test"]]
+                for n, c in R["confusion"].items()]) + "\n")
+    for key in ("cnn4_accuracy", "more_classes_less_accurate", "weak_accuracy"):
+        if key in V:
+            add(f"- *{V[key]['claim']}* — rule: {V[key]['rule']}: **{V[key]['verdict']}**.")
+    add("")
+
+    # ---------------------------------------------------------------- convergence
+    conv = R["convergence"]
+
+    def study_section(key, figkeys, claims, text):
+        c = conv[key]
+        add(f"{text} Problem \"{c['problem']}\", fraction r = {c['fraction']}, {c['steps']} steps, initial meshes: "
+            f"{c['initial']}.\n")
+        for fk in figkeys:
+            add(_img(figs, fk, fk) + "\n")
+        for meth, norms in c["norms"].items():
+            for norm in norms:
+                add(f"{METHOD[meth]}, error \"{norm}\": final ndofs / error, and fitted slope of log(error) against "
+                    "log(ndofs):\n")
+                add(_table(["mesh"] + [LABEL[s] for s in STRATEGIES],
+                           _last_errors(c["curves"][meth], norm)) + "\n")
+                add(_table(["slope"] + [LABEL[s] for s in STRATEGIES], _rates(c["curves"][meth], norm)) + "\n")
+        for ck in claims:
+            v = V[ck]
+            add(f"**{ck}** — *{v['claim']}*. Rule: {v['rule']}.\n")
+            add((_more_for_vem_table(v) if "more_for_vem" in ck else _error_claim_table(v)) + "\n")
+            add(f"Verdict: **{v['verdict']}** ({v['n_reproduced']}/{v['n_items']}).\n")
+
+    add("## Poisson, uniform refinement\n")
+    study_section("poisson_uniform", ["conv_poisson_uniform"],
+                  ["poisson_uniform_vem_lower_error", "poisson_uniform_dg_lower_error", "poisson_uniform_more_for_vem"],
+                  "Paper section 6.1: errors against ndofs for VEM (discrete H1 error) and PolyDG (DG norm) on the "
+                  "uniformly refined meshes of Table 1.")
+    add("## Poisson, adaptive refinement\n")
+    study_section("poisson_adaptive", ["conv_poisson_adaptive"],
+                  ["poisson_adaptive_vem_lower_error", "poisson_adaptive_dg_lower_error",
+                   "poisson_adaptive_more_for_vem"],
+                  "Paper section 6.2: fixed-fraction marking of the cells with the largest local error (exact "
+                  "solution known), boundary layer at x = 0.")
+    add("## 93% vs 80% network\n")
+    add("Paper section 6.1, its comparison of networks: CNN-RP and CNN-MP with `cnn4` and with `cnn4-weak`, "
+        "uniform refinement, Poisson \"sine\". Ratios are err(weak) / err(strong) at equal ndofs.\n")
+    add(_img(figs, "conv_weak_network", "weak network") + "\n")
+    wr = V["weak_network_dg_insensitive"]["ratios"]
+    rows = []
+    for mesh in wr["dg"]:
+        for s in CNN_STRATEGIES:
+            rows.append([_mesh(mesh), LABEL[s], _f(wr["vem"][mesh][s]["mean_ratio"], 3),
+                         _f(wr["dg"][mesh][s]["mean_ratio"], 3)])
+    add(_table(["mesh", "strategy", "VEM weak/strong", "PolyDG weak/strong"], rows) + "\n")
+    for ck in ("weak_network_dg_insensitive", "weak_network_vem_more_sensitive"):
+        v = V[ck]
+        add(f"- **{ck}** — *{v['claim']}*. Rule: {v['rule']}. **{v['verdict']}** "
+            f"({v['n_reproduced']}/{v['n_items']}).")
+    add("")
+    add("## Advection-diffusion\n")
+    study_section("advection_uniform", ["conv_advection"], ["advection_uniform_lower_error"],
+                  "Paper section 6.3: -Lap u + d/dx u = f, PolyDG with upwinding, DG-norm error; uniform refinement "
+                  "(left column of the figure) and adaptive r = 0.3 (right column).")
+    study_section("advection_adaptive", [], ["advection_adaptive_lower_error"], "Adaptive part:")
+    add("## Stokes\n")
+    study_section("stokes_uniform", ["conv_stokes"],
+                  ["stokes_uniform_velocity_lower_error", "stokes_uniform_pressure_lower_error"],
+                  "Paper section 6.4: steady Stokes, PolyDG, velocity broken H1 error and pressure L2 error; "
+                  "uniform refinement and adaptive r = 0.4.")
+    study_section("stokes_adaptive", [], ["stokes_adaptive_velocity_lower_error",
+                                          "stokes_adaptive_pressure_lower_error"], "Adaptive part:")
+
+    # ---------------------------------------------------------------- timing
+    add("## Timing: classification as a share of solve time\n")
+    add("Uniform Poisson study: wall time of the CNN classification in the refinement that produced each mesh, "
+        "against the time of solving (assembly + linear solve) on that mesh. Machine dependent, so these "
+        "verdicts are kept apart from the deterministic ones.\n")
+    sh = timings.get("classification_share", {})
+    rows = []
+    tpu = timings["convergence"]["poisson_uniform"]
+    for mesh in names:
+        for s in CNN_STRATEGIES:
+            for k in range(1, len(tpu["vem"][mesh][s])):
+                tv, td = tpu["vem"][mesh][s][k], tpu["dg"][mesh][s][k]
+                rows.append([_mesh(mesh), LABEL[s], k, tv["n_cells"], f"{1e3 * tv['classify']:.1f}",
+                             f"{1e3 * _solve_total(tv):.1f}", f"{sh['vem'][mesh][s][k - 1]:.1%}",
+                             f"{1e3 * _solve_total(td):.1f}", f"{sh['dg'][mesh][s][k - 1]:.1%}"])
+    add(_table(["mesh", "strategy", "step", "cells", "classify ms", "VEM solve ms", "share VEM", "PolyDG solve ms",
+                "share PolyDG"], rows) + "\n")
+    for k, v in R["timing_verdicts"].items():
+        extra = f" Mean share {v['mean_share']:.1%} (paper: about 3%)." if "mean_share" in v else ""
+        add(f"- **{k}** — *{v['claim']}*. Rule: {v['rule']}.{extra} **{v['verdict']}**"
+            + (f" ({v['n_reproduced']}/{v['n_items']})" if "n_items" in v else "") + ".")
+    add("")
+    incl = timings.get("solve_includes_assembly")
+    if incl:
+        add(f"(Solvers that report no separate assembly time: {', '.join(incl)}; their whole call counts as "
+            "solve.)\n")
+
+    # ---------------------------------------------------------------- differences
+    add("## Differences from the paper\n")
+    for line in _differences(R):
+        add(f"- {line}")
+    add("")
+    return "\n".join(L)
+
+
+def _solve_total(t):
+    return (t.get("assemble") or 0.0) + t["solve"]
+
+
+def _differences(R):
+    V = R["verdicts"]
+    t1 = R["table1"]
+    out = [
+        "The initial meshes are polyrefine's `paper_meshes()` (the same cell counts as the paper: 32, 9, 10, 14), "
+        "generated with fixed seeds; the paper's exact Voronoi, smoothed-Voronoi and non-convex grids are not "
+        "published, so cell shapes and therefore every count beyond the triangles differ.",
+        "The CNNs are polyrefine's own (same architecture, our synthetic dataset, PyTorch training exported to "
+        "ONNX), not the paper's MATLAB networks; their accuracies are in the confusion-matrix section.",
+    ]
+    diff = {s: {m: t1["ours"][s][m] - t1["paper"][s][m] for m in t1["ours"][s] if m in t1["paper"][s]}
+            for s in STRATEGIES}
+    exact = [f"{LABEL[s]} on {_mesh(m)}" for s in STRATEGIES for m, d in diff[s].items() if d == 0]
+    if exact:
+        out.append("Table 1 counts equal to the paper's: " + ", ".join(exact) + ".")
+    off = [f"{LABEL[s]} on {_mesh(m)} {t1['ours'][s][m]} vs {t1['paper'][s][m]}"
+           for s in STRATEGIES for m, d in diff[s].items() if d != 0]
+    if off:
+        out.append("Table 1 counts that differ: " + ", ".join(off) + " (different initial cells and, for MP, the "
+                   "hanging nodes that sequential refinement inserts depend on the cell order).")
+    bad = [k for k, v in V.items() if v["verdict"] in ("not reproduced", "partly reproduced")]
+    if bad:
+        out.append("Claims not (fully) reproduced: " + ", ".join(bad) + "; the tables of each section give the "
+                   "numbers per mesh and strategy.")
+    if R["config"]["mode"] == "quick":
+        out.append("Quick mode: fewer refinement steps and coarse initial meshes for the adaptive studies, so "
+                   "the curves are shorter than the paper's.")
+    out.append("VEM is compared in its discrete H1 seminorm error |u - Pi^nabla u_h| (key \"h1\"), PolyDG in the DG "
+               "norm (key \"dg\"); the paper does not give its PolyDG degree, we use the configuration's degree.")
+    return out

@@ -1,0 +1,217 @@
+"""``polyrefine reproduce --quick`` end to end, and the rules that decide the verdicts."""
+
+import json
+import math
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from polyrefine.cli import main
+from polyrefine.reproduce import verdicts
+from polyrefine.reproduce.report import SECTIONS
+from polyrefine.reproduce.study import PAPER_TABLE1, STRATEGIES, STUDIES
+
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+# ---------------------------------------------------------------- verdict rules (fast, exact)
+def test_compare_at_equal_ndofs_on_power_laws():
+    n = np.array([10.0, 40.0, 160.0, 640.0])
+    m = np.array([20.0, 90.0, 400.0, 3000.0])
+    # a = 2 n^-1/2, b = n^-1/2: ratio 2 everywhere, compared on [20, 640] only
+    c = verdicts.compare_at_equal_ndofs(n, 2 * n**-0.5, m, m**-0.5)
+    assert c["ndofs_range"] == pytest.approx([20.0, 640.0])
+    assert c["mean_ratio"] == pytest.approx(2.0, rel=1e-12)
+    assert c["end_ratio"] == pytest.approx(2.0, rel=1e-12)
+    # different slopes: log ratio linear in log ndofs, mean = value at the geometric middle
+    c = verdicts.compare_at_equal_ndofs(n, n**-1.0, n, n**-0.5)
+    assert c["mean_ratio"] == pytest.approx(math.sqrt(10 * 640) ** -0.5, rel=1e-12)
+    assert c["end_ratio"] == pytest.approx(640**-0.5, rel=1e-12)
+    assert verdicts.compare_at_equal_ndofs([1, 2], [1, 1], [3, 4], [1, 1])["mean_ratio"] is None
+    with pytest.raises(ValueError, match="positive"):
+        verdicts.compare_at_equal_ndofs([1, 2], [1, 0], [1, 2], [1, 1])
+
+
+def test_ratio_verdict_and_overall():
+    assert verdicts.ratio_verdict(0.9) == "reproduced"
+    assert verdicts.ratio_verdict(1.1) == "not reproduced"
+    assert verdicts.ratio_verdict(0.99) == "inconclusive"
+    assert verdicts.ratio_verdict(0.5, n_points=1) == "inconclusive"
+    assert verdicts.overall(["reproduced"] * 3)["verdict"] == "reproduced"
+    assert verdicts.overall(["reproduced", "not reproduced"]) == {"verdict": "partly reproduced",
+                                                                   "n_reproduced": 1, "n_items": 2}
+    assert verdicts.overall(["not reproduced", "inconclusive"])["verdict"] == "not reproduced"
+    assert verdicts.overall(["inconclusive"])["verdict"] == "inconclusive"
+
+
+def test_paper_table1_reproduces_the_paper_count_claims():
+    counts = {s: PAPER_TABLE1[s] for s in STRATEGIES}
+    a = verdicts.count_ratio_claim(counts, "mp", "cnn-mp", (4.0, 6.0), "about 5 times")
+    b = verdicts.count_ratio_claim(counts, "mp", "cnn-rp", (2.5, 4.5), "3 to 4 times")
+    assert a["verdict"] == b["verdict"] == "reproduced"
+    assert a["per_mesh"]["triangles"]["ratio"] == pytest.approx(6371 / 1201)
+    assert a["mean_ratio"] == pytest.approx(np.mean([6371 / 1201, 2719 / 536, 3328 / 667, 4502 / 849]))
+
+
+def test_quality_rule_counts_metrics():
+    mk = lambda v: {k: {"mean": x} for k, x in zip(("UF", "CR", "APR", "MA", "ER", "NPD"), v)}  # noqa: E731
+    summary = {"m": {"mp": mk([0.5] * 6), "cnn-rp": mk([0.6] * 4 + [0.4] * 2), "cnn-mp": mk([0.6] * 3 + [0.4] * 3)}}
+    q = verdicts.quality_claim(summary)
+    assert q["per_mesh"]["m"]["cnn-rp"]["n_better"] == 4 and q["per_mesh"]["m"]["cnn-rp"]["verdict"] == "reproduced"
+    assert q["per_mesh"]["m"]["cnn-mp"]["verdict"] == "not reproduced"
+    assert q["verdict"] == "partly reproduced"
+
+
+def test_refuses_to_replace_a_foreign_folder(tmp_path, capsys):
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "thesis.tex").write_text("precious")
+    assert main(["reproduce", "--out", str(out), "--quick", "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "refusing" in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+    assert [p.name for p in out.iterdir()] == ["thesis.tex"]
+
+
+def test_failure_leaves_nothing_behind(tmp_path, monkeypatch):
+    import polyrefine.reproduce as rep
+
+    def boom(config, progress, n_jobs=1):
+        raise ValueError("solver exploded")
+
+    monkeypatch.setattr(rep, "compute", boom)
+    assert main(["reproduce", "--out", str(tmp_path / "r"), "--quick", "--no-progress"]) == 2
+    assert list(tmp_path.iterdir()) == []
+
+
+# ---------------------------------------------------------------- the quick run
+@pytest.fixture(scope="module")
+def quick(tmp_path_factory):
+    from polyrefine import classify
+
+    missing = sorted({"cnn4", "cnn6", "cnn4-weak"} - set(classify.available()))
+    if missing:  # the shipped models land with the classification issue
+        pytest.skip(f"shipped model(s) {', '.join(missing)} not in the package yet")
+    out = tmp_path_factory.mktemp("rep") / "results"
+    assert main(["reproduce", "--out", str(out), "--quick", "--no-progress"]) == 0
+    return out, json.loads((out / "results.json").read_text()), (out / "report.md").read_text()
+
+
+def test_report_has_every_section_and_figure(quick):
+    out, res, md = quick
+    headings = re.findall(r"^## (.+)$", md, flags=re.M)
+    assert headings == list(SECTIONS)
+    links = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", md)
+    assert set(links) == set(res["figures"].values())
+    expected = {"refined_uniform", "refined_adaptive", "sample_cells", "conv_poisson_uniform",
+                "conv_poisson_adaptive", "conv_weak_network", "conv_advection", "conv_stokes",
+                "confusion_cnn4", "confusion_cnn6"} | {f"quality_{m}" for m in res["table1"]["initial"]}
+    assert expected <= set(res["figures"])
+    for rel in links:
+        data = (out / rel).read_bytes()
+        assert data[:8] == PNG and len(data) > 2000
+    # nothing left of the temporary build folder
+    assert [p.name for p in out.parent.iterdir()] == ["results"]
+
+
+def test_results_keys(quick):
+    _, res, _ = quick
+    for key in ("config", "meshes", "table1", "quality", "sample_cells", "confusion", "convergence", "verdicts",
+                "figures", "timings"):
+        assert key in res
+    assert res["config"]["mode"] == "quick"
+    assert set(res["convergence"]) == {s.key for s in STUDIES}
+    assert set(res["confusion"]) >= {"cnn4", "cnn6", "cnn4-weak"}
+    for claim in ("count_ratio_mp_cnn_mp", "count_ratio_mp_cnn_rp", "quality_closer_to_1",
+                  "poisson_uniform_vem_lower_error", "poisson_uniform_dg_lower_error", "poisson_uniform_more_for_vem",
+                  "poisson_adaptive_vem_lower_error", "poisson_adaptive_dg_lower_error",
+                  "poisson_adaptive_more_for_vem", "weak_network_dg_insensitive", "weak_network_vem_more_sensitive",
+                  "advection_uniform_lower_error", "advection_adaptive_lower_error",
+                  "stokes_uniform_velocity_lower_error", "stokes_uniform_pressure_lower_error",
+                  "stokes_adaptive_velocity_lower_error", "stokes_adaptive_pressure_lower_error"):
+        assert res["verdicts"][claim]["verdict"] in verdicts.VERDICTS, claim
+    assert set(res["timings"]["verdicts"]) == {"share_small", "share_falls"}
+
+
+def test_table1_is_consistent_with_the_meshes(quick):
+    _, res, md = quick
+    t1 = res["table1"]
+    names = list(t1["initial"])
+    assert t1["initial"] == {m: res["meshes"]["coarse"][m]["n_cells"] for m in names}
+    assert t1["initial"] == PAPER_TABLE1["initial"]
+    for s in STRATEGIES:
+        for m in names:
+            seq = t1["per_step"][s][m]
+            assert len(seq) == t1["steps"] + 1 and seq[0] == t1["initial"][m] and seq[-1] == t1["ours"][s][m]
+            assert all(b > a for a, b in zip(seq, seq[1:]))
+            assert t1["valid"][s][m] is True
+    for key, den in (("mp/cnn-mp", "cnn-mp"), ("mp/cnn-rp", "cnn-rp")):
+        for m in names:
+            assert t1["ratios"][key][m] == pytest.approx(t1["ours"]["mp"][m] / t1["ours"][den][m], rel=1e-12)
+    v = res["verdicts"]["count_ratio_mp_cnn_mp"]
+    assert {m: c["ratio"] for m, c in v["per_mesh"].items()} == pytest.approx(t1["ratios"]["mp/cnn-mp"])
+    # the table in the report shows our count beside the paper's
+    assert f"| MP | {t1['ours']['mp'][names[0]]} ({PAPER_TABLE1['mp'][names[0]]})" in md
+
+
+def test_quality_summaries_are_per_cell_of_the_table_meshes(quick):
+    _, res, _ = quick
+    for m, by_s in res["quality"].items():
+        for s, by_metric in by_s.items():
+            for key, q in by_metric.items():
+                assert q["n"] == res["table1"]["ours"][s][m]
+                assert 0.0 <= q["min"] <= q["q1"] <= q["median"] <= q["q3"] <= q["max"] <= 1.0 + 1e-12
+                assert sum(q["histogram_bins_0_1_by_0.05"]) == q["n"]
+
+
+def test_convergence_curves_are_consistent(quick):
+    _, res, _ = quick
+    t1 = res["table1"]
+    for spec in STUDIES:
+        c = res["convergence"][spec.key]
+        for meth, by_mesh in c["curves"].items():
+            for m, by_s in by_mesh.items():
+                first = {s: (cur["n_cells"][0], cur["ndofs"][0]) for s, cur in by_s.items()}
+                assert len(set(first.values())) == 1            # all strategies start from the same mesh
+                for s, cur in by_s.items():
+                    assert len(cur["ndofs"]) == c["steps"] + 1
+                    assert all(b > a for a, b in zip(cur["ndofs"], cur["ndofs"][1:]))
+                    for norm in spec.norms[meth]:
+                        assert all(np.isfinite(cur["errors"][norm])) and min(cur["errors"][norm]) > 0
+                    if spec.fraction == 1.0 and spec.classifier == "cnn4":
+                        assert cur["n_cells"] == t1["per_step"][s][m][: c["steps"] + 1]
+                    if spec.fraction < 1.0:
+                        for n_c, n_mk in zip(cur["n_cells"][:-1], cur["n_marked"][:-1]):
+                            assert n_mk == math.ceil(round(spec.fraction * n_c, 9))
+                        assert cur["n_marked"][-1] == 0
+
+
+def test_verdicts_follow_from_the_numbers(quick):
+    _, res, _ = quick
+    again = json.loads(json.dumps(verdicts.decide_all(res)))
+    assert again == res["verdicts"]
+    claim = res["verdicts"]["poisson_uniform_vem_lower_error"]
+    curves = res["convergence"]["poisson_uniform"]["curves"]["vem"]
+    for m, by_s in claim["per_mesh"].items():
+        for s, c in by_s.items():
+            direct = verdicts.compare_at_equal_ndofs(curves[m][s]["ndofs"], curves[m][s]["errors"]["h1"],
+                                                     curves[m]["mp"]["ndofs"], curves[m]["mp"]["errors"]["h1"])
+            assert c["mean_ratio"] == pytest.approx(direct["mean_ratio"], rel=1e-12)
+            assert c["verdict"] == verdicts.ratio_verdict(c["mean_ratio"], n_points=c["n_points"])
+
+
+def test_timings_are_recorded_for_every_step(quick):
+    _, res, _ = quick
+    t = res["timings"]["convergence"]["poisson_uniform"]
+    shares = res["timings"]["classification_share"]
+    for meth in ("vem", "dg"):
+        for m, by_s in t[meth].items():
+            for s, steps in by_s.items():
+                assert all(x["solve"] > 0 for x in steps)
+                if s != "mp":
+                    assert all(x["classify"] > 0 for x in steps[1:])
+                    exp = [x["classify"] / ((x["assemble"] or 0) + x["solve"]) for x in steps[1:]]
+                    assert shares[meth][m][s] == pytest.approx(exp)
+                else:
+                    assert all(x["classify"] == 0 for x in steps)
