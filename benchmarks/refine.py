@@ -5,6 +5,7 @@ Usage::
     python benchmarks/refine.py speed [--sizes 10000 100000 1000000] [--model cnn4] [--repeat 3]
     python benchmarks/refine.py stress [--runs 10000] [--seed 0]
     python benchmarks/refine.py table1 [--model cnn4] [--order sequential]
+    python benchmarks/refine.py heuristic [--polygons 500]
 
 ``speed``: uniform MP and CNN-RP on Voronoi meshes of each size, in both
 orders. The refinement time excludes classification (timed separately: one
@@ -176,6 +177,60 @@ def stress(runs, seed):
     return failures
 
 
+def heuristic(per_case, seed=0):
+    """Greedy + swap approximating polygon against the exhaustive search on random star-shaped polygons."""
+    from polyrefine.refine import approximating_polygon, subset_score
+
+    rng = np.random.default_rng(seed)
+    cases = [(10, 3), (20, 3), (12, 4), (18, 4), (14, 5), (16, 6), (13, 7), (15, 8), (16, 8)]
+    print(f"# heuristic vs exact, {per_case} random star-shaped polygons per case (radii 0.3..1, random angles)")
+    print(f"{'n':>4} {'L':>3} {'subsets':>8} {'optimal %':>10} {'worst ratio':>12} {'exact s':>8} {'heur s':>8}")
+    hits = total = 0
+    worst = 1.0
+    from math import comb
+
+    for n, L in cases:
+        t = np.sort(rng.uniform(0, 2 * np.pi, (per_case, n)), axis=1)
+        r = rng.uniform(0.3, 1.0, (per_case, n))
+        xy = np.stack([r * np.cos(t), r * np.sin(t)], axis=-1)
+        t0 = time.process_time()
+        ex = subset_score(xy, approximating_polygon(xy, L, method="exact"))
+        t1 = time.process_time()
+        he = subset_score(xy, approximating_polygon(xy, L, method="heuristic"))
+        t2 = time.process_time()
+        opt = he >= ex * (1 - 1e-12)
+        hits += int(opt.sum())
+        total += per_case
+        worst = min(worst, float((he / ex).min()))
+        print(f"{n:>4} {L:>3} {comb(n, L):>8} {100 * opt.mean():>10.2f} {(he / ex).min():>12.6f} {t1 - t0:>8.2f} {t2 - t1:>8.2f}")
+    print(f"# star polygons: optimal on {hits}/{total} ({100 * hits / total:.2f} %), worst ratio {worst:.6f}")
+    # realistic family: regular k-gon with points inserted on its edges and 2% vertex noise
+    print("# regular k-gons with n - k points inserted on random edges, Gaussian noise 2% of the circumradius, label L")
+    hits2 = total2 = 0
+    worst2 = 1.0
+    for k, n, L in [(3, 12, 3), (4, 16, 4), (5, 18, 5), (6, 20, 6), (4, 20, 6), (6, 18, 4), (5, 24, 8)]:
+        polys = []
+        for _ in range(per_case):
+            ang = 2 * np.pi * np.arange(k) / k + rng.uniform(0, 2 * np.pi)
+            corners = np.stack([np.cos(ang), np.sin(ang)], -1)
+            extra = np.bincount(rng.integers(0, k, n - k), minlength=k)
+            pts = []
+            for e in range(k):
+                a, b = corners[e], corners[(e + 1) % k]
+                tt = np.sort(rng.uniform(0.05, 0.95, extra[e]))
+                pts += [a] + [a + u * (b - a) for u in tt]
+            polys.append(np.array(pts) + rng.normal(0, 0.02, (n, 2)))
+        xy = np.array(polys)
+        ex = subset_score(xy, approximating_polygon(xy, L, method="exact"))
+        he = subset_score(xy, approximating_polygon(xy, L, method="heuristic"))
+        opt = he >= ex * (1 - 1e-12)
+        hits2 += int(opt.sum())
+        total2 += per_case
+        worst2 = min(worst2, float((he / ex).min()))
+        print(f"{n:>4} {L:>3} {comb(n, L):>8} {100 * opt.mean():>10.2f} {(he / ex).min():>12.6f}   (k = {k})")
+    print(f"# regular+inserted: optimal on {hits2}/{total2} ({100 * hits2 / total2:.2f} %), worst ratio {worst2:.6f}")
+
+
 PAPER_TABLE1 = {
     "mp": (6371, 2719, 3328, 4502),
     "cnn-rp": (2048, 685, 784, 1574),
@@ -221,7 +276,12 @@ def main(argv=None):
     u.add_argument("--model", nargs="+", default=["cnn4"])
     u.add_argument("--order", nargs="+", default=["sequential", "simultaneous"])
     u.add_argument("--center", nargs="+", default=["area"])
+    h = sub.add_parser("heuristic")
+    h.add_argument("--polygons", type=int, default=500)
     a = p.parse_args(argv)
+    if a.cmd == "heuristic":
+        heuristic(a.polygons)
+        return 0
     if a.cmd == "table1":
         table1(a.model, a.order, a.center)
         return 0
