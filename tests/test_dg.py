@@ -240,3 +240,28 @@ def test_local_errors_sum_to_global_and_evaluate_matches_exact():
 def test_penalty_below_coercivity_threshold_is_allowed_but_constant_must_be_positive():
     with pytest.raises(ValueError, match="penalty"):
         dg.solve_poisson(triangles(2), 1.0, penalty=-1.0)
+
+
+@pytest.mark.parametrize("p", [1, 2, 3])
+def test_poisson_patch_on_the_paper_meshes(p):
+    u, grad, lap = polynomial(p, rng=20 + p)
+    prob = pr.problems.Problem(u=u, grad=grad, f=lambda x, y: -lap(x, y))
+    for name, mesh in pr.meshes.paper_meshes().items():
+        err = dg.solve_poisson(mesh, prob.f, g=u, degree=p).errors(prob)
+        assert err["dg"] < 1e-8, (name, err)
+
+
+# ------------------------------------------------------------------- CLI
+@pytest.mark.parametrize("problem", ["sine", "advection", "stokes"])
+def test_cli_solve_dg(tmp_path, capsys, problem):
+    from polyrefine.cli import main
+
+    path = tmp_path / "m.vtu"
+    pr.io.write(path, voronoi(30, rng=4, lloyd=3))
+    out = tmp_path / "sol.vtu"
+    assert main(["solve", str(path), "--method", "dg", "--problem", problem, "--degree", "2", "-o", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert ("pressure_l2" if problem == "stokes" else "dg ") in text
+    assert out.exists()
+    assert main(["solve", str(path), "--method", "dg", "--degree", "0"]) == 2
+    assert "degree" in capsys.readouterr().err

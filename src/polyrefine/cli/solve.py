@@ -38,8 +38,29 @@ def _run_vem(mesh, problem, args):
     }
 
 
+def _run_dg(mesh, problem, args):
+    from .. import dg
+
+    if args.solver == "amg":
+        raise CLIError("--solver amg: the PolyDG solvers use a sparse direct solver (use auto or direct)")
+    idx = np.arange(mesh.n_cells)
+    if problem.is_stokes:
+        sol = dg.solve_stokes(mesh, problem.f, problem.g, degree=2 if args.degree is None else args.degree)
+        vel, p = sol.evaluate(mesh.centroids, idx)
+        cell_data = {"velocity": vel, "pressure": p}
+    else:
+        degree = 1 if args.degree is None else args.degree
+        if problem.beta is None:
+            sol = dg.solve_poisson(mesh, problem.f, problem.g, degree=degree)
+        else:
+            sol = dg.solve_advection_diffusion(mesh, problem.beta, problem.f, problem.g, degree=degree, nu=problem.nu)
+        cell_data = {"u_centroid": sol.evaluate(mesh.centroids, idx)}
+    cell_data["local_error"] = sol.local_errors(problem)
+    return {"ndofs": sol.ndofs, "errors": sol.errors(problem), "cell_data": cell_data, "timings": sol.info}
+
+
 #: solver methods: name -> run(mesh, problem, args) -> dict (see the module docstring)
-METHODS = {"vem": _run_vem}
+METHODS = {"vem": _run_vem, "dg": _run_dg}
 
 
 def register(subparsers):

@@ -125,8 +125,16 @@ def _upwind_faces(space, order, beta, g):
 
 
 def _direct_solve(A, b):
-    lu = spla.splu(A.tocsc(), permc_spec="COLAMD")
-    return lu.solve(b)
+    """Sparse LU (SuperLU, COLAMD ordering) plus one step of iterative refinement.
+
+    The refinement step reuses the factors; it brings the residual of the
+    ill-conditioned high-order (and saddle-point Stokes) systems back to
+    round-off level at the cost of two triangular solves.
+    """
+    A = A.tocsc()
+    lu = spla.splu(A, permc_spec="COLAMD")
+    x = lu.solve(b)
+    return x + lu.solve(b - A @ x)
 
 
 def _solve(mesh, f, g, degree, beta, nu, penalty):
