@@ -10,7 +10,8 @@ Every generator is deterministic for a given ``rng`` (passed to
 :func:`numpy.random.default_rng`) and returns a mesh for which
 :meth:`PolyMesh.is_valid` holds. The Voronoi generators are vectorized
 (one Delaunay triangulation, then NumPy on the ragged arrays) and build
-10^6 cells in seconds.
+10^6 cells in about 35 s of CPU time, most of it in qhull (see
+``benchmarks/meshes.py``).
 
 The registry :data:`GENERATORS` maps a name to a callable
 ``f(n=None, rng=None) -> PolyMesh`` (``n=None`` gives the paper's size);
