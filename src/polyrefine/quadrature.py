@@ -244,6 +244,9 @@ def triangulate(polygons, offsets=None, *, method: str = "auto") -> Triangulatio
         fan = np.bincount(cidx, weights=bad_local.astype(np.float64), minlength=n_cells) == 0
     else:
         fan = np.zeros(n_cells, dtype=bool)
+    if fan.all():  # the common case: no masking, no sorting
+        V = np.stack([c, xy, xy[nxt]], axis=1)
+        return Triangulation(vertices=V, cell=cidx, areas=fan_area, n_cells=n_cells, fan=fan)
     keep = fan[cidx]
     verts = [np.stack([c[keep], xy[keep], xy[nxt][keep]], axis=1)]
     cells = [cidx[keep]]
@@ -414,7 +417,7 @@ def cell_quadrature(polygons, offsets=None, degree: int = 2, *, triangulation: T
     bary, w = triangle_rule(degree)
     tri = triangulation if triangulation is not None else triangulate(polygons, offsets)
     V = tri.vertices  # (n_tri, 3, 2)
-    pts = np.einsum("qi,tid->tqd", bary, V).reshape(-1, 2)
+    pts = np.matmul(bary, V).reshape(-1, 2)  # (q, 3) @ (n_tri, 3, 2) -> (n_tri, q, 2)
     weights = (tri.areas[:, None] * w[None, :]).ravel()
     cell = np.repeat(tri.cell, len(w))
     return CellQuadrature(points=pts, weights=weights, cell=cell, n_cells=tri.n_cells, degree=int(degree), triangulation=tri)

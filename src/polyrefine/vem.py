@@ -19,9 +19,9 @@ diameter h_E, the scaled monomials are ``m_1 = 1``,
 - ``K_E = Pi*^T G~ Pi* + (I - Pi)^T (I - Pi)``, ``G~`` being ``G`` with its
   first row set to zero (consistency plus the "dofi-dofi" stabilization).
 
-Everything is batched by vertex count: one batched ``np.linalg`` call per
-distinct vertex count (chunked for memory), then a single COO -> CSR
-assembly. The load vector integrates ``f`` against the projected basis
+Everything is batched by vertex count: a few stacked matrix products per
+distinct vertex count (chunked for memory; ``G`` inverted in closed form),
+then a single COO -> CSR assembly. The load vector integrates ``f`` against the projected basis
 (``Pi^0 = Pi^nabla`` for k = 1) with quadrature on a valid sub-triangulation
 of each cell (:mod:`polyrefine.quadrature`), which keeps the L2 error O(h^2);
 the same quadrature measures the errors. Non-convex cells and cells with
@@ -155,27 +155,54 @@ def _local_matrices(P, xc, h):
     -------
     K : ndarray of shape (m, k, k)
     pistar : ndarray of shape (m, 3, k)
+
+    Notes
+    -----
+    ``G`` (3 x 3) is inverted by its adjugate, and
+    ``(I - Pi)^T (I - Pi) = I - Pi - Pi^T + Pi*^T (D^T D) Pi*`` keeps every
+    product of k x k matrices rank 3, so the cost per cell is O(k^2).
     """
     m, k = P.shape[:2]
-    S = (P - xc[:, None, :]) / h[:, None, None]  # scaled coordinates, (m, k, 2)
-    D = np.empty((m, k, 3))
-    D[:, :, 0] = 1.0
-    D[:, :, 1:] = S
+    S = (P - xc[:, None, :]) / h[:, None, None]  # scaled coordinates: m_2, m_3 at the vertices
+    Sx, Sy = S[..., 0], S[..., 1]
     nxt = np.roll(S, -1, axis=1)
     prv = np.roll(S, 1, axis=1)
-    # sum of the two outward edge normals times lengths, in scaled coordinates: already divided by h
+    # (|e_{i-1}| n_{i-1} + |e_i| n_i) / (2 h): in scaled coordinates the 1/h is already there
+    Bx = 0.5 * (nxt[..., 1] - prv[..., 1])
+    By = 0.5 * (prv[..., 0] - nxt[..., 0])
     B = np.empty((m, 3, k))
-    B[:, 0, :] = 1.0 / k
-    B[:, 1, :] = 0.5 * (nxt[:, :, 1] - prv[:, :, 1])
-    B[:, 2, :] = 0.5 * (prv[:, :, 0] - nxt[:, :, 0])
+    B[:, 0] = 1.0 / k
+    B[:, 1] = Bx
+    B[:, 2] = By
+    D = np.empty((m, k, 3))
+    D[..., 0] = 1.0
+    D[..., 1] = Sx
+    D[..., 2] = Sy
     G = B @ D
-    pistar = np.linalg.solve(G, B)
+    pistar = _inv3(G) @ B
     Pi = D @ pistar
-    Gt = G.copy()
-    Gt[:, 0, :] = 0.0
-    I_Pi = np.eye(k)[None] - Pi
-    K = np.swapaxes(pistar, 1, 2) @ Gt @ pistar + np.swapaxes(I_Pi, 1, 2) @ I_Pi
+    Q = np.swapaxes(D, 1, 2) @ D
+    Q[:, 1:] += G[:, 1:]  # G~: G with its first row zeroed
+    K = np.swapaxes(pistar, 1, 2) @ (Q @ pistar) - Pi - np.swapaxes(Pi, 1, 2)
+    diag = np.arange(k)
+    K[:, diag, diag] += 1.0
     return K, pistar
+
+
+def _inv3(a):
+    """Inverse of a stack of 3 x 3 matrices by the adjugate, shape (m, 3, 3)."""
+    c = np.empty_like(a)
+    c[:, 0, 0] = a[:, 1, 1] * a[:, 2, 2] - a[:, 1, 2] * a[:, 2, 1]
+    c[:, 0, 1] = a[:, 0, 2] * a[:, 2, 1] - a[:, 0, 1] * a[:, 2, 2]
+    c[:, 0, 2] = a[:, 0, 1] * a[:, 1, 2] - a[:, 0, 2] * a[:, 1, 1]
+    c[:, 1, 0] = a[:, 1, 2] * a[:, 2, 0] - a[:, 1, 0] * a[:, 2, 2]
+    c[:, 1, 1] = a[:, 0, 0] * a[:, 2, 2] - a[:, 0, 2] * a[:, 2, 0]
+    c[:, 1, 2] = a[:, 0, 2] * a[:, 1, 0] - a[:, 0, 0] * a[:, 1, 2]
+    c[:, 2, 0] = a[:, 1, 0] * a[:, 2, 1] - a[:, 1, 1] * a[:, 2, 0]
+    c[:, 2, 1] = a[:, 0, 1] * a[:, 2, 0] - a[:, 0, 0] * a[:, 2, 1]
+    c[:, 2, 2] = a[:, 0, 0] * a[:, 1, 1] - a[:, 0, 1] * a[:, 1, 0]
+    det = a[:, 0, 0] * c[:, 0, 0] + a[:, 0, 1] * c[:, 1, 0] + a[:, 0, 2] * c[:, 2, 0]
+    return c / det[:, None, None]
 
 
 def _monomial_moments(mesh, f, centroids, diameters, degree):
@@ -186,10 +213,11 @@ def _monomial_moments(mesh, f, centroids, diameters, degree):
         q = cell_quadrature(*_sub_ragged(xy, offsets, s, e), degree=degree)
         x, y = q.points[:, 0], q.points[:, 1]
         c = q.cell + s
-        fv = _eval(f, x, y, "f")
-        mx = (x - centroids[c, 0]) / diameters[c]
-        my = (y - centroids[c, 1]) / diameters[c]
-        out[s:e] = q.integrate(np.stack([fv, fv * mx, fv * my], axis=1))
+        wf = _eval(f, x, y, "f") * q.weights
+        n = e - s
+        out[s:e, 0] = np.bincount(q.cell, weights=wf, minlength=n)
+        out[s:e, 1] = np.bincount(q.cell, weights=wf * (x - centroids[c, 0]), minlength=n) / diameters[s:e]
+        out[s:e, 2] = np.bincount(q.cell, weights=wf * (y - centroids[c, 1]), minlength=n) / diameters[s:e]
     return out
 
 
@@ -218,6 +246,8 @@ def assemble(mesh, f=None, *, quad_degree: int = 2) -> VEMSystem:
     sizes = mesh.cell_sizes
     pistar = np.empty((len(conn), 3))
     rows, cols, vals = [], [], []
+    n = mesh.n_points
+    itype = np.int32 if n < 2**31 - 1 else np.int64
     for k in np.unique(sizes):
         k = int(k)
         ids_all = np.flatnonzero(sizes == k)
@@ -227,15 +257,11 @@ def assemble(mesh, f=None, *, quad_degree: int = 2) -> VEMSystem:
             idx = offsets[ids][:, None] + np.arange(k)  # (m, k) ragged entries
             Ke, pe = _local_matrices(xy[idx], centroids[ids], diameters[ids])
             pistar[idx] = np.swapaxes(pe, 1, 2)
-            g = conn[idx]
+            g = conn[idx].astype(itype)
             rows.append(np.repeat(g, k, axis=1).ravel())
             cols.append(np.tile(g, (1, k)).ravel())
             vals.append(Ke.ravel())
-    n = mesh.n_points
-    itype = np.int32 if n < 2**31 - 1 else np.int64
-    K = sp.coo_matrix(
-        (np.concatenate(vals), (np.concatenate(rows).astype(itype), np.concatenate(cols).astype(itype))), shape=(n, n)
-    ).tocsr()
+    K = sp.coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n)).tocsr()
     F = np.zeros(n)
     if f is not None:
         f = _as_field(f, "f")
@@ -247,6 +273,17 @@ def assemble(mesh, f=None, *, quad_degree: int = 2) -> VEMSystem:
 
 
 # ------------------------------------------------------------------ solvers
+def _single_threaded_blas():
+    """Context limiting BLAS to one thread if threadpoolctl is installed (else a no-op)."""
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:
+        import contextlib
+
+        return contextlib.nullcontext()
+    return threadpool_limits(1, user_api="blas")
+
+
 def _solve_linear(A, b, solver, rtol):
     if solver == "auto":
         solver = "direct" if A.shape[0] <= AUTO_DIRECT_MAX else "amg"
@@ -256,14 +293,17 @@ def _solve_linear(A, b, solver, rtol):
         return spla.spsolve(A.tocsc(), b), solver
     import pyamg
 
-    ml = pyamg.smoothed_aggregation_solver(A, symmetry="symmetric", max_coarse=500)
-    M = ml.aspreconditioner(cycle="V")
     it = [0]
 
     def count(_):
         it[0] += 1
 
-    x, info = spla.cg(A, b, rtol=rtol, atol=0.0, M=M, maxiter=1000, callback=count)
+    # AMG-CG makes many small BLAS calls; threaded BLAS on busy cores makes each one
+    # wait for its threads (10x slower measured on 2 shared cores), so run it single-threaded
+    with _single_threaded_blas():
+        ml = pyamg.smoothed_aggregation_solver(A, symmetry="symmetric", max_coarse=500)
+        M = ml.aspreconditioner(cycle="V")
+        x, info = spla.cg(A, b, rtol=rtol, atol=0.0, M=M, maxiter=1000, callback=count)
     if info != 0:
         raise RuntimeError(f"AMG-preconditioned CG did not reach rtol={rtol} in {it[0]} iterations")
     log.info("vem: AMG-CG converged in %d iterations", it[0])
