@@ -16,8 +16,8 @@ at the end, so a failed run leaves no half-written report.
 
 Examples
 --------
->>> import polyrefine as pr
->>> results = pr.reproduce.run("results", quick=True)      # doctest: +SKIP
+>>> from polyrefine import reproduce
+>>> results = reproduce.run("results", quick=True)         # doctest: +SKIP
 >>> results["verdicts"]["count_ratio_mp_cnn_mp"]["verdict"]  # doctest: +SKIP
 'reproduced'
 """
@@ -94,39 +94,35 @@ def classification_shares(timings: dict) -> dict:
     return out
 
 
-def _draw(st, R, fig_dir: Path, prog) -> dict:
-    """All figures; returns key -> path relative to the report folder."""
-    figs = {}
+def _figure_job(args):
+    name, fargs, kwargs, path = args
+    getattr(figures, name)(*fargs, path=path, **kwargs)
+    return str(path)
+
+
+def _draw(st, R, fig_dir: Path, prog, n_jobs: int = 1) -> dict:
+    """All figures (drawn in worker processes when ``n_jobs > 1``); key -> path relative to the report."""
     names = list(st.coarse)
     k = R["table1"]["steps"]
     S = study.STRATEGIES
-    jobs = ["refined_uniform", "refined_adaptive", "sample_cells"] + [f"quality_{m}" for m in names] + \
-           [f"confusion_{n}" for n in R["confusion"]] + \
-           ["conv_poisson_uniform", "conv_poisson_adaptive", "conv_weak_network", "conv_advection", "conv_stokes"]
-    task = prog.add("figures", len(jobs))
+    jobs = []
 
-    def out(key):
-        figs[key] = f"figures/{key}.png"
-        prog.describe(task, f"figures: {key}")
-        return fig_dir / f"{key}.png"
+    def add(key, cost, name, *fargs, **kwargs):
+        jobs.append((key, cost, (name, fargs, kwargs, fig_dir / f"{key}.png")))
 
     cols = ["initial grid"] + [figures.LABEL[s] for s in S]
-    figures.mesh_grid({m: [st.coarse[m]] + [st.uniform[("cnn4", m, s)][k] for s in S] for m in names}, cols,
-                      out("refined_uniform"), f"{k} uniform refinements")
-    prog.advance(task)
+    add("refined_uniform", 8, "mesh_grid",
+        {m: [st.coarse[m]] + [st.uniform[("cnn4", m, s)][k] for s in S] for m in names}, cols,
+        title=f"{k} uniform refinements")
     ad = R["convergence"]["poisson_adaptive"]
-    figures.mesh_grid({m: [st.fine[m]] + [st.adaptive[("poisson_adaptive", "dg", m, s)][-1] for s in S]
-                       for m in names}, cols, out("refined_adaptive"),
-                      f"{ad['steps']} adaptive steps, r = {ad['fraction']}, PolyDG, \"boundary_layer\"")
-    prog.advance(task)
-    figures.sample_cells(st.samples, out("sample_cells"))
-    prog.advance(task)
+    add("refined_adaptive", 6, "mesh_grid",
+        {m: [st.fine[m]] + [st.adaptive[("poisson_adaptive", "dg", m, s)][-1] for s in S] for m in names}, cols,
+        title=f"{ad['steps']} adaptive steps, r = {ad['fraction']}, PolyDG, \"boundary_layer\"")
+    add("sample_cells", 1, "sample_cells", st.samples)
     for m in names:
-        figures.quality(st.quality_values[m], m, out(f"quality_{m}"))
-        prog.advance(task)
+        add(f"quality_{m}", 2, "quality", st.quality_values[m], m)
     for n, c in R["confusion"].items():
-        figures.confusion(c, n, out(f"confusion_{n}"))
-        prog.advance(task)
+        add(f"confusion_{n}", 0.5, "confusion", c, n)
 
     conv = R["convergence"]
     sty = figures.STRATEGY_STYLE
@@ -147,8 +143,7 @@ def _draw(st, R, fig_dir: Path, prog) -> dict:
     for key, fk in (("poisson_uniform", "conv_poisson_uniform"), ("poisson_adaptive", "conv_poisson_adaptive")):
         c = conv[key]["curves"]
         panels = {m: [(nt("h1"), series(c["vem"][m], "h1")), (nt("dg"), series(c["dg"][m], "dg"))] for m in names}
-        figures.convergence_grid(panels, ["VEM", "PolyDG"], out(fk), conv[key]["title"])
-        prog.advance(task)
+        add(fk, 2, "convergence_grid", panels, ["VEM", "PolyDG"], title=conv[key]["title"])
     strong, weak = conv["poisson_uniform"]["curves"], conv["weak_network"]["curves"]
     panels = {}
     for m in names:
@@ -158,22 +153,23 @@ def _draw(st, R, fig_dir: Path, prog) -> dict:
             sr.update(series(weak[meth][m], norm, study.CNN_STRATEGIES, " (cnn4-weak)", dashed=True))
             row.append((nt(norm), sr))
         panels[m] = row
-    figures.convergence_grid(panels, ["VEM", "PolyDG"], out("conv_weak_network"), conv["weak_network"]["title"])
-    prog.advance(task)
+    add("conv_weak_network", 2, "convergence_grid", panels, ["VEM", "PolyDG"], title=conv["weak_network"]["title"])
     panels = {m: [(nt("dg"), series(conv["advection_uniform"]["curves"]["dg"][m], "dg")),
                   (nt("dg"), series(conv["advection_adaptive"]["curves"]["dg"][m], "dg"))] for m in names}
-    figures.convergence_grid(panels, ["uniform", f"adaptive r = {conv['advection_adaptive']['fraction']}"],
-                             out("conv_advection"), "Advection-diffusion, PolyDG")
-    prog.advance(task)
+    add("conv_advection", 2, "convergence_grid", panels,
+        ["uniform", f"adaptive r = {conv['advection_adaptive']['fraction']}"], title="Advection-diffusion, PolyDG")
     su, sa = conv["stokes_uniform"]["curves"]["dg"], conv["stokes_adaptive"]["curves"]["dg"]
     panels = {m: [(nt("velocity_h1"), series(su[m], "velocity_h1")), (nt("pressure_l2"), series(su[m], "pressure_l2")),
                   (nt("velocity_h1"), series(sa[m], "velocity_h1")), (nt("pressure_l2"), series(sa[m], "pressure_l2"))]
               for m in names}
     fr = conv["stokes_adaptive"]["fraction"]
-    figures.convergence_grid(panels, ["uniform: velocity", "uniform: pressure", f"adaptive r = {fr}: velocity",
-                                      f"adaptive r = {fr}: pressure"], out("conv_stokes"), "Stokes, PolyDG")
-    prog.advance(task)
-    return figs
+    add("conv_stokes", 4, "convergence_grid", panels,
+        ["uniform: velocity", "uniform: pressure", f"adaptive r = {fr}: velocity", f"adaptive r = {fr}: pressure"],
+        title="Stokes, PolyDG")
+
+    task = prog.add("figures", len(jobs))
+    study.execute(jobs, n_jobs, lambda key: prog.advance(task), fn=_figure_job)
+    return {key: f"figures/{key}.png" for key, _, _ in jobs}
 
 
 def default_jobs() -> int:
@@ -233,7 +229,7 @@ def run(out, quick: bool = False, progress: bool = True, config: Config | None =
             R["timing_verdicts"] = timing_verdicts
             fig_dir = tmp / "figures"
             fig_dir.mkdir()
-            figs = _draw(st, R, fig_dir, prog)
+            figs = _draw(st, R, fig_dir, prog, jobs)
             R["figures"] = figs
         elapsed = time.perf_counter() - t0
         T["total_seconds"] = elapsed

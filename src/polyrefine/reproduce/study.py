@@ -257,21 +257,19 @@ def compute(config: Config = FULL, progress=None, n_jobs: int = 1) -> Study:
         "fine": {k: {"n_cells": m.n_cells, "n_points": m.n_points} for k, m in st.fine.items()},
         "adaptive_initial": config.adaptive_meshes,
     }
-    clfs = {name: classify.load(name) for name in ("cnn4", "cnn4-weak")}
 
     # ---- uniform mesh sequences (shared by Table 1, quality and the uniform studies)
     n_uniform = max(config.table_steps, config.uniform_steps)
     jobs = [("cnn4", m, s) for m in names for s in STRATEGIES] + \
            [("cnn4-weak", m, s) for m in names for s in CNN_STRATEGIES]
     task = prog.add("uniform refinement", len(jobs))
+    # MP's sequential refinement of the growing meshes is the slow part: weight it first
+    done = execute([((c, m, s), (4.0 if s == "mp" else 1.0) * st.coarse[m].n_cells,
+                     ("sequence", st.coarse[m], s, n_uniform, None if s == "mp" else c, config.order))
+                    for c, m, s in jobs], n_jobs, lambda key: prog.advance(task))
     costs = {}
-    for cname, m, s in jobs:
-        prog.describe(task, f"uniform refinement: {m} {s} ({cname})")
-        seq, cst = adapt.uniform_meshes(st.coarse[m], s, n_uniform, None if s == "mp" else clfs[cname],
-                                        config.order)
-        st.uniform[(cname, m, s)] = seq
-        costs[(cname, m, s)] = cst
-        prog.advance(task)
+    for key in jobs:
+        st.uniform[key], costs[key] = done[key]
     T["uniform_refinement"] = {f"{c}/{m}/{s}": v for (c, m, s), v in costs.items()}
 
     # ---- Table 1
@@ -305,34 +303,6 @@ def compute(config: Config = FULL, progress=None, n_jobs: int = 1) -> Study:
             st.quality_values.setdefault(m, {})[s] = {key: np.asarray(vals[key]) for key in METRICS}
             R["quality"][m][s] = {key: _metric_summary(vals[key]) for key in METRICS}
             prog.advance(task)
-
-    # ---- sample cells refined by each strategy (labels 3..6)
-    task = prog.add("sample cells", 1)
-    pool = []
-    for m in names:
-        pool += [(f"{m} initial cell {i}", p) for i, p in enumerate(st.coarse[m].polygons())]
-        once = st.uniform[("cnn4", m, "mp")][1]
-        pool += [(f"{m} after one MP step, cell {i}", p) for i, p in enumerate(once.polygons())]
-    picked = _pick_samples(pool, clfs["cnn4"])
-    R["sample_cells"] = {}
-    for L, info in picked.items():
-        cell = _single_cell(info["polygon"])
-        refined = {s: _mod("refine").refine(cell, strategy=s, classifier=None if s == "mp" else clfs["cnn4"])
-                   for s in ("mp", "cnn-mp", "cnn-rp")}
-        st.samples[L] = {"polygon": info["polygon"], **refined}
-        R["sample_cells"][str(L)] = {
-            "source": info["source"], "n_vertices": int(len(info["polygon"])), "cnn4_probability": info["probability"],
-            "predicted": int(np.asarray(clfs["cnn4"].predict([info["polygon"]]))[0]),
-            "children": {s: int(r.n_cells) for s, r in refined.items()},
-        }
-    prog.advance(task)
-
-    # ---- confusion matrices
-    task = prog.add("confusion matrices", 3)
-    R["confusion"] = {}
-    for name in ("cnn4", "cnn6", "cnn4-weak"):
-        R["confusion"][name] = _confusion(name)
-        prog.advance(task)
 
     # ---- convergence studies: independent runs, spread over worker processes
     R["convergence"] = {}
@@ -369,18 +339,55 @@ def compute(config: Config = FULL, progress=None, n_jobs: int = 1) -> Study:
                                 degree, config.order)
                         cost = weight * initial[m].n_cells * 3.0 ** steps
                     jobs.append(((spec.key, meth, m, s), cost, args))
-    done = _execute(jobs, n_jobs, lambda key: prog.advance(tasks[key[0]]))
+    done = execute(jobs, n_jobs, lambda key: prog.advance(tasks[key[0]]))
     for (key, meth, m, s), _, _ in jobs:
         curve, times, meshes_ = done[(key, meth, m, s)]
         R["convergence"][key]["curves"].setdefault(meth, {}).setdefault(m, {})[s] = curve
         T["convergence"][key].setdefault(meth, {}).setdefault(m, {})[s] = times
         if meshes_ is not None:
             st.adaptive[(key, meth, m, s)] = meshes_
+    # ---- sample cells refined by each strategy (labels 3..6); ONNX Runtime is used in this process only
+    # after the worker pools have forked
+    cnn4 = classify.load("cnn4")
+    task = prog.add("sample cells", 1)
+    pool = []
+    for m in names:
+        pool += [(f"{m} initial cell {i}", p) for i, p in enumerate(st.coarse[m].polygons())]
+        once = st.uniform[("cnn4", m, "mp")][1]
+        pool += [(f"{m} after one MP step, cell {i}", p) for i, p in enumerate(once.polygons())]
+    picked = _pick_samples(pool, cnn4)
+    R["sample_cells"] = {}
+    for L, info in picked.items():
+        cell = _single_cell(info["polygon"])
+        refined = {s: _mod("refine").refine(cell, strategy=s, classifier=None if s == "mp" else cnn4)
+                   for s in ("mp", "cnn-mp", "cnn-rp")}
+        st.samples[L] = {"polygon": info["polygon"], **refined}
+        R["sample_cells"][str(L)] = {
+            "source": info["source"], "n_vertices": int(len(info["polygon"])), "cnn4_probability": info["probability"],
+            "predicted": int(np.asarray(cnn4.predict([info["polygon"]]))[0]),
+            "children": {s: int(r.n_cells) for s, r in refined.items()},
+        }
+    prog.advance(task)
+
+    # ---- confusion matrices
+    task = prog.add("confusion matrices", 3)
+    R["confusion"] = {}
+    for name in ("cnn4", "cnn6", "cnn4-weak"):
+        R["confusion"][name] = _confusion(name)
+        prog.advance(task)
+
     return st
 
 
 def _job(args):
-    """One convergence run (in a worker process or in-process): curve, timings, adaptive meshes."""
+    """One job (in a worker process or in-process).
+
+    "sequence": uniform mesh sequence and its costs; "uniform" / "adaptive":
+    a convergence run's curve, timings and (adaptive) meshes.
+    """
+    if args[0] == "sequence":
+        _, mesh, strategy, steps, clf_name, order = args
+        return adapt.uniform_meshes(mesh, strategy, steps, clf_name, order)
     if args[0] == "uniform":
         _, seq, cst, problem, meth, degree, s, clf_name, order = args
         hist = adapt.evaluate(seq, problem, meth, degree, costs=cst, strategy=s, classifier=clf_name, order=order)
@@ -390,20 +397,22 @@ def _job(args):
     return _curve(hist), _times(hist), hist.meshes
 
 
-def _execute(jobs, n_jobs, done_callback) -> dict:
-    """Run ``jobs`` (key, cost, args), the most expensive first; results by key.
+def execute(jobs, n_jobs, done_callback=None, fn=None) -> dict:
+    """Run ``jobs`` (key, cost, args) as ``fn(args)``, the most expensive first; results by key.
 
     With ``n_jobs > 1`` the jobs go to a pool of worker processes (each
     loads the classifiers it needs by name); the numbers do not depend on
     where a job ran.
     """
+    fn = fn or _job
     out = {}
     order = sorted(range(len(jobs)), key=lambda i: -jobs[i][1])
-    if n_jobs <= 1:
+    if n_jobs <= 1 or len(jobs) <= 1:
         for i in order:
             key, _, args = jobs[i]
-            out[key] = _job(args)
-            done_callback(key)
+            out[key] = fn(args)
+            if done_callback:
+                done_callback(key)
         return out
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -412,10 +421,11 @@ def _execute(jobs, n_jobs, done_callback) -> dict:
     # without a main guard); they build their own ONNX Runtime sessions, never use the parent's
     methods = multiprocessing.get_all_start_methods()
     ctx = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
-    with ProcessPoolExecutor(max_workers=n_jobs, mp_context=ctx) as pool:
-        futures = {pool.submit(_job, jobs[i][2]): jobs[i][0] for i in order}
+    with ProcessPoolExecutor(max_workers=min(n_jobs, len(jobs)), mp_context=ctx) as pool:
+        futures = {pool.submit(fn, jobs[i][2]): jobs[i][0] for i in order}
         for fut in as_completed(futures):
             key = futures[fut]
             out[key] = fut.result()
-            done_callback(key)
+            if done_callback:
+                done_callback(key)
     return out
