@@ -326,17 +326,20 @@ class PolyMesh:
             k = order[1:][dup][0]
             raise MeshError(f"cell {ci[k]} repeats vertex {conn[k]}")
         used = _unique(conn)
+        # tolerances relative to the mesh extent (not to the coordinates: a small
+        # mesh far from the origin is fine), but never below coordinate rounding
         scale = _scale(pts[used])
+        res = _resolution(pts[used])
         if len(used) > 1:
             from scipy.spatial import cKDTree
 
-            pairs = cKDTree(pts[used]).query_pairs(1e-12 * scale, output_type="ndarray")
+            pairs = cKDTree(pts[used]).query_pairs(max(1e-12 * scale, res), output_type="ndarray")
             if len(pairs):
                 i, j = np.sort(used[pairs[0]])
                 cs = np.unique(ci[(conn == i) | (conn == j)]).tolist()
                 raise MeshError(f"points {i} and {j} are duplicates (coordinates {pts[i].tolist()}, cells {cs})")
         area = self.areas
-        tol_area = 1e-14 * scale * scale
+        tol_area = max(1e-14 * scale * scale, res * scale)
         bad = np.flatnonzero(area <= tol_area)
         if len(bad):
             c = bad[0]
@@ -362,7 +365,7 @@ class PolyMesh:
             raise MeshError(
                 f"cells {edge_cells[e, 0]} and {edge_cells[e, 1]} traverse edge {edges[e].tolist()} in the same direction"
             )
-        self._check_t_junctions(scale)
+        self._check_t_junctions(scale, res)
         self._check_overlaps(allow_holes, scale)
         if self.n_cells <= union_check_max_cells:
             import shapely
@@ -377,7 +380,7 @@ class PolyMesh:
             if not allow_holes and isinstance(union, shapely.Polygon) and len(union.interiors):
                 raise MeshError("the cells leave a gap (a hole in the union of the cells)")
 
-    def _check_t_junctions(self, scale):
+    def _check_t_junctions(self, scale, res=0.0):
         from scipy.spatial import cKDTree
 
         pts = self.points
@@ -404,7 +407,7 @@ class PolyMesh:
         t = ((p - ea) * d).sum(1) / L2
         cross = d[:, 0] * (p - ea)[:, 1] - d[:, 1] * (p - ea)[:, 0]
         dist = np.abs(cross) / np.sqrt(L2)
-        on = (t > 1e-9) & (t < 1 - 1e-9) & (dist <= 1e-10 * scale)
+        on = (t > 1e-9) & (t < 1 - 1e-9) & (dist <= max(1e-10 * scale, res))
         if on.any():
             k = np.flatnonzero(on)[0]
             e, v = cand_e[k], cand_p[k]
@@ -487,11 +490,19 @@ def _unique(values):
 
 
 def _scale(pts):
+    """Size of the bounding box (its longer side), the length scale of the tolerances."""
     if len(pts) == 0:
         return 1.0
-    ext = pts.max(axis=0) - pts.min(axis=0)
-    s = float(max(ext.max(), np.abs(pts).max()))
+    ext = float((pts.max(axis=0) - pts.min(axis=0)).max())
+    if ext > 0:
+        return ext
+    s = float(np.abs(pts).max())
     return s if s > 0 else 1.0
+
+
+def _resolution(pts):
+    """A few units in the last place of the largest coordinate (what rounding can move a point)."""
+    return 4 * np.finfo(np.float64).eps * (float(np.abs(pts).max()) if len(pts) else 0.0)
 
 
 def _merge_points(xy, tol):
@@ -502,7 +513,7 @@ def _merge_points(xy, tol):
 
     scale = _scale(xy)
     tree = cKDTree(xy)
-    pairs = tree.query_pairs(tol * scale, output_type="ndarray")
+    pairs = tree.query_pairs(max(tol * scale, _resolution(xy)), output_type="ndarray")
     parent = np.arange(len(xy))
     if len(pairs):
         from scipy.sparse import coo_matrix
