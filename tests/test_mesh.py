@@ -296,3 +296,23 @@ def test_pinched_boundary_named():
 
 def test_empty_mesh_invalid():
     invalid(PolyMesh(SQUARE, []), "no cells")
+
+
+# ------------------------------------------------------------------ tolerances follow the mesh, not the origin
+
+
+@pytest.mark.parametrize("offset", [0.0, 1e3, 1e6, 1e8])
+@pytest.mark.parametrize("size", [1e-3, 1.0, 1e3])
+def test_validity_is_translation_and_scale_invariant(offset, size):
+    from polyrefine import meshes
+
+    m = meshes.voronoi(40, rng=1)
+    q = PolyMesh(m.points * size + offset, (m.connectivity, m.offsets))
+    assert q.is_valid(raise_=True)
+    # and defects are still found there
+    pts = q.points.copy()
+    pts[5] = pts[6] + 1e-13 * size  # a near-duplicate point
+    invalid(PolyMesh(pts, (q.connectivity, q.offsets)), r"duplicates|zero area|self-intersecting|overlap|T-junction")
+    cells = q.cells()
+    cells[3] = cells[3][::-1]
+    invalid(PolyMesh(q.points, cells), r"cell 3 is clockwise")
