@@ -51,6 +51,11 @@ def test_list_and_ragged_constructors_agree():
     assert "n_cells=2" in repr(a)
 
 
+def test_tuple_of_two_lists_is_two_cells():
+    m = PolyMesh(SQUARE, ([0, 1, 2], [0, 2, 3]))
+    assert m.n_cells == 2 and m.cell_sizes.tolist() == [3, 3] and m.is_valid()
+
+
 def test_mixed_cell_sizes_and_derived_geometry():
     m = PolyMesh([[0, 0], [2, 0], [2, 1], [1, 1], [0, 1], [1, 2]], [[0, 1, 2, 3, 4], [4, 3, 5]])
     assert m.cell_sizes.tolist() == [5, 3]

@@ -48,7 +48,8 @@ class PolyMesh:
         Vertex coordinates.
     cells : sequence of sequences of int, or tuple (connectivity, offsets)
         Vertex indices of each cell, counter-clockwise. A ragged pair
-        ``(connectivity (n_idx,), offsets (n_cells + 1,))`` is taken as is.
+        ``(connectivity (n_idx,), offsets (n_cells + 1,))`` of NumPy arrays
+        is taken as is (a tuple of two lists is read as two cells).
     parent : array_like of shape (n_cells,), optional
         For a refined mesh, the index of each cell's parent in the coarser mesh.
 
@@ -64,9 +65,12 @@ class PolyMesh:
         if pts.ndim != 2 or pts.shape[1] != 2:
             raise MeshError(f"points must have shape (n_points, 2), got {pts.shape}")
         self.points = pts
+        # a ragged pair is a tuple of two arrays; a tuple of two lists is two cells
         if (
             isinstance(cells, tuple)
             and len(cells) == 2
+            and isinstance(cells[0], np.ndarray)
+            and isinstance(cells[1], np.ndarray)
             and np.ndim(cells[0]) == 1
             and np.ndim(cells[1]) == 1
             and len(cells[1]) >= 1
