@@ -110,17 +110,23 @@ class RefineResult:
 
 
 # --------------------------------------------------------------------------- ragged helpers
+def _offsets(sizes):
+    """Offsets (n + 1,) of ragged rows of the given sizes."""
+    offsets = np.zeros(len(sizes) + 1, dtype=np.int64)
+    np.cumsum(sizes, out=offsets[1:])
+    return offsets
+
+
 def _ragged_positions(sizes):
     """For ragged rows of ``sizes``: (row of each element, position within its row, offsets)."""
     sizes = np.asarray(sizes, dtype=np.int64)
-    offsets = np.zeros(len(sizes) + 1, dtype=np.int64)
-    np.cumsum(sizes, out=offsets[1:])
+    offsets = _offsets(sizes)
     row = np.repeat(np.arange(len(sizes)), sizes)
-    pos = np.arange(offsets[-1]) - offsets[row]
+    pos = np.arange(offsets[-1]) - np.repeat(offsets[:-1], sizes)
     return row, pos, offsets
 
 
-def _complete(keys, ce, qa, qb, offsets, present, kb, complete_mask=None):
+def _complete(keys, ce, qa, qb, offsets, present, kb, complete_mask=None, keys_only=False):
     """Insert the points present on each chain edge, in order along the edge.
 
     Parameters
@@ -136,6 +142,8 @@ def _complete(keys, ce, qa, qb, offsets, present, kb, complete_mask=None):
         Key of quarter 0 of edge 0 (the point at quarter q of edge e has key ``kb + 4 e + q``).
     complete_mask : ndarray of shape (n_edges,), bool, optional
         Complete only these edges (the others keep their chain data untouched).
+    keys_only : bool
+        Return ``(keys, offsets)`` only (the final pass needs no chain data).
 
     Returns
     -------
@@ -145,7 +153,7 @@ def _complete(keys, ce, qa, qb, offsets, present, kb, complete_mask=None):
     """
     T = len(keys)
     if not present.any():
-        return keys, ce, qa, qb, offsets
+        return (keys, offsets) if keys_only else (keys, ce, qa, qb, offsets)
     ci = np.flatnonzero(ce >= 0)
     if complete_mask is not None:
         ci = ci[complete_mask[ce[ci]]]
@@ -155,7 +163,7 @@ def _complete(keys, ce, qa, qb, offsets, present, kb, complete_mask=None):
     ok = (cand > lo[:, None]) & (cand < hi[:, None]) & present[4 * cce[:, None] + cand]
     has = ok.any(axis=1)
     if not has.any():
-        return keys, ce, qa, qb, offsets
+        return (keys, offsets) if keys_only else (keys, ce, qa, qb, offsets)
     ci, ok, cand, cce = ci[has], ok[has], cand[has], cce[has]
     n_ins = ok.sum(1)
     per_tok = np.ones(T, dtype=np.int64)
@@ -163,25 +171,27 @@ def _complete(keys, ce, qa, qb, offsets, present, kb, complete_mask=None):
     start = np.zeros(T + 1, dtype=np.int64)
     np.cumsum(per_tok, out=start[1:])
     total = int(start[-1])
-    tok = np.repeat(np.arange(T), per_tok)
     nk = np.empty(total, dtype=np.int64)
-    nq = np.empty(total, dtype=qa.dtype)
-    is_orig = np.zeros(total, dtype=bool)
-    is_orig[start[:-1]] = True
     nk[start[:-1]] = keys
-    nq[start[:-1]] = qa
     # inserted slots, in order after their token
     slot = np.cumsum(ok, axis=1) - 1  # rank of each inserted candidate
     r, j = np.nonzero(ok)
     dst = start[ci[r]] + 1 + slot[r, j]
     nk[dst] = kb + 4 * cce[r] + cand[r, j]
+    noff = start[offsets]
+    if keys_only:
+        return nk, noff
+    tok = np.repeat(np.arange(T), per_tok)
+    nq = np.empty(total, dtype=qa.dtype)
+    is_orig = np.zeros(total, dtype=bool)
+    is_orig[start[:-1]] = True
+    nq[start[:-1]] = qa
     nq[dst] = cand[r, j]
     nce = ce[tok]
     # a slot's sub-edge ends at the next slot of the same token, or at the token's own end quarter
     nqb = qb[tok].copy()
     inner = np.flatnonzero(~is_orig) - 1  # the slot before each inserted one ends at it
     nqb[inner] = nq[inner + 1]
-    noff = start[offsets]
     return nk, nce, nq, nqb, noff
 
 
@@ -272,7 +282,7 @@ class _Engine:
 
     def _refine_wave(self, cells, labels):
         keys, ce, qa, qb, sizes = self._cell_tokens(cells)
-        _, _, offs = _ragged_positions(sizes)
+        offs = _offsets(sizes)
         xy = self.coords(keys)
         if self.rule == "mp":
             lab = sizes.copy()
@@ -410,21 +420,32 @@ class _Engine:
 
     # ----------------------------------------------------------- output
     def assemble(self):
-        """Concatenate the blocks in parent order: (keys, ce, qa, qb, offsets, parent)."""
+        """The children of all blocks in parent order: (keys, ce, qa, qb, offsets, parent).
+
+        Each parent's children sit in one block, so every block is scattered
+        straight to its final place (no concatenate-then-gather pass).
+        """
         if not self.blocks:
             z = np.zeros(0, dtype=np.int64)
             return z, z, z, z, np.zeros(1, dtype=np.int64), z
         par = np.concatenate([b[0] for b in self.blocks])
         sizes = np.concatenate([b[2] for b in self.blocks])
-        keys = np.concatenate([b[3] for b in self.blocks])
-        ce = np.concatenate([b[4] for b in self.blocks])
-        qa = np.concatenate([b[5] for b in self.blocks])
-        qb = np.concatenate([b[6] for b in self.blocks])
         perm = np.argsort(par, kind="stable")
-        _, _, offs = _ragged_positions(sizes)
-        row, pos, noffs = _ragged_positions(sizes[perm])
-        src = offs[perm][row] + pos
-        return keys[src], ce[src], qa[src], qb[src], noffs, par[perm]
+        inv = np.empty_like(perm)
+        inv[perm] = np.arange(len(perm))
+        noffs = _offsets(sizes[perm])
+        total = int(noffs[-1])
+        out = [np.empty(total, dtype=np.int64) for _ in range(4)]
+        c0 = 0
+        for blk in self.blocks:
+            sz = np.asarray(blk[2], dtype=np.int64)
+            nb = len(sz)
+            shift = noffs[inv[c0 : c0 + nb]] - _offsets(sz)[:-1]
+            dst = np.repeat(shift, sz) + np.arange(int(sz.sum()))
+            for arr, vals in zip(out, blk[3:7]):
+                arr[dst] = vals
+            c0 += nb
+        return out[0], out[1], out[2], out[3], noffs, par[perm]
 
 
 def _waves(mesh, marked):
@@ -596,7 +617,7 @@ def _merge_children(a, b, m):
     sizes = np.concatenate([a[3], b[3]])
     par = np.concatenate([a[4], b[4]])
     perm = np.argsort(par, kind="stable")
-    _, _, offs = _ragged_positions(sizes)
+    offs = _offsets(sizes)
     row, pos, _ = _ragged_positions(sizes[perm])
     src = offs[perm][row] + pos
     return tok[src], chain[src], nxt[src], sizes[perm], par[perm]
@@ -831,7 +852,7 @@ def refine_mesh(mesh, rule, marked=None, labeler=None, order="sequential", cente
     eng = _Engine(mesh, rule, center, labeler)
     n_waves = eng.run(mask, labels, order)
     keys, ce, qa, qb, offs, parent = eng.assemble()
-    keys, _, _, _, offs = _complete(keys, ce, qa, qb, offs, eng.present, eng.kb)
+    keys, offs = _complete(keys, ce, qa, qb, offs, eng.present, eng.kb, keys_only=True)
     # final point numbering: input points keep their indices, then new points in key order
     used = np.zeros(eng.ki + eng.n_interior, dtype=bool)
     used[keys] = True
