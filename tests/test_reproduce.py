@@ -212,6 +212,11 @@ def test_timings_are_recorded_for_every_step(quick):
                 if s != "mp":
                     assert all(x["classify"] > 0 for x in steps[1:])
                     exp = [x["classify"] / ((x["assemble"] or 0) + x["solve"]) for x in steps[1:]]
-                    assert shares[meth][m][s] == pytest.approx(exp)
+                    assert shares["per_step"][meth][m][s] == pytest.approx(exp)
                 else:
                     assert all(x["classify"] == 0 for x in steps)
+        runs = [steps for by_s in t[meth].values() for s, steps in by_s.items() if s != "mp"]
+        tc = sum(x["classify"] for st in runs for x in st[1:])
+        ts = sum((x["assemble"] or 0) + x["solve"] for st in runs for x in st[1:])
+        assert shares["total"][meth]["share"] == pytest.approx(tc / ts)
+        assert res["timings"]["verdicts"]["share_small"]["share"][meth] == pytest.approx(tc / ts)

@@ -254,7 +254,10 @@ def _classifier_for(strategy: str, classifier):
     if isinstance(classifier, str):
         if classifier not in _LOADED:
             classify = importlib.import_module("polyrefine.classify")
-            _LOADED[classifier] = classify.load(classifier)
+            clf = classify.load(classifier)
+            # one tiny prediction so that lazy runtime initialisation is not timed as classification
+            clf.predict([np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])])
+            _LOADED[classifier] = clf
         return _LOADED[classifier]
     return classifier
 

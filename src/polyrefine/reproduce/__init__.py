@@ -80,18 +80,28 @@ def _json_default(x):
 def classification_shares(timings: dict) -> dict:
     """classify / (assemble + solve) per refinement step of the uniform Poisson study.
 
-    Returns ``shares[method][mesh][strategy]``: list over steps 1.. (step 0,
-    the initial mesh, has no refinement).
+    Returns
+    -------
+    dict
+        ``"per_step"[method][mesh][strategy]``: list over steps 1.. (step 0,
+        the initial mesh, has no refinement); ``"total"[method]``: summed
+        classification and solve seconds over all CNN runs and steps, and
+        their ratio.
     """
-    out = {}
+    per_step, total = {}, {}
     for meth, by_mesh in timings["convergence"]["poisson_uniform"].items():
+        tc = ts = 0.0
         for mesh, by_s in by_mesh.items():
             for s, steps in by_s.items():
                 if s == "mp":
                     continue
-                out.setdefault(meth, {}).setdefault(mesh, {})[s] = [
-                    t["classify"] / max((t.get("assemble") or 0.0) + t["solve"], 1e-12) for t in steps[1:]]
-    return out
+                solve = [(t.get("assemble") or 0.0) + t["solve"] for t in steps[1:]]
+                per_step.setdefault(meth, {}).setdefault(mesh, {})[s] = [
+                    t["classify"] / max(x, 1e-12) for t, x in zip(steps[1:], solve)]
+                tc += sum(t["classify"] for t in steps[1:])
+                ts += sum(solve)
+        total[meth] = {"classify": tc, "solve": ts, "share": tc / max(ts, 1e-12)}
+    return {"per_step": per_step, "total": total}
 
 
 def _figure_job(args):
@@ -225,7 +235,8 @@ def run(out, quick: bool = False, progress: bool = True, config: Config | None =
             T["solve_includes_assembly"] = sorted({
                 f"{meth}" for key, c in R["convergence"].items() for meth, by_m in c["curves"].items()
                 for by_s in by_m.values() for cur in by_s.values() if cur["solve_includes_assembly"]})
-            timing_verdicts = verdicts.classification_share_claims(T["classification_share"])
+            timing_verdicts = verdicts.classification_share_claims(T["classification_share"]["per_step"],
+                                                                   T["classification_share"]["total"])
             R["timing_verdicts"] = timing_verdicts
             fig_dir = tmp / "figures"
             fig_dir.mkdir()

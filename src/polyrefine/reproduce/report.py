@@ -275,7 +275,7 @@ def render(results: dict, timings: dict, figs: dict, elapsed: float | None = Non
     add("Uniform Poisson study: wall time of the CNN classification in the refinement that produced each mesh, "
         "against the time of solving (assembly + linear solve) on that mesh. Machine dependent, so these "
         "verdicts are kept apart from the deterministic ones.\n")
-    sh = timings.get("classification_share", {})
+    sh = timings["classification_share"]["per_step"]
     rows = []
     tpu = timings["convergence"]["poisson_uniform"]
     for mesh in names:
@@ -287,8 +287,14 @@ def render(results: dict, timings: dict, figs: dict, elapsed: float | None = Non
                              f"{1e3 * _solve_total(td):.1f}", f"{sh['dg'][mesh][s][k - 1]:.1%}"])
     add(_table(["mesh", "strategy", "step", "cells", "classify ms", "VEM solve ms", "share VEM", "PolyDG solve ms",
                 "share PolyDG"], rows) + "\n")
+    tot = timings["classification_share"]["total"]
+    add("Summed over all CNN runs and refinement steps: " + "; ".join(
+        f"{METHOD[m]} classification {t['classify']:.2f} s / solve {t['solve']:.2f} s = {t['share']:.1%}"
+        for m, t in tot.items()) + ". On the small meshes of the first steps the fixed cost of a classifier "
+        "call dominates, so the per-step shares of those steps are large.\n")
     for k, v in R["timing_verdicts"].items():
-        extra = f" Mean share {v['mean_share']:.1%} (paper: about 3%)." if "mean_share" in v else ""
+        extra = (" Shares: " + ", ".join(f"{METHOD[m]} {x:.1%}" for m, x in v["share"].items())
+                 + " (paper: about 3%).") if "share" in v else ""
         add(f"- **{k}** — *{v['claim']}*. Rule: {v['rule']}.{extra} **{v['verdict']}**"
             + (f" ({v['n_reproduced']}/{v['n_items']})" if "n_items" in v else "") + ".")
     add("")

@@ -338,7 +338,7 @@ def accuracy_claims(confusion: dict) -> dict:
 
 
 # ------------------------------------------------------------------ timing (machine dependent)
-def classification_share_claims(shares: dict, small: float = 0.10) -> dict:
+def classification_share_claims(shares: dict, totals: dict, small: float = 0.10) -> dict:
     """Classification time as a share of solve time (paper section 6.1: about 3%, falling with mesh size).
 
     Parameters
@@ -346,14 +346,16 @@ def classification_share_claims(shares: dict, small: float = 0.10) -> dict:
     shares : dict
         ``shares[method][mesh][strategy]``: list of classify / solve per
         refinement step (steps 1.. of a uniform run).
+    totals : dict
+        ``totals[method]["share"]``: summed classification time over summed
+        solve time of all those runs and steps (the average cost share).
     small : float
-        The share counts as small if its mean is below this.
+        The claim "about 3%" counts as reproduced where the summed share of
+        every method is below this.
 
     These verdicts depend on the machine and its load: they are reported
     apart from the deterministic verdicts.
     """
-    all_shares = [x for m in shares.values() for me in m.values() for lst in me.values() for x in lst]
-    mean = float(np.mean(all_shares)) if all_shares else None
     falls_items, falls = [], {}
     for method, by_mesh in shares.items():
         for mesh, by_strategy in by_mesh.items():
@@ -364,12 +366,15 @@ def classification_share_claims(shares: dict, small: float = 0.10) -> dict:
                 falls.setdefault(method, {}).setdefault(mesh, {})[s] = {"first": lst[0], "last": lst[-1],
                                                                         "verdict": v}
                 falls_items.append(v)
+    per_method = {m: float(t["share"]) for m, t in totals.items()}
     return {
         "share_small": {
             "claim": "classifying every cell costs about 3% of the solve time",
-            "rule": f"mean share over all meshes, strategies, methods and steps < {small:.0%}",
-            "mean_share": mean,
-            "verdict": INCONCLUSIVE if mean is None else (REPRODUCED if mean < small else NOT_REPRODUCED),
+            "rule": f"summed classification time / summed solve time (assembly + linear solve) over all CNN runs "
+                    f"and steps < {small:.0%} for each method",
+            "share": per_method,
+            "verdict": INCONCLUSIVE if not per_method else (
+                REPRODUCED if all(v < small for v in per_method.values()) else NOT_REPRODUCED),
         },
         "share_falls": {
             "claim": "the share falls as the mesh grows",
