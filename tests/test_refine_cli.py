@@ -68,3 +68,24 @@ def test_refine_bad_input_one_line_exit_2(tmp_path, vtu, capsys):
     assert main(["refine", str(tmp_path / "missing.vtu"), "-o", str(out)]) == 2
     assert main(["refine", str(vtu), "-o", str(tmp_path / "nodir" / "x.vtu"), "--strategy", "mp"]) == 2
     assert not out.exists()
+
+
+def _has_cnn4():
+    try:
+        from polyrefine import classify
+
+        return "cnn4" in classify.available()
+    except Exception:
+        return False
+
+
+@pytest.mark.skipif(not _has_cnn4(), reason="shipped cnn4 model not present")
+def test_refine_default_model_three_steps_as_a_new_user_types_it(tmp_path, capsys):
+    """`polyrefine refine m.vtu -o r.vtu --strategy cnn-rp --steps 3` on the paper's triangles: 2048 cells."""
+    src = tmp_path / "m.vtu"
+    io.write(src, grid_triangles(4))
+    out = tmp_path / "r.vtu"
+    assert main(["refine", str(src), "-o", str(out), "--strategy", "cnn-rp", "--steps", "3"]) == 0
+    m = io.read(out)
+    assert m.n_cells == 2048
+    assert set(np.unique(np.asarray(m.cell_data["label"]))) == {3}
