@@ -8,6 +8,21 @@ build; the line says how many were done and the last Lloyd error), and
 ``is_valid``: wall-clock and CPU seconds (the CPU time is the fairer number
 on a shared machine) and cells per wall-clock second. Target: 10^6 Voronoi
 cells in under a minute.
+
+Measured 2026-12-12 (``--sizes 100000 1000000 --lloyd-iterations 3``, one
+core of a 2-core VM whose load average was about 9, so the wall times are
+inflated 3-5x; CPU seconds):
+
+=========  ==========  ===================  ====================  ========
+cells      voronoi     is_valid (voronoi)   smoothed, 3 Lloyd     is_valid
+=========  ==========  ===================  ====================  ========
+10^5       2.3         1.3                  9.4                   1.3
+10^6       34.8        18.0                 148.6                 17.3
+=========  ==========  ===================  ====================  ========
+
+About half of the Voronoi time is qhull's Delaunay triangulation (17 s of
+CPU at 10^6); a Lloyd update costs one Voronoi build. Lloyd errors at 10^6
+after 0..3 updates: 0.333, 0.125, 0.075, 0.054 (PolyMesher stops at 5e-6).
 """
 
 from __future__ import annotations
