@@ -71,11 +71,16 @@ __all__ = [
 _ORDERS = ("sequential", "simultaneous")
 
 
+_DEFAULT = {}
+
+
 def _labeler(classifier):
     if classifier is None:
-        from .. import classify
+        if "cnn4" not in _DEFAULT:  # one ONNX session per process
+            from .. import classify
 
-        classifier = classify.load("cnn4")
+            _DEFAULT["cnn4"] = classify.load("cnn4")
+        classifier = _DEFAULT["cnn4"]
     if not hasattr(classifier, "predict"):
         raise ValueError(f"classifier must have a predict(polygons) method, got {type(classifier).__name__}")
     return classifier.predict
