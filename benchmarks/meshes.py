@@ -30,8 +30,6 @@ from __future__ import annotations
 import argparse
 import time
 
-import numpy as np
-
 from polyrefine import meshes
 
 

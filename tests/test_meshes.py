@@ -99,7 +99,9 @@ def test_nonconvex_paper_shape():
     assert same(meshes.nonconvex(3), m)
 
 
-@pytest.mark.parametrize("kwargs", [{"n": 0}, {"n": 3, "rows": 1}, {"n": 3, "amplitude": 1.0}, {"n": 3, "amplitude": 0}])
+@pytest.mark.parametrize(
+    "kwargs", [{"n": 0}, {"n": 3, "rows": 1}, {"n": 3, "amplitude": 1.0}, {"n": 3, "amplitude": 0}]
+)
 def test_nonconvex_bad_arguments(kwargs):
     with pytest.raises(ValueError):
         meshes.nonconvex(**kwargs)
@@ -289,7 +291,8 @@ def test_collapse_keeps_corners_and_boundary():
 def test_paper_meshes():
     d = meshes.paper_meshes()
     assert list(d) == ["triangles", "voronoi", "smoothed_voronoi", "nonconvex"]
-    assert {k: v.n_cells for k, v in d.items()} == {"triangles": 32, "voronoi": 9, "smoothed_voronoi": 10, "nonconvex": 14}
+    counts = {k: v.n_cells for k, v in d.items()}
+    assert counts == {"triangles": 32, "voronoi": 9, "smoothed_voronoi": 10, "nonconvex": 14}
     for m in d.values():
         assert_tiles_unit_square(m)
     again = meshes.paper_meshes()
