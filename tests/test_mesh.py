@@ -321,3 +321,40 @@ def test_validity_is_translation_and_scale_invariant(offset, size):
     cells = q.cells()
     cells[3] = cells[3][::-1]
     invalid(PolyMesh(q.points, cells), r"cell 3 is clockwise")
+
+
+# ------------------------------------------------------------------ brute force: is_valid against shapely
+
+
+def _valid_by_shapely(m):
+    import shapely
+
+    polys = shapely.polygons([shapely.linearrings(p) for p in m.polygons()])
+    if not all(shapely.is_valid(polys)) or np.any(geometry.signed_area(m) <= 0):
+        return False
+    union = shapely.union_all(polys)
+    return (
+        abs(union.area - shapely.area(polys).sum()) < 1e-12
+        and union.geom_type == "Polygon"
+        and len(union.interiors) == 0
+    )
+
+
+def test_is_valid_agrees_with_shapely_on_perturbed_meshes():
+    """Move one vertex of a valid mesh at random: is_valid must agree with a shapely check."""
+    from polyrefine import meshes
+
+    rng = np.random.default_rng(0)
+    base = [meshes.voronoi(25, rng=1), meshes.nonconvex(3), meshes.triangles(3)]
+    outcomes = []
+    for trial in range(300):
+        m = base[trial % 3]
+        interior = np.setdiff1d(np.arange(m.n_points), m.boundary_points)
+        pts = m.points.copy()
+        v = rng.choice(interior if trial % 2 else np.arange(m.n_points))  # boundary points too
+        pts[v] += rng.normal(scale=rng.choice([0.02, 0.1, 0.3]), size=2)
+        q = PolyMesh(pts, (m.connectivity, m.offsets))
+        expect = _valid_by_shapely(q)
+        assert q.is_valid() == expect, f"trial {trial}: shapely says {expect}"
+        outcomes.append(expect)
+    assert 40 < sum(outcomes) < 260  # both outcomes exercised
