@@ -154,17 +154,29 @@ def _complete(keys, ce, qa, qb, offsets, present, kb, complete_mask=None, keys_o
     T = len(keys)
     if not present.any():
         return (keys, offsets) if keys_only else (keys, ce, qa, qb, offsets)
-    ci = np.flatnonzero(ce >= 0)
+    # only chain edges spanning two quarters or more, on input edges that received points, can change
+    edge_has = present.reshape(-1, 4)[:, 1:].any(axis=1)
     if complete_mask is not None:
-        ci = ci[complete_mask[ce[ci]]]
+        edge_has = edge_has & np.r_[complete_mask, False][: len(edge_has)]
+    ci = np.flatnonzero(ce >= 0)
+    ci = ci[edge_has[ce[ci]] & (np.abs(qa[ci] - qb[ci]) >= 2)]
     cq_a, cq_b, cce = qa[ci], qb[ci], ce[ci]
     lo, hi = np.minimum(cq_a, cq_b), np.maximum(cq_a, cq_b)
-    cand = np.where((cq_a < cq_b)[:, None], np.array([1, 2, 3]), np.array([3, 2, 1]))  # walking order
-    ok = (cand > lo[:, None]) & (cand < hi[:, None]) & present[4 * cce[:, None] + cand]
-    has = ok.any(axis=1)
+    base = 4 * cce
+    # quarters lo+1, lo+2, lo+3 that lie strictly inside and carry a point (1-D passes over chain tokens)
+    ok1 = present[base + lo + 1]
+    ok2 = (lo + 2 < hi) & present[base + np.minimum(lo + 2, 3)]
+    ok3 = (lo + 3 < hi) & present[base + 3]
+    has = ok1 | ok2 | ok3
     if not has.any():
         return (keys, offsets) if keys_only else (keys, ce, qa, qb, offsets)
-    ci, ok, cand, cce = ci[has], ok[has], cand[has], cce[has]
+    ci, cce, lo = ci[has], cce[has], lo[has]
+    asc = (cq_a < cq_b)[has]
+    ok = np.stack([ok1[has], ok2[has], ok3[has]], axis=1)  # ascending quarters lo+1..lo+3
+    q_asc = lo[:, None] + np.arange(1, 4)
+    # walking order: ascending along the edge if the token runs along it, else descending
+    ok = np.where(asc[:, None], ok, ok[:, ::-1])
+    cand = np.where(asc[:, None], q_asc, q_asc[:, ::-1])
     n_ins = ok.sum(1)
     per_tok = np.ones(T, dtype=np.int64)
     per_tok[ci] += n_ins
