@@ -16,7 +16,8 @@ upwind discretization of ``beta . grad u`` (Di Pietro & Ern, ch. 2):
 which equals ``div(beta u)`` for the divergence-free fields of the paper and
 takes the inflow data from ``g``. Volume terms are batched over all
 sub-triangles, edge terms over all edges, and everything goes into one
-COO -> CSR matrix solved by a sparse direct solver (SuperLU).
+COO -> CSR matrix solved by a sparse direct solver (SuperLU in a nested-dissection
+order, :mod:`polyrefine.dg.linalg`).
 """
 
 from __future__ import annotations
@@ -24,10 +25,10 @@ from __future__ import annotations
 import time
 
 import numpy as np
-import scipy.sparse.linalg as spla
 
+from .linalg import direct_solve, nested_dissection
 from .solution import DGSolution
-from .space import DGSpace, _call
+from .space import DGSpace, _call, gram, pair_indices
 
 __all__ = ["solve_poisson", "solve_advection_diffusion", "assemble"]
 
@@ -77,10 +78,9 @@ def assemble(space: DGSpace, f, g=0.0, beta=None, nu=1.0):
         raise ValueError(f"diffusion coefficient nu must be positive, got {nu}")
 
     def kernel(pts, w, cells, phi, dphi):
-        k = nu * np.einsum("tq,tqia,tqja->tij", w, dphi, dphi)
+        k = nu * (gram(dphi[..., 0], dphi[..., 0], w) + gram(dphi[..., 1], dphi[..., 1], w))
         if beta is not None:
-            bd = np.einsum("tqja,tqa->tqj", dphi, _beta_at(beta, pts))
-            k = k + np.einsum("tq,tqi,tqj->tij", w, phi, bd)
+            k = k + gram(phi, np.einsum("tqja,tqa->tqj", dphi, _beta_at(beta, pts)), w)
         return np.concatenate([k, np.einsum("tq,tq,tqi->ti", w, _call(f, pts), phi)[:, :, None]], axis=2)
 
     vol = space.cell_integrals(order_v, kernel)
@@ -106,35 +106,22 @@ def _upwind_faces(space, order, beta, g):
         bn = np.einsum("eqa,ea->eq", _beta_at(beta, pts), n)
         jump = np.concatenate([pl, -pr], axis=2)
         avg = 0.5 * np.concatenate([pl, pr], axis=2)
-        m = np.einsum("eqi,eqj->eij", (0.5 * np.abs(bn) * w)[..., None] * jump, jump)
-        m -= np.einsum("eqi,eqj->eij", (bn * w)[..., None] * avg, jump)
-        d = np.concatenate([space.dofs(cl), space.dofs(cr)], axis=1)
-        rows.append(np.broadcast_to(d[:, :, None], m.shape).ravel())
-        cols.append(np.broadcast_to(d[:, None, :], m.shape).ravel())
+        m = gram(jump, jump, 0.5 * np.abs(bn) * w) - gram(avg, jump, bn * w)
+        r, c = pair_indices(np.concatenate([space.dofs(cl), space.dofs(cr)], axis=1))
+        rows.append(r)
+        cols.append(c)
         vals.append(m.ravel())
     if len(be):
         pts, w, n, cl, pl, _ = space.edge_data(order, be, 0)
         inflow = np.maximum(0.0, -np.einsum("eqa,ea->eq", _beta_at(beta, pts), n)) * w
-        m = np.einsum("eqi,eqj->eij", inflow[..., None] * pl, pl)
+        m = gram(pl, pl, inflow)
         d = space.dofs(cl)
-        rows.append(np.broadcast_to(d[:, :, None], m.shape).ravel())
-        cols.append(np.broadcast_to(d[:, None, :], m.shape).ravel())
+        r, c = pair_indices(d)
+        rows.append(r)
+        cols.append(c)
         vals.append(m.ravel())
         np.add.at(load, d, np.einsum("eq,eq,eqi->ei", inflow, _call(g, pts), pl))
     return (np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)), load
-
-
-def _direct_solve(A, b):
-    """Sparse LU (SuperLU, COLAMD ordering) plus one step of iterative refinement.
-
-    The refinement step reuses the factors; it brings the residual of the
-    ill-conditioned high-order (and saddle-point Stokes) systems back to
-    round-off level at the cost of two triangular solves.
-    """
-    A = A.tocsc()
-    lu = spla.splu(A, permc_spec="COLAMD")
-    x = lu.solve(b)
-    return x + lu.solve(b - A @ x)
 
 
 def _solve(mesh, f, g, degree, beta, nu, penalty):
@@ -143,7 +130,8 @@ def _solve(mesh, f, g, degree, beta, nu, penalty):
     space = DGSpace(mesh, degree, penalty)
     A, b = assemble(space, f, g, beta, nu)
     t1 = time.perf_counter()
-    u = _direct_solve(A, b)
+    perm = space.dofs(nested_dissection(mesh)).ravel()
+    u = direct_solve(A, b, perm, symmetric_positive=beta is None)
     t2 = time.perf_counter()
     if not np.all(np.isfinite(u)):
         raise ValueError("the PolyDG system is singular (invalid mesh or data?)")

@@ -268,10 +268,8 @@ class DGSpace:
     # ------------------------------------------------------------ assembly
     def block_diagonal(self, blocks) -> tuple:
         """COO triplets of per-cell blocks ``(n_cells, nb, nb)``."""
-        d = self.dofs(np.arange(self.n_cells))
-        rows = np.broadcast_to(d[:, :, None], blocks.shape)
-        cols = np.broadcast_to(d[:, None, :], blocks.shape)
-        return rows.ravel(), cols.ravel(), blocks.ravel()
+        r, c = pair_indices(self.dofs(np.arange(self.n_cells)))
+        return r, c, blocks.ravel()
 
     def sipg_faces(self, order: int, g=None):
         """Face terms of the SIPG Laplacian and, with ``g``, its boundary load.
@@ -292,21 +290,22 @@ class DGSpace:
             _, w, n, cl, pl, dl = self.edge_data(order, ie, 0)
             _, _, _, cr, pr, dr = self.edge_data(order, ie, 1)
             jump = np.concatenate([pl, -pr], axis=2)
-            avg = 0.5 * np.concatenate([dl @ n[:, None, :, None], dr @ n[:, None, :, None]], axis=2)[..., 0]
+            avg = 0.5 * np.concatenate([np.einsum("eqia,ea->eqi", dl, n), np.einsum("eqia,ea->eqi", dr, n)], axis=2)
             m = _sym_face(w, jump, avg, sig[ie])
-            d = np.concatenate([self.dofs(cl), self.dofs(cr)], axis=1)
-            rows.append(np.broadcast_to(d[:, :, None], m.shape).ravel())
-            cols.append(np.broadcast_to(d[:, None, :], m.shape).ravel())
+            r, c = pair_indices(np.concatenate([self.dofs(cl), self.dofs(cr)], axis=1))
+            rows.append(r)
+            cols.append(c)
             vals.append(m.ravel())
         load = np.zeros(self.ndofs)
         be = self.boundary_edges
         if len(be):
             pts, w, n, cl, pl, dl = self.edge_data(order, be, 0)
-            dn = (dl @ n[:, None, :, None])[..., 0]
+            dn = np.einsum("eqia,ea->eqi", dl, n)
             m = _sym_face(w, pl, dn, sig[be])
             d = self.dofs(cl)
-            rows.append(np.broadcast_to(d[:, :, None], m.shape).ravel())
-            cols.append(np.broadcast_to(d[:, None, :], m.shape).ravel())
+            r, c = pair_indices(d)
+            rows.append(r)
+            cols.append(c)
             vals.append(m.ravel())
             if g is not None:
                 gv = _call(g, pts)
@@ -322,15 +321,35 @@ class DGSpace:
         v = np.concatenate([t[2] for t in triplets])
         shape = (n, n) if np.isscalar(n) else n
         idx = np.int32 if max(shape) < 2**31 - 1 else np.int64
-        return sp.coo_matrix((v, (r.astype(idx), c.astype(idx))), shape=shape).tocsr()
+        return sp.coo_matrix((v, (r.astype(idx, copy=False), c.astype(idx, copy=False))), shape=shape).tocsr()
 
 
 def _sym_face(w, jump, dn, sigma):
     """SIPG face block: sum_q w (sigma J_i J_j - D_j J_i - D_i J_j), shape (n, m, m)."""
-    wj = w[:, :, None] * jump
-    m = np.einsum("eqi,eqj->eij", wj, jump) * sigma[:, None, None]
-    c = np.einsum("eqi,eqj->eij", wj, dn)
+    wj = np.swapaxes(w[:, :, None] * jump, 1, 2)  # (n, m, q)
+    m = np.matmul(wj, jump) * sigma[:, None, None]
+    c = np.matmul(wj, dn)
     return m - c - np.swapaxes(c, 1, 2)
+
+
+def pair_indices(rows, cols=None):
+    """COO row and column indices of dense blocks ``rows x cols`` (each (n, m) / (n, k)), int32 if possible.
+
+    Returns
+    -------
+    r, c : ndarray of shape (n * m * k,)
+    """
+    cols = rows if cols is None else cols
+    big = max(rows.max(initial=0), cols.max(initial=0)) >= 2**31 - 1
+    it = np.int64 if big else np.int32
+    rows, cols = rows.astype(it, copy=False), cols.astype(it, copy=False)
+    m, k = rows.shape[1], cols.shape[1]
+    return np.repeat(rows, k, axis=1).ravel(), np.tile(cols, (1, m)).ravel()
+
+
+def gram(a, b, w):
+    """Batched ``sum_q w[t, q] a[t, q, i] b[t, q, j]`` -> (t, i, j) via matmul."""
+    return np.matmul(np.swapaxes(a * w[:, :, None], 1, 2), b)
 
 
 def _call(fn, pts):

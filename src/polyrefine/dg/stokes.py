@@ -32,7 +32,8 @@ import numpy as np
 import scipy.sparse as sp
 
 from .basis import n_basis
-from .poisson import _check_mesh, _direct_solve
+from .linalg import direct_solve
+from .poisson import _check_mesh
 from .solution import StokesSolution
 from .space import DGSpace
 
@@ -154,7 +155,8 @@ def solve_stokes(mesh, f, g=0.0, degree: int = 2, penalty: float = 10.0) -> Stok
         (np.concatenate(vals), (np.concatenate(rows).astype(idx), np.concatenate(cols).astype(idx))), shape=(size, size)
     ).tocsr()
     t1 = time.perf_counter()
-    x = _direct_solve(K, rhs)
+    # the saddle-point system needs pivoting, which defeats a nested-dissection order: COLAMD
+    x = direct_solve(K, rhs)
     t2 = time.perf_counter()
     if not np.all(np.isfinite(x)):
         raise ValueError("the PolyDG Stokes system is singular (invalid mesh or data?)")
