@@ -1,7 +1,6 @@
 """Refinement (DESIGN 4.5-4.7): API, refinement points, children, conformity, order, validity, Table 1 facts."""
 
 from itertools import combinations
-from pathlib import Path
 
 import numpy as np
 import pytest

@@ -93,7 +93,7 @@ def run(args):
     res = None
     n_fallback = 0
     show = None if mesh.n_cells * 4**args.steps >= 20_000 else False
-    for step in progress(range(args.steps), total=args.steps, description=f"refining ({args.strategy})", enabled=show):
+    for _ in progress(range(args.steps), total=args.steps, description=f"refining ({args.strategy})", enabled=show):
         marked = None
         if args.fraction < 1:
             marked = mark(_marker_values(mesh, args.marker, field, rng), args.fraction)

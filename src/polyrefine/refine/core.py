@@ -315,7 +315,6 @@ class _Engine:
 
     def _refine_group(self, cells, xy, pkeys, pce, pqa, pqb, lp, new_keys):
         """Refine m polygons P* with n vertices and effective label lp."""
-        m, n, _ = xy.shape
         ch = build_children(xy, lp, self.rule, self.center)
         ok = ch.valid
         good = np.flatnonzero(ok)
@@ -468,7 +467,6 @@ def _waves(mesh, marked):
     both = marked[a] & marked[b]
     lo, hi = np.minimum(a[both], b[both]), np.maximum(a[both], b[both])
     level = np.zeros(mesh.n_cells, dtype=np.int64)
-    active = np.ones(len(lo), dtype=bool)
     while True:
         new = level.copy()
         np.maximum.at(new, hi, level[lo] + 1)
@@ -529,7 +527,6 @@ def _chains(r, n2):
 
 def _assemble(prefix, s, t, first, cnt, suffix, n2, parent):
     """Children rows [prefix..., s, evens from first (cnt of them), t, suffix...] (all flat over K children)."""
-    K = len(s)
     a = prefix.shape[1]
     bsz = suffix.shape[1]
     sizes = a + 2 + cnt + bsz
@@ -669,7 +666,7 @@ def _inner_polygon(xy, c, rxy, lp):
 
 
 def _token_xy(xy, special, tok, sizes, cpar):
-    m, n2 = xy.shape[0], 2 * xy.shape[1]
+    n2 = 2 * xy.shape[1]
     row = np.repeat(cpar, sizes)
     ns = special.shape[1]
     # one table per parent: extended boundary then special points
@@ -875,6 +872,10 @@ def refine_mesh(mesh, rule, marked=None, labeler=None, order="sequential", cente
     conn = newid[keys]
     new = PolyMesh(pts, (conn, offs), parent=parent)
     t3 = time.perf_counter()
+    log.info(
+        "refine %s (%s): %d cells, %d marked -> %d cells in %d wave(s); %d fallback(s); %.3f s",
+        rule, order, mesh.n_cells, int(mask.sum()), new.n_cells, n_waves, int(eng.fallback_cells.sum()), t3 - t2,
+    )
     return RefineResult(
         new,
         eng.used_labels,
