@@ -91,6 +91,7 @@ def classification_shares(timings: dict) -> dict:
     per_step, total = {}, {}
     for meth, by_mesh in timings["convergence"]["poisson_uniform"].items():
         tc = ts = 0.0
+        npoly = 0
         for mesh, by_s in by_mesh.items():
             for s, steps in by_s.items():
                 if s == "mp":
@@ -100,7 +101,9 @@ def classification_shares(timings: dict) -> dict:
                     t["classify"] / max(x, 1e-12) for t, x in zip(steps[1:], solve)]
                 tc += sum(t["classify"] for t in steps[1:])
                 ts += sum(solve)
-        total[meth] = {"classify": tc, "solve": ts, "share": tc / max(ts, 1e-12)}
+                npoly += sum(t["n_classified"] for t in steps[1:])
+        total[meth] = {"classify": tc, "solve": ts, "share": tc / max(ts, 1e-12), "n_classified": npoly,
+                       "polygons_per_s": npoly / max(tc, 1e-12)}
     return {"per_step": per_step, "total": total}
 
 

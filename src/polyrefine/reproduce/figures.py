@@ -122,6 +122,13 @@ def confusion(entry: dict, name: str, path):
     return _save(fig, path)
 
 
+def _tick(v, _pos=None):
+    if v >= 1e4 or v < 1e-3:
+        m, e = f"{v:.0e}".split("e")
+        return f"{m}e{int(e)}"
+    return f"{v:g}"
+
+
 def convergence_grid(panels: dict, columns: list, path, title=None):
     """Error against ndofs, log-log, one row per mesh, one column per panel kind.
 
@@ -138,9 +145,11 @@ def convergence_grid(panels: dict, columns: list, path, title=None):
                 ax.loglog(x, y, label=lab, lw=1.2, ms=4, **style)
             # labelled ticks at 1, 2, 5 x 10^k and no minor ticks: readable on short ranges, and cheap
             # (matplotlib's minor log ticks dominate the drawing time of these grids)
-            for axis in (ax.xaxis, ax.yaxis):
-                axis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
-                axis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+            for axis, lim in ((ax.xaxis, ax.get_xlim()), (ax.yaxis, ax.get_ylim())):
+                decades = np.log10(max(lim) / max(min(lim), 1e-300))
+                subs = (1.0, 2.0, 5.0) if decades < 1.6 else ((1.0, 3.0) if decades < 3 else (1.0,))
+                axis.set_major_locator(LogLocator(base=10, subs=subs))
+                axis.set_major_formatter(FuncFormatter(_tick))
                 axis.set_minor_locator(NullLocator())
             ax.grid(True, which="major", lw=0.3, alpha=0.5)
             ax.tick_params(labelsize=7)

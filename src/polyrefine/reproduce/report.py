@@ -123,9 +123,12 @@ def render(results: dict, timings: dict, figs: dict, elapsed: float | None = Non
     add("Each claim of the paper, the rule that decides it (stated in its section) and the verdict over the "
         "meshes and strategies it covers (reproduced items / items). \"Inconclusive\" means the two curves are "
         "within 2% of each other.\n")
-    rows = [[k, v["claim"], _verdict_cell(v)] for k, v in V.items()]
-    rows += [[k, v["claim"] + " *(machine dependent)*", _verdict_cell(v)] for k, v in R["timing_verdicts"].items()]
-    add(_table(["key", "claim", "verdict"], rows) + "\n")
+    add("Marks per item: ✓ reproduced, ✗ not reproduced, ~ inconclusive; the numbers are the ones the rule "
+        "compares (error ratios CNN / MP at equal ndofs, count ratios, metrics better than MP, accuracies).\n")
+    rows = [[k, v["claim"], _verdict_cell(v), _compact(k, v)] for k, v in V.items()]
+    rows += [[k, v["claim"] + " *(machine dependent)*", _verdict_cell(v), _compact(k, v)]
+             for k, v in R["timing_verdicts"].items()]
+    add(_table(["key", "claim", "verdict", "per mesh (RP = CNN-RP, MP' = CNN-MP)"], rows) + "\n")
 
     # ---------------------------------------------------------------- table 1
     t1 = R["table1"]
@@ -290,8 +293,11 @@ def render(results: dict, timings: dict, figs: dict, elapsed: float | None = Non
     tot = timings["classification_share"]["total"]
     add("Summed over all CNN runs and refinement steps: " + "; ".join(
         f"{METHOD[m]} classification {t['classify']:.2f} s / solve {t['solve']:.2f} s = {t['share']:.1%}"
-        for m, t in tot.items()) + ". On the small meshes of the first steps the fixed cost of a classifier "
-        "call dominates, so the per-step shares of those steps are large.\n")
+        for m, t in tot.items()) + f". The classifier ran at {next(iter(tot.values()))['polygons_per_s']:,.0f} "
+        "polygons/s in this run (rasterization + ONNX Runtime, on a machine shared with other work); on the "
+        "small meshes of the first steps the fixed cost of a classifier call dominates, so the per-step shares of "
+        "those steps are large. The paper's 3% compares with its MATLAB solvers; polyrefine's vectorized VEM and "
+        "PolyDG solve these small problems in milliseconds.\n")
     for k, v in R["timing_verdicts"].items():
         extra = (" Shares: " + ", ".join(f"{METHOD[m]} {x:.1%}" for m, x in v["share"].items())
                  + " (paper: about 3%).") if "share" in v else ""
@@ -309,6 +315,52 @@ def render(results: dict, timings: dict, figs: dict, elapsed: float | None = Non
         add(f"- {line}")
     add("")
     return "\n".join(L)
+
+
+MARK = {"reproduced": "✓", "not reproduced": "✗", "inconclusive": "~", "partly reproduced": "½"}
+SHORT = {"cnn-rp": "RP", "cnn-mp": "MP'"}
+SHORT_MESH = {"triangles": "tri", "voronoi": "vor", "smoothed_voronoi": "svor", "nonconvex": "ncvx"}
+
+
+def _compact(key, v):
+    """One-cell summary of a claim's per-mesh numbers for the summary table."""
+    pm = v.get("per_mesh")
+    if key == "share_falls":
+        return f"falls in {v['n_reproduced']} of {v['n_items']} runs"
+    if key.startswith("count_ratio"):
+        return ", ".join(f"{SHORT_MESH.get(m, m)} {c['ratio']:.2f}{MARK[c['verdict']]}" for m, c in pm.items()) + \
+            f"; mean {v['mean_ratio']:.2f}"
+    if "accuracy" in v:
+        return f"{v['accuracy']:.1%}"
+    if "cnn6" in v:
+        return f"cnn4 {v['cnn4']:.1%}, cnn6 {v['cnn6']:.1%}"
+    if "share" in v:
+        return ", ".join(f"{METHOD[m]} {x:.1%}" for m, x in v["share"].items())
+    if not pm:
+        return ""
+    parts = []
+    for m, by_s in pm.items():
+        if not isinstance(by_s, dict) or "verdict" in by_s:
+            continue
+        cells = []
+        for s, c in by_s.items():
+            if "n_better" in c:
+                num = f"{c['n_better']}/6"
+            elif "vem_over_dg" in c:
+                num = _f(c["vem_over_dg"], 2)
+            elif "weak_over_strong_vem" in c:
+                num = f"{_f(c['weak_over_strong_vem'], 2)}/{_f(c['weak_over_strong_dg'], 2)}"
+            elif "weak_over_strong" in c:
+                num = _f(c["weak_over_strong"], 2)
+            elif "mean_ratio" in c:
+                num = _f(c["mean_ratio"], 2)
+            elif "first" in c:
+                num = f"{c['first']:.0%}→{c['last']:.0%}"
+            else:
+                num = ""
+            cells.append(f"{SHORT.get(s, s)} {num}{MARK.get(c['verdict'], '')}")
+        parts.append(f"{SHORT_MESH.get(m, m)}: " + " ".join(cells))
+    return "; ".join(parts)
 
 
 def _solve_total(t):
@@ -335,6 +387,16 @@ def _differences(R):
     if off:
         out.append("Table 1 counts that differ: " + ", ".join(off) + " (different initial cells and, for MP, the "
                    "hanging nodes that sequential refinement inserts depend on the cell order).")
+    conf = R.get("confusion", {})
+    if "cnn4" in conf:
+        acc = {n: c["accuracy"] for n, c in conf.items()}
+        out.append(f"Our networks' test accuracies: cnn4 {acc['cnn4']:.1%} (paper 93.2%)"
+                   + (f", cnn6 {acc['cnn6']:.1%}" if "cnn6" in acc else "")
+                   + (f", cnn4-weak {acc['cnn4-weak']:.1%} (paper about 80%)" if "cnn4-weak" in acc else "")
+                   + "; measured on our synthetic test split, which differs from the paper's.")
+    out.append("The error comparison averages log(err_CNN / err_MP) over the common ndofs range; all strategies start "
+               "from the same initial mesh, so the ratio is 1 at the left end of the range and the mean understates "
+               "the gap at the finest meshes (the ratio at the largest common ndofs is listed beside it).")
     bad = [k for k, v in V.items() if v["verdict"] in ("not reproduced", "partly reproduced")]
     if bad:
         out.append("Claims not (fully) reproduced: " + ", ".join(bad) + "; the tables of each section give the "
