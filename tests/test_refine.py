@@ -538,3 +538,20 @@ def test_mp_explodes_in_sequential_order():
     assert sim.n_cells == 32 * 3 * 4 * 4
     assert seq.n_cells > 3.5 * sim.n_cells
     assert 4 < seq.n_cells / cnn.n_cells < 8
+
+
+def test_mesh_with_a_hole_is_refined():
+    """A square annulus of 8 quads: holes are allowed, the hole stays a hole."""
+    outer = [[0, 0], [1, 0], [2, 0], [3, 0], [3, 1], [3, 2], [3, 3], [2, 3], [1, 3], [0, 3], [0, 2], [0, 1]]
+    inner = [[1, 1], [2, 1], [2, 2], [1, 2]]
+    pts = np.array(outer + inner, float)
+    cells = [
+        [0, 1, 12, 11], [1, 2, 13, 12], [2, 3, 4, 13], [13, 4, 5, 14],
+        [14, 5, 6, 7], [15, 14, 7, 8], [10, 15, 8, 9], [11, 12, 15, 10],
+    ]
+    m = PolyMesh(pts, cells)
+    assert m.is_valid(allow_holes=True) and not m.is_valid()
+    for strategy in ["mp", "cnn-rp"]:
+        r = pr.refine(m, strategy, classifier=CornerCount())
+        r.is_valid(raise_=True, allow_holes=True)
+        assert r.areas.sum() == pytest.approx(8.0, rel=1e-13)

@@ -192,10 +192,10 @@ def refine(mesh, strategy="cnn-rp", marked=None, classifier=None, order="sequent
     func = STRATEGIES[strategy]
     if strategy in _BUILTIN and func is _BUILTIN[strategy]:
         return func(mesh, marked=marked, classifier=classifier, order=order, center=center)
-    mesh.is_valid(raise_=True)
+    mesh.is_valid(raise_=True, allow_holes=True)
     normalize_marked(marked, mesh.n_cells)
     new = func(mesh, marked=marked, classifier=classifier, order=order, center=center)
-    new.is_valid(raise_=True)
+    new.is_valid(raise_=True, allow_holes=True)
     if new.parent is None or len(new.parent) != new.n_cells:
         raise ValueError(f"strategy {strategy!r} returned a mesh without a parent for every cell")
     return new

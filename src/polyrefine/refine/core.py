@@ -827,7 +827,8 @@ def refine_mesh(mesh, rule, marked=None, labeler=None, order="sequential", cente
     order : {"sequential", "simultaneous"}
     center : {"area", "vertex-mean"}
     validate : bool
-        Check the input mesh first (``mesh.is_valid(raise_=True)``).
+        Check the input mesh first (``mesh.is_valid(raise_=True, allow_holes=True)``: domains
+        with holes are fine, everything else that is_valid checks must hold).
 
     Returns
     -------
@@ -839,7 +840,7 @@ def refine_mesh(mesh, rule, marked=None, labeler=None, order="sequential", cente
     if order not in ("sequential", "simultaneous"):
         raise ValueError(f"order must be 'sequential' or 'simultaneous', got {order!r}")
     if validate:
-        mesh.is_valid(raise_=True)
+        mesh.is_valid(raise_=True, allow_holes=True)
     mask = normalize_marked(marked, mesh.n_cells)
     t1 = time.perf_counter()
     labels = None
