@@ -143,7 +143,7 @@ def main(argv=None):
     args = ap.parse_args(argv)
     prob = problems.get("sine")
     rows = []
-    print(f"{'cells':>9} {'ndofs':>9} {'mesh s':>8} {'assemble s':>11} {'us/cell':>8} {'solve s':>8} {'solver':>7} "
+    print(f"{'cells':>9} {'ndofs':>9} {'mesh s':>8} {'assemble s':>11} {'us/cell':>8} {'solve s':>8} {'solver':>7} {'its':>4} "
           f"{'h1 error':>10} {'l2 error':>10}")
     for n in args.sizes:
         t0 = time.perf_counter()
@@ -158,7 +158,7 @@ def main(argv=None):
         err = sol.errors(prob)
         rows.append((mesh.n_cells, best, sol.timings["solve"], mesh))
         print(f"{mesh.n_cells:>9d} {sol.ndofs:>9d} {t_mesh:>8.2f} {best:>11.3f} {1e6 * best / mesh.n_cells:>8.2f} "
-              f"{sol.timings['solve']:>8.3f} {sol.solver:>7} {err['h1']:>10.3e} {err['l2']:>10.3e}", flush=True)
+              f"{sol.timings['solve']:>8.3f} {sol.solver:>7} {sol.iterations or '-':>4} {err['h1']:>10.3e} {err['l2']:>10.3e}", flush=True)
     for (n0, a0, s0, _), (n1, a1, s1, _) in zip(rows, rows[1:]):
         ea = np.log(a1 / a0) / np.log(n1 / n0)
         es = np.log(s1 / s0) / np.log(n1 / n0)

@@ -252,6 +252,7 @@ def test_direct_and_amg_agree(monkeypatch):
     a = vem.solve_poisson(mesh, prob.f, 0.0, solver="direct")
     b = vem.solve_poisson(mesh, prob.f, 0.0, solver="amg", rtol=1e-12)
     assert (a.solver, b.solver) == ("direct", "amg")
+    assert a.iterations is None and 0 < b.iterations < 100
     np.testing.assert_allclose(b.u, a.u, atol=1e-9 * np.abs(a.u).max())
     assert vem.solve_poisson(mesh, prob.f, 0.0).solver == "direct"
     monkeypatch.setattr(vem, "AUTO_DIRECT_MAX", 100)

@@ -288,9 +288,9 @@ def _solve_linear(A, b, solver, rtol):
     if solver == "auto":
         solver = "direct" if A.shape[0] <= AUTO_DIRECT_MAX else "amg"
     if A.shape[0] == 0:
-        return np.zeros(0), solver
+        return np.zeros(0), solver, 0
     if solver == "direct":
-        return spla.spsolve(A.tocsc(), b), solver
+        return spla.spsolve(A.tocsc(), b), solver, None
     import pyamg
 
     it = [0]
@@ -307,7 +307,7 @@ def _solve_linear(A, b, solver, rtol):
     if info != 0:
         raise RuntimeError(f"AMG-preconditioned CG did not reach rtol={rtol} in {it[0]} iterations")
     log.info("vem: AMG-CG converged in %d iterations", it[0])
-    return x, solver
+    return x, solver, it[0]
 
 
 def solve_poisson(mesh, f, g=0.0, solver: str = "auto", *, quad_degree: int = 2, rtol: float = 1e-10) -> "VEMSolution":
@@ -356,7 +356,7 @@ def solve_poisson(mesh, f, g=0.0, solver: str = "auto", *, quad_degree: int = 2,
     K = system.K
     A = K[fi][:, fi]
     b = system.F[fi] - K[fi][:, bnd] @ u[bnd]
-    u[fi], used_solver = _solve_linear(A, b, solver, rtol)
+    u[fi], used_solver, iterations = _solve_linear(A, b, solver, rtol)
     u[~used] = np.nan
     t2 = time.perf_counter()
     log.info("vem: %d cells, %d unknowns, assemble %.3fs, solve %.3fs (%s)", mesh.n_cells, len(fi), t1 - t0, t2 - t1, used_solver)
@@ -366,6 +366,7 @@ def solve_poisson(mesh, f, g=0.0, solver: str = "auto", *, quad_degree: int = 2,
         system=system,
         free=fi,
         solver=used_solver,
+        iterations=iterations,
         timings={"assemble": t1 - t0, "solve": t2 - t1},
     )
 
@@ -386,6 +387,8 @@ class VEMSolution:
         The unknowns (interior vertices).
     solver : str
         Linear solver actually used ("direct" or "amg").
+    iterations : int or None
+        CG iterations (solver "amg"); None for the direct solver.
     timings : dict
         Seconds spent in "assemble" and "solve".
     """
@@ -395,6 +398,7 @@ class VEMSolution:
     system: VEMSystem
     free: np.ndarray
     solver: str
+    iterations: int | None = None
     timings: dict = field(default_factory=dict)
 
     @property
