@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from polyrefine import io
 from polyrefine.cli import main
 from polyrefine.reproduce import verdicts
 from polyrefine.reproduce.report import SECTIONS
@@ -111,13 +112,20 @@ def test_report_has_every_section_and_figure(quick):
     for rel in links:
         data = (out / rel).read_bytes()
         assert data[:8] == PNG and len(data) > 2000
+    for key, rel in res["mesh_files"].items():
+        kind, m, s = key.split("/")
+        mesh = io.read(out / rel)
+        expected = res["table1"]["ours"][s][m] if kind == "uniform" else \
+            res["convergence"]["poisson_adaptive"]["curves"]["dg"][m][s]["n_cells"][-1]
+        assert mesh.n_cells == expected
+    assert len(res["mesh_files"]) == 24
     # nothing left of the temporary build folder
     assert [p.name for p in out.parent.iterdir()] == ["results"]
 
 
 def test_results_keys(quick):
     _, res, _ = quick
-    for key in ("config", "meshes", "table1", "quality", "sample_cells", "confusion", "convergence", "verdicts",
+    for key in ("config", "meshes", "mesh_files", "table1", "quality", "sample_cells", "confusion", "convergence", "verdicts",
                 "figures", "timings"):
         assert key in res
     assert res["config"]["mode"] == "quick"

@@ -7,6 +7,8 @@
 - ``report.md``: a verdict summary, then one section per table / figure with
   a short text and the numbers that decide each claim;
 - ``figures/*.png``: every figure as its own PNG;
+- ``meshes/*.vtu``: the refined meshes of the mesh figures (the uniform ones
+  with their six quality metrics as cell data);
 - ``results.json``: every number behind every table, figure and verdict.
   All of it is deterministic except the key ``timings`` (wall times and the
   classification-share verdicts that depend on them).
@@ -105,6 +107,26 @@ def classification_shares(timings: dict) -> dict:
         total[meth] = {"classify": tc, "solve": ts, "share": tc / max(ts, 1e-12), "n_classified": npoly,
                        "polygons_per_s": npoly / max(tc, 1e-12)}
     return {"per_step": per_step, "total": total}
+
+
+def _write_meshes(st, folder: Path) -> dict:
+    """The meshes of the mesh figures as VTU files (quality metrics of the Table 1 meshes as cell data)."""
+    from .. import io
+
+    folder.mkdir()
+    files = {}
+    k = st.results["table1"]["steps"]
+    for m in st.coarse:
+        for s in study.STRATEGIES:
+            name = f"uniform_{m}_{s}.vtu"
+            io.write(folder / name, st.uniform[("cnn4", m, s)][k], cell_data=st.quality_values[m][s])
+            files[f"uniform/{m}/{s}"] = f"meshes/{name}"
+            key = ("poisson_adaptive", "dg", m, s)
+            if key in st.adaptive:
+                name = f"adaptive_{m}_{s}.vtu"
+                io.write(folder / name, st.adaptive[key][-1])
+                files[f"adaptive/{m}/{s}"] = f"meshes/{name}"
+    return files
 
 
 def _figure_job(args):
@@ -241,6 +263,7 @@ def run(out, quick: bool = False, progress: bool = True, config: Config | None =
             timing_verdicts = verdicts.classification_share_claims(T["classification_share"]["per_step"],
                                                                    T["classification_share"]["total"])
             R["timing_verdicts"] = timing_verdicts
+            R["mesh_files"] = _write_meshes(st, tmp / "meshes")
             fig_dir = tmp / "figures"
             fig_dir.mkdir()
             figs = _draw(st, R, fig_dir, prog, jobs)

@@ -168,6 +168,10 @@ def render(results: dict, timings: dict, figs: dict, elapsed: float | None = Non
     add("Meshes after the adaptive Poisson study (\"boundary_layer\", r = 0.3, PolyDG), the paper's figure of "
         "adaptively refined grids:\n")
     add(_img(figs, "refined_adaptive", "adaptively refined meshes") + "\n")
+    if R.get("mesh_files"):
+        add("The refined meshes are in `meshes/` as VTU files (the uniform ones with their quality metrics as "
+            "cell data), e.g. [" + next(iter(R["mesh_files"].values())) + "](" + next(iter(R["mesh_files"].values()))
+            + ").\n")
 
     # ---------------------------------------------------------------- samples
     add("## Sample cells refined by each strategy\n")
