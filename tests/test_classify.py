@@ -1,0 +1,248 @@
+import json
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from polyrefine import classify, raster, shapes
+from polyrefine.classify import CNNClassifier, Classifier, CornerClassifier, ProcrustesClassifier
+from polyrefine.classify.procrustes import _preshape, resample
+
+
+def regular_with_nodes(L, n_extra, rng):
+    """Regular L-gon, random rotation / scale / position, with n_extra aligned vertices."""
+    p = shapes.regular_polygon(L, rng.uniform(0, 2 * np.pi)) * np.exp(rng.uniform(np.log(1e-3), np.log(1e3)))
+    p = p + rng.uniform(-100, 100, 2)
+    for _ in range(n_extra):
+        i = rng.integers(len(p))
+        t = rng.uniform(0.1, 0.9)
+        p = np.insert(p, i + 1, (1 - t) * p[i] + t * p[(i + 1) % len(p)], axis=0)
+    return np.roll(p, rng.integers(len(p)), axis=0)
+
+
+@pytest.fixture(scope="module")
+def cnn4():
+    return classify.load("cnn4")
+
+
+def test_available_and_unknown_name():
+    names = classify.available()
+    for n in ("cnn4", "cnn6", "cnn4-weak", "procrustes", "corner"):
+        assert n in names
+    with pytest.raises(ValueError, match="cnn4"):
+        classify.load("cnn5")
+
+
+def test_shipped_metadata(cnn4):
+    assert cnn4.labels == (3, 4, 5, 6) and cnn4.image_size == 64
+    cnn6 = classify.load("cnn6")
+    assert cnn6.labels == (3, 4, 5, 6, 7, 8)
+    weak = classify.load("cnn4-weak")
+    for clf in (cnn4, cnn6, weak):
+        m = clf.metadata
+        cm = np.array(m["confusion_matrix"])
+        assert cm.shape == (len(clf.labels),) * 2
+        assert cm.sum() == m["dataset"]["n_test"] == 0.2 * m["dataset"]["per_class"] * len(clf.labels)
+        assert np.isclose(np.trace(cm) / cm.sum(), m["test_accuracy"])
+        assert m["dataset"]["per_class"] == 20000
+    assert cnn4.metadata["test_accuracy"] > 0.9
+    assert 0.75 <= weak.metadata["test_accuracy"] <= 0.85
+
+
+def test_protocol_shapes_and_determinism(cnn4):
+    rng = np.random.default_rng(0)
+    polys = [regular_with_nodes(L, 0, rng) for L in (3, 4, 5, 6) * 5]
+    for clf in (cnn4, ProcrustesClassifier(), CornerClassifier()):
+        assert isinstance(clf, Classifier)
+        pred = clf.predict(polys)
+        assert pred.shape == (20,) and pred.dtype == np.int64 and set(pred) <= set(clf.labels)
+        proba = clf.predict_proba(polys)
+        assert proba.shape == (20, 4)
+        np.testing.assert_allclose(proba.sum(axis=1), 1.0, rtol=1e-5)
+        np.testing.assert_array_equal(np.asarray(clf.labels)[proba.argmax(1)], pred)
+        np.testing.assert_array_equal(clf.predict(polys), pred)
+        assert clf.predict([]).shape == (0,)
+
+
+def test_cnn_uses_the_training_rasterizer_and_batches(cnn4):
+    ds = shapes.generate(per_class=40, rng=3)
+    polys = ds.polygons()
+    proba = cnn4.predict_proba(polys)
+    np.testing.assert_array_equal(proba, cnn4.proba_images(raster.rasterize(polys)))
+    small = classify.load("cnn4", batch_size=7, threads=1)
+    np.testing.assert_allclose(small.predict_proba(polys), proba, atol=1e-5)
+    np.testing.assert_array_equal(cnn4.predict(ds), cnn4.predict(polys))  # object with polygons()
+
+
+def test_cnn_accuracy_on_fresh_data_matches_metadata(cnn4):
+    # a fresh sample from the training distribution (other seed): accuracy within 3 standard errors
+    m = cnn4.metadata
+    ds = shapes.generate(cnn4.labels, per_class=500, params=shapes.ShapeParams(**m["dataset"]["params"]), rng=12345)
+    acc = np.mean(cnn4.predict(ds) == ds.labels)
+    p = m["test_accuracy"]
+    assert abs(acc - p) < 3 * np.sqrt(p * (1 - p) / len(ds)) + 0.005
+
+
+def test_hanging_node_invariance(cnn4):
+    """Regular polygons with 1-4 extra aligned vertices, random rotation and scale: >= 99% right."""
+    rng = np.random.default_rng(2024)
+    polys, truth, plain = [], [], []
+    for L in (3, 4, 5, 6):
+        for _ in range(150):
+            p = regular_with_nodes(L, 0, rng)
+            plain.append(p)
+            q = p
+            for _ in range(rng.integers(1, 5)):
+                i = rng.integers(len(q))
+                t = rng.uniform(0.1, 0.9)
+                q = np.insert(q, i + 1, (1 - t) * q[i] + t * q[(i + 1) % len(q)], axis=0)
+            polys.append(q)
+            truth.append(L)
+    pred = cnn4.predict(polys)
+    assert np.mean(pred == np.array(truth)) >= 0.99
+    assert np.mean(pred == cnn4.predict(plain)) >= 0.99
+
+
+def test_cnn6_regular_polygons():
+    cnn6 = classify.load("cnn6")
+    rng = np.random.default_rng(7)
+    truth = np.repeat(np.arange(3, 9), 50)
+    polys = [regular_with_nodes(int(L), int(rng.integers(0, 3)), rng) for L in truth]
+    assert np.mean(cnn6.predict(polys) == truth) >= 0.95
+
+
+def test_sha256_mismatch_is_refused(tmp_path):
+    src = classify.MODELS_DIR
+    for ext in (".onnx", ".json"):
+        shutil.copy(src / f"cnn4{ext}", tmp_path / f"cnn4{ext}")
+    ok = classify.load(tmp_path)  # a directory with one model
+    assert ok.labels == (3, 4, 5, 6)
+    assert classify.load(tmp_path / "cnn4.onnx").labels == ok.labels
+    data = bytearray((tmp_path / "cnn4.onnx").read_bytes())
+    data[-10] ^= 0xFF
+    (tmp_path / "cnn4.onnx").write_bytes(bytes(data))
+    with pytest.raises(ValueError, match="sha256"):
+        classify.load(tmp_path / "cnn4.json")
+
+
+def test_load_errors(tmp_path):
+    with pytest.raises(ValueError, match="no metadata"):
+        classify.load(tmp_path)
+    (tmp_path / "m.json").write_text(json.dumps({"labels": [3, 4]}))
+    with pytest.raises(ValueError, match="onnx_file"):
+        classify.load(tmp_path)
+    (tmp_path / "m.json").write_text(json.dumps({"labels": [3, 4], "onnx_file": "m.onnx", "sha256": "0", "image_size": 64}))
+    with pytest.raises(ValueError, match="does not exist"):
+        classify.load(tmp_path / "m.json")
+
+
+def test_inference_never_imports_torch():
+    code = (
+        "import sys, numpy as np\n"
+        "import polyrefine, polyrefine.classify as c\n"
+        "t = np.linspace(0, 2 * np.pi, 4)[:-1]\n"
+        "p = [np.c_[np.cos(t), np.sin(t)]]\n"
+        "assert c.load('cnn4').predict(p).tolist() == [3]\n"
+        "c.load('cnn6').predict(p); c.load('cnn4-weak').predict(p)\n"
+        "assert 'torch' not in sys.modules, 'torch was imported'\n"
+        "print('ok')\n"
+    )
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.strip() == "ok"
+
+
+# ---------------------------------------------------------------- classical
+
+
+def test_resample_is_equally_spaced_on_the_boundary():
+    sq = np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 2.0], [0.0, 2.0]])
+    z = resample(sq, np.array([0, 4]), 8)[0]
+    np.testing.assert_allclose(z, [0, 1, 2, 2 + 1j, 2 + 2j, 1 + 2j, 2j, 1j], atol=1e-12)
+
+
+def test_procrustes_regular_polygons_are_exact():
+    clf = ProcrustesClassifier(labels=(3, 4, 5, 6, 7, 8))
+    rng = np.random.default_rng(3)
+    truth = np.repeat(np.arange(3, 9), 20)
+    polys = [regular_with_nodes(int(L), int(rng.integers(0, 4)), rng) for L in truth]
+    d = clf.distances(polys)
+    np.testing.assert_array_equal(clf.predict(polys), truth)
+    # distance to the own class is only the resampling offset, far below the others
+    own = d[np.arange(len(truth)), truth - 3]
+    assert own.max() < 1e-3 and np.all(np.sort(d, axis=1)[:, 1] > 4 * own)
+    # orientation does not matter
+    np.testing.assert_array_equal(clf.predict([p[::-1] for p in polys]), truth)
+
+
+def test_procrustes_fft_equals_brute_force_over_shifts():
+    clf = ProcrustesClassifier(n_samples=60)
+    rng = np.random.default_rng(4)
+    ds = shapes.generate(per_class=3, rng=5)
+    d = clf.distances(ds)
+    xy, off = ds.ragged()
+    z = _preshape(resample(xy, off, 60))
+    for L_i, L in enumerate(clf.labels):
+        t = 2 * np.pi * np.arange(L) / L
+        w = _preshape(resample(np.c_[np.cos(t), np.sin(t)], np.array([0, L]), 60))[0]
+        for i in range(len(z)):
+            best = min(1 - abs(np.vdot(w, np.roll(z[i], -s))) ** 2 for s in range(60))
+            assert abs(best - d[i, L_i]) < 1e-10
+    del rng
+
+
+def test_corner_counts():
+    clf = CornerClassifier()
+    assert clf.threshold == 30
+    sq = np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0], [2.0, 1.0], [2.0, 2.0], [0.0, 2.0], [0.0, 1.5]])
+    ell = np.array([[0, 0], [2, 0], [2, 1], [1, 1], [1, 2], [0, 2]], dtype=float)  # L-shape: 5 convex + 1 reflex
+    tri = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])
+    octagon = shapes.regular_polygon(8)  # turns by 45 > 30 at each of 8 vertices
+    np.testing.assert_array_equal(clf.count([sq, ell, tri, octagon]), [4, 6, 3, 8])
+    np.testing.assert_array_equal(clf.predict([sq, ell, tri, octagon]), [4, 6, 3, 6])
+    assert CornerClassifier(threshold=50).count([octagon])[0] == 0
+    assert CornerClassifier(labels=(3, 4, 6)).predict([shapes.regular_polygon(5)])[0] == 4
+
+
+def test_classical_by_name_and_bad_arguments():
+    assert isinstance(classify.load("procrustes"), ProcrustesClassifier)
+    assert classify.load("corner", labels=(3, 4, 5, 6, 7, 8)).labels == (3, 4, 5, 6, 7, 8)
+    with pytest.raises(ValueError):
+        ProcrustesClassifier(labels=(2, 3))
+    with pytest.raises(ValueError):
+        ProcrustesClassifier(labels=(3, 4), n_samples=4)
+    with pytest.raises(ValueError):
+        CornerClassifier(threshold=0)
+    with pytest.raises(ValueError):
+        CNNClassifier(classify.MODELS_DIR / "cnn4.json", batch_size=0)
+
+
+def test_polymesh_input(cnn4):
+    from polyrefine import PolyMesh
+
+    pts = np.array([[0, 0], [1, 0], [2, 0], [2, 1], [1, 1], [0, 1]], dtype=float)
+    mesh = PolyMesh(pts, [[0, 1, 4, 5], [1, 2, 3], [1, 3, 4]])
+    np.testing.assert_array_equal(cnn4.predict(mesh), [4, 3, 3])
+    np.testing.assert_array_equal(CornerClassifier().predict(mesh), [4, 3, 3])
+    np.testing.assert_array_equal(ProcrustesClassifier().predict(mesh), [4, 3, 3])
+
+
+def test_cli_classify(tmp_path, capsys):
+    io = pytest.importorskip("polyrefine.io")
+    from polyrefine import meshes
+    from polyrefine.cli import main
+
+    mesh = meshes.triangles(3)
+    path = tmp_path / "tri.vtu"
+    io.write(path, mesh)
+    out = tmp_path / "labelled.vtu"
+    assert main(["classify", str(path), "--model", "cnn4", "-o", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "18 cells" in text and "3:       18 cells  100.0%" in text
+    back = io.read(out)
+    np.testing.assert_array_equal(back.cell_data["label"], np.full(18, 3))
+    assert main(["classify", str(path), "--model", "nope"]) == 2
+    assert main(["classify", str(tmp_path / "missing.vtu")]) == 2
+    assert "error" in capsys.readouterr().err
