@@ -139,8 +139,15 @@ def test_load_errors(tmp_path):
 
 
 def test_inference_never_imports_torch():
+    # torch and onnx are made unimportable, as after `pip install polyrefine` without extras
     code = (
-        "import sys, numpy as np\n"
+        "import sys\n"
+        "class Block:\n"
+        "    def find_spec(self, name, path=None, target=None):\n"
+        "        if name.split('.')[0] in ('torch', 'onnx'):\n"
+        "            raise ImportError('blocked ' + name)\n"
+        "sys.meta_path.insert(0, Block())\n"
+        "import numpy as np\n"
         "import polyrefine, polyrefine.classify as c\n"
         "t = np.linspace(0, 2 * np.pi, 4)[:-1]\n"
         "p = [np.c_[np.cos(t), np.sin(t)]]\n"
