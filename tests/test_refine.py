@@ -7,6 +7,11 @@ import pytest
 
 import polyrefine as pr
 from polyrefine import geometry
+
+try:  # generators of the meshes module (another part of the package)
+    import polyrefine.meshes  # noqa: F401
+except ImportError:  # pragma: no cover
+    pass
 from polyrefine.mesh import PolyMesh
 from polyrefine.refine import approximating_polygon, best_diagonal, build_children, refinement_points, subset_score
 
@@ -448,13 +453,21 @@ def test_paper_two_squares_sequential_vs_simultaneous():
 
 
 @pytest.mark.parametrize("strategy", ["mp", "cnn-mp", "cnn-rp"])
-def test_sequential_equals_one_cell_at_a_time(strategy):
-    m = voronoi_mesh(12, rng=5)
-    seq = pr.refine(m, strategy, classifier=CornerCount(), order="sequential")
-    ref, origin = refine_one_at_a_time(m, strategy, CornerCount())
+@pytest.mark.parametrize("kind", ["voronoi", "nonconvex"])
+def test_sequential_equals_one_cell_at_a_time(strategy, kind):
+    """The wave schedule gives exactly the paper's one-cell-at-a-time result (fallbacks included)."""
+    if kind == "voronoi":
+        m, center = voronoi_mesh(12, rng=5), "area"
+    else:
+        # the paper's 14 chevrons with the vertex mean: 2-4 cells need the fallback
+        m, center = pr.meshes.paper_meshes()["nonconvex"] if hasattr(pr, "meshes") else nonconvex_mesh(), "vertex-mean"
+    seq = pr.refine(m, strategy, classifier=CornerCount(), order="sequential", center=center)
+    ref, origin = refine_one_at_a_time(m, strategy, CornerCount(), center=center)
     assert seq.n_cells == ref.n_cells
     assert canonical_cells(seq) == canonical_cells(ref)
     assert sorted(seq.parent.tolist()) == sorted(origin.tolist())
+    if kind == "nonconvex" and hasattr(pr, "meshes"):
+        assert pr.refine.run(m, strategy, classifier=CornerCount(), center=center).n_fallback >= 2
 
 
 def test_no_duplicate_points_and_midpoints_shared():
