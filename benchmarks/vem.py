@@ -116,8 +116,8 @@ FEALPY_SCRIPT = textwrap.dedent(
 )
 
 
-def run_fealpy(python, mesh):
-    """Time fealpy's k = 1 VEM stiffness assembly on ``mesh`` in a subprocess; dict or None."""
+def run_fealpy(python, mesh, timeout=900):
+    """Time fealpy's k = 1 VEM assembly on ``mesh`` in a subprocess; dict (with "error" on failure)."""
     if not os.path.exists(python):
         return {"error": f"{python} not found (create a venv with fealpy there)"}
     with tempfile.TemporaryDirectory() as tmp:
@@ -126,7 +126,10 @@ def run_fealpy(python, mesh):
         script = os.path.join(tmp, "run.py")
         with open(script, "w") as fh:
             fh.write(FEALPY_SCRIPT)
-        proc = subprocess.run([python, script, path], capture_output=True, text=True, timeout=3600)
+        try:
+            proc = subprocess.run([python, script, path], capture_output=True, text=True, timeout=timeout)
+        except subprocess.TimeoutExpired:
+            return {"error": f"fealpy did not finish within {timeout} s"}
     if proc.returncode != 0:
         tail = (proc.stderr or proc.stdout).strip().splitlines()[-1:] or ["no output"]
         return {"error": f"fealpy run failed: {tail[0]}"}
@@ -140,6 +143,9 @@ def main(argv=None):
     ap.add_argument("--repeat", type=int, default=1, help="assembly repetitions (best time reported)")
     ap.add_argument("--fealpy-python", default="/tmp/fealpy-venv/bin/python")
     ap.add_argument("--no-fealpy", action="store_true")
+    ap.add_argument("--fealpy-max-cells", type=float, default=2e5,
+                    help="time fealpy only on meshes up to this size (it loops over cells in Python)")
+    ap.add_argument("--fealpy-timeout", type=float, default=900, help="seconds before giving up on fealpy")
     args = ap.parse_args(argv)
     prob = problems.get("sine")
     rows = []
@@ -165,9 +171,11 @@ def main(argv=None):
         print(f"scaling {n0} -> {n1} cells: assembly time ~ n^{ea:.2f}, solve time ~ n^{es:.2f}")
     if args.no_fealpy:
         return 0
-    # fealpy on the smallest and the middle size (its per-cell Python objects make 10^6 slow)
-    for n_cells, ours, _, mesh in rows[:2]:
-        res = run_fealpy(args.fealpy_python, mesh)
+    for n_cells, ours, _, mesh in rows:
+        if n_cells > args.fealpy_max_cells:
+            print(f"fealpy ({n_cells} cells): skipped (above --fealpy-max-cells)")
+            continue
+        res = run_fealpy(args.fealpy_python, mesh, timeout=args.fealpy_timeout)
         if "error" in res:
             print(f"fealpy ({n_cells} cells): not timed: {res['error']}")
             continue

@@ -36,18 +36,29 @@ def triangles(n):
 
 
 def voronoi(seeds):
-    """Bounded Voronoi mesh of the unit square (seeds reflected across the four sides)."""
+    """Bounded Voronoi mesh of the unit square (seeds reflected across the four sides).
+
+    Large quasi-uniform seed sets only reflect a band of seeds near each side (cheaper qhull).
+    """
     s = np.asarray(seeds, float)
-    allp = np.concatenate([s, s * [-1, 1], s * [-1, 1] + [2, 0], s * [1, -1], s * [1, -1] + [0, 2]])
-    vor = Voronoi(allp)
-    polys = []
-    for i in range(len(s)):
-        reg = vor.regions[vor.point_region[i]]
-        p = vor.vertices[reg]
-        p = np.clip(p, 0, 1)
-        ang = np.arctan2(*(p - s[i]).T[::-1])
-        polys.append(p[np.argsort(ang)])
-    return PolyMesh.from_polygons(polys)
+    band = 1.0 if len(s) < 500 else 4.0 / np.sqrt(len(s))
+    mirrors = [s]
+    for axis, side in ((0, 0.0), (0, 1.0), (1, 0.0), (1, 1.0)):
+        r = s[np.abs(s[:, axis] - side) < band].copy()
+        r[:, axis] = 2 * side - r[:, axis]
+        mirrors.append(r)
+    vor = Voronoi(np.concatenate(mirrors))
+    regions = [vor.regions[k] for k in vor.point_region[: len(s)]]
+    sizes = np.array([len(r) for r in regions])
+    conn = np.concatenate(regions)
+    offsets = np.concatenate([[0], np.cumsum(sizes)])
+    for k in np.unique(sizes):  # counter-clockwise by angle about the seed
+        ids = np.flatnonzero(sizes == k)
+        idx = offsets[ids][:, None] + np.arange(k)
+        d = vor.vertices[conn[idx]] - s[ids][:, None, :]
+        conn[idx] = np.take_along_axis(conn[idx], np.argsort(np.arctan2(d[..., 1], d[..., 0]), axis=1), axis=1)
+    used, inverse = np.unique(conn, return_inverse=True)
+    return PolyMesh(np.clip(vor.vertices[used], 0, 1), (inverse, offsets))
 
 
 def lloyd(n_cells, iterations=30, rng=0):
@@ -136,13 +147,16 @@ def test_patch_test_both_solvers(solver):
 
 def test_patch_test_on_generated_and_refined_meshes():
     import polyrefine as pr
+    from polyrefine import meshes
 
-    meshes = pytest.importorskip("polyrefine.meshes")
-    cases = [meshes.voronoi(30, rng=0), meshes.smoothed_voronoi(30, rng=0), meshes.nonconvex()]
-    if hasattr(pr, "refine") and callable(pr.refine):
-        cases.append(pr.refine(meshes.smoothed_voronoi(20, rng=1), strategy="mp"))
-        cases.append(pr.refine(cases[-1], strategy="mp", marked=np.arange(0, cases[-1].n_cells, 3)))
+    cases = [meshes.voronoi(30, rng=0), meshes.smoothed_voronoi(30, rng=0, iterations=20), meshes.nonconvex()]
+    # MP refinement, then a partial one: neighbours of refined cells get many aligned vertices
+    cases.append(pr.refine(meshes.smoothed_voronoi(20, rng=1, iterations=20), strategy="mp"))
+    cases.append(pr.refine(cases[-1], strategy="mp", marked=np.arange(0, cases[-1].n_cells, 3)))
+    cases.append(pr.refine(pr.refine(meshes.nonconvex(), strategy="mp"), strategy="mp", marked=[0, 5, 9]))
+    assert cases[-2].cell_sizes.max() >= 8
     for mesh in cases:
+        assert mesh.is_valid()
         sol = vem.solve_poisson(mesh, 0.0, linear)
         np.testing.assert_allclose(sol.u, linear(*mesh.points.T), atol=1e-10)
 
