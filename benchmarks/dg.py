@@ -113,7 +113,7 @@ def _ours(mesh, degree, problem):
     A, b = dg.assemble(space, problem.f, problem.g)
     c1, w1 = time.process_time(), time.perf_counter()
     perm = space.dofs(dg.linalg.nested_dissection(mesh)).ravel()
-    u = dg.linalg.direct_solve(A, b, perm, symmetric_positive=True)
+    u = dg.linalg.direct_solve(A, b, perm, static_pivoting=True)
     c2, w2 = time.process_time(), time.perf_counter()
     err = dg.DGSolution(space, u).errors(problem)
     return {

@@ -265,3 +265,17 @@ def test_cli_solve_dg(tmp_path, capsys, problem):
     assert out.exists()
     assert main(["solve", str(path), "--method", "dg", "--degree", "0"]) == 2
     assert "degree" in capsys.readouterr().err
+
+
+# ----------------------------------------------------------------- linalg
+def test_nested_dissection_is_a_permutation_and_static_pivoting_falls_back():
+    import scipy.sparse as sps
+
+    mesh = voronoi(200, rng=1)
+    order = dg.linalg.nested_dissection(mesh, leaf=4)
+    assert np.array_equal(np.sort(order), np.arange(mesh.n_cells))
+    # a zero first pivot in the natural order: static pivoting must fall back, not fail
+    A = sps.csr_matrix(np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 2.0], [0.0, 2.0, 1.0]]))
+    b = np.array([1.0, 2.0, 3.0])
+    x = dg.linalg.direct_solve(A, b, np.arange(3), static_pivoting=True)
+    assert np.allclose(A @ x, b, atol=1e-14)

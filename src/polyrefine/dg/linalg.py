@@ -10,14 +10,21 @@ separator last. All dofs of a cell stay together. SuperLU then factors the
 symmetrically permuted matrix in that order (``permc_spec="NATURAL"``).
 
 For the symmetric positive definite SIPG matrices no pivoting is needed
-(``diag_pivot_thresh=0``); indefinite systems (Stokes) keep threshold
-partial pivoting. One step of iterative refinement follows the solve.
+(``diag_pivot_thresh=0``); the Stokes saddle point is factored the same way
+with all unknowns of a cell together, velocity before pressure, so that
+every pressure pivot is a (non-zero) Schur complement; a residual check
+falls back to COLAMD with partial pivoting should a pivot break down. One
+step of iterative refinement follows the solve.
 """
 
 from __future__ import annotations
 
+import logging
+
 import numpy as np
 import scipy.sparse.linalg as spla
+
+log = logging.getLogger(__name__)
 
 __all__ = ["nested_dissection", "direct_solve"]
 
@@ -72,7 +79,7 @@ def nested_dissection(mesh, leaf: int = 8) -> np.ndarray:
     return order
 
 
-def direct_solve(A, b, perm=None, symmetric_positive=False):
+def direct_solve(A, b, perm=None, static_pivoting=False):
     """Solve ``A x = b`` with SuperLU in the order ``perm`` (COLAMD when None).
 
     Parameters
@@ -81,24 +88,38 @@ def direct_solve(A, b, perm=None, symmetric_positive=False):
     b : ndarray of shape (n,)
     perm : ndarray of shape (n,), optional
         Elimination order of the unknowns (e.g. from :func:`nested_dissection`).
-    symmetric_positive : bool
-        ``A`` is SPD: factor without pivoting.
+    static_pivoting : bool
+        Factor in exactly the order ``perm`` (diagonal pivots, no row
+        exchanges): right for SPD matrices, and for the DG Stokes system in a
+        cell-by-cell order (velocity before pressure, multiplier last) whose
+        pivots are Schur complements. If a pivot vanishes or the refined
+        residual stays large, the solve falls back to COLAMD with partial
+        pivoting.
 
     Returns
     -------
     ndarray of shape (n,)
     """
     A = A.tocsc()
-    if perm is None:
-        lu = spla.splu(A, permc_spec="COLAMD")
-        x = lu.solve(b)
-        return x + lu.solve(b - A @ x)
-    Ap = A[perm][:, perm].tocsc()
-    opts = dict(SymmetricMode=True)
-    lu = spla.splu(Ap, permc_spec="NATURAL", diag_pivot_thresh=0.0 if symmetric_positive else 0.1, options=opts)
-    bp = b[perm]
-    y = lu.solve(bp)
-    y = y + lu.solve(bp - Ap @ y)
-    x = np.empty_like(y)
-    x[perm] = y
-    return x
+    if perm is not None:
+        Ap = A[perm][:, perm].tocsc()
+        bp = b[perm]
+        try:
+            lu = spla.splu(
+                Ap, permc_spec="NATURAL", diag_pivot_thresh=0.0 if static_pivoting else 0.1,
+                options=dict(SymmetricMode=True),
+            )
+            y = lu.solve(bp)
+            y = y + lu.solve(bp - Ap @ y)
+            res = np.abs(bp - Ap @ y).max()
+        except RuntimeError:  # exactly singular pivot
+            res = np.inf
+        scale = np.abs(Ap).max() * np.abs(y).max() if np.isfinite(res) else 0.0
+        if np.isfinite(res) and res <= 1e-10 * max(scale, np.abs(bp).max(), 1e-300):
+            x = np.empty_like(y)
+            x[perm] = y
+            return x
+        log.info("static-pivot LU broke down (residual %.3g); falling back to COLAMD with pivoting", res)
+    lu = spla.splu(A, permc_spec="COLAMD")
+    x = lu.solve(b)
+    return x + lu.solve(b - A @ x)

@@ -131,7 +131,7 @@ def _solve(mesh, f, g, degree, beta, nu, penalty):
     A, b = assemble(space, f, g, beta, nu)
     t1 = time.perf_counter()
     perm = space.dofs(nested_dissection(mesh)).ravel()
-    u = direct_solve(A, b, perm, symmetric_positive=beta is None)
+    u = direct_solve(A, b, perm, static_pivoting=beta is None)
     t2 = time.perf_counter()
     if not np.all(np.isfinite(u)):
         raise ValueError("the PolyDG system is singular (invalid mesh or data?)")

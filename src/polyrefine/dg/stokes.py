@@ -32,7 +32,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .basis import n_basis
-from .linalg import direct_solve
+from .linalg import direct_solve, nested_dissection
 from .poisson import _check_mesh
 from .solution import StokesSolution
 from .space import DGSpace
@@ -155,8 +155,10 @@ def solve_stokes(mesh, f, g=0.0, degree: int = 2, penalty: float = 10.0) -> Stok
         (np.concatenate(vals), (np.concatenate(rows).astype(idx), np.concatenate(cols).astype(idx))), shape=(size, size)
     ).tocsr()
     t1 = time.perf_counter()
-    # the saddle-point system needs pivoting, which defeats a nested-dissection order: COLAMD
-    x = direct_solve(K, rhs)
+    # cells in nested-dissection order, each with u1, u2 then p; the multiplier last
+    nd = nested_dissection(mesh)
+    perm = np.concatenate([vd[nd], nv + vd[nd], 2 * nv + pd[nd]], axis=1).ravel()
+    x = direct_solve(K, rhs, np.append(perm, size - 1), static_pivoting=True)
     t2 = time.perf_counter()
     if not np.all(np.isfinite(x)):
         raise ValueError("the PolyDG Stokes system is singular (invalid mesh or data?)")
