@@ -63,14 +63,14 @@ def torch_baseline(meta_json, polys):
         # the export folded each BatchNorm into its convolution: copy the folded
         # weights and make the BatchNorms identities (same function, same weights)
         for tc, bn, node in zip(tconvs, bns, convs):
-            tc.weight.copy_(torch.from_numpy(init[node.input[1]]))
-            tc.bias.copy_(torch.from_numpy(init[node.input[2]]))
+            tc.weight.copy_(torch.from_numpy(init[node.input[1]].copy()))
+            tc.bias.copy_(torch.from_numpy(init[node.input[2]].copy()))
             bn.weight.fill_(1.0)
             bn.bias.zero_()
             bn.running_mean.zero_()
             bn.running_var.fill_(1.0 - bn.eps)
-        net.classifier.weight.copy_(torch.from_numpy(init[gemm.input[1]]))
-        net.classifier.bias.copy_(torch.from_numpy(init[gemm.input[2]]))
+        net.classifier.weight.copy_(torch.from_numpy(init[gemm.input[1]].copy()))
+        net.classifier.bias.copy_(torch.from_numpy(init[gemm.input[2]].copy()))
     net.eval()
 
     def run(polys):
