@@ -31,8 +31,9 @@ near-regular shapes; the children of mid-point refinement of a Voronoi cell
 are kites with angles near 60, 90, 120, 90 degrees, which are cyclic
 quadrilaterals with arcs 120, 60, 60, 120 degrees, i.e. a square whose
 corners slid by a third of their spacing. ``angle_jitter = 0.35`` covers
-them (a first model trained with noise only called 34% of such clear
-quadrilaterals triangles). ``min_edge = 0.2`` and ``min_turn = 15`` keep
+them (a first model trained with noise only called triangles 34% of the
+mid-point children of Voronoi cells whose four corners all turn by 60 degrees
+or more; with the jitter 24%). ``min_edge = 0.2`` and ``min_turn = 15`` keep
 every corner of a sample visible as a corner, so the label stays the number
 of corners one sees; ``noise = 0.08`` adds irregularity that is not cyclic.
 ``max_aspect = 1.8`` covers the stretch between an equilateral and a right
