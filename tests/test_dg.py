@@ -279,3 +279,28 @@ def test_nested_dissection_is_a_permutation_and_static_pivoting_falls_back():
     b = np.array([1.0, 2.0, 3.0])
     x = dg.linalg.direct_solve(A, b, np.arange(3), static_pivoting=True)
     assert np.allclose(A @ x, b, atol=1e-14)
+
+
+def _max_kb_brute_force(mesh):
+    """Largest candidate triangle whose intersection with its cell (shapely) is the whole triangle."""
+    import shapely
+
+    out = np.zeros(len(mesh.xy))
+    for c in range(mesh.n_cells):
+        P = mesh.points[mesh.cell(c)]
+        poly, k = shapely.Polygon(P), len(P)
+        for e in range(k):
+            a, b = P[e], P[(e + 1) % k]
+            for j in range(k):
+                area = 0.5 * ((b[0] - a[0]) * (P[j, 1] - a[1]) - (b[1] - a[1]) * (P[j, 0] - a[0]))
+                if area > 0 and shapely.intersection(shapely.Polygon([a, b, P[j]]), poly).area >= (1 - 1e-9) * area:
+                    out[mesh.offsets[c] + e] = max(out[mesh.offsets[c] + e], area)
+    return out
+
+
+@pytest.mark.parametrize("make", [lambda: pr.meshes.nonconvex(5), lambda: pr.meshes.nonconvex(4, amplitude=0.9),
+                                  lambda: u_shapes(2), lambda: pr.meshes.paper_meshes()["nonconvex"]])
+def test_max_kb_matches_brute_force_on_nonconvex_cells(make):
+    mesh = make()
+    assert not pr.geometry.is_convex(mesh.xy, mesh.offsets).all()
+    assert np.allclose(dg.max_kb(mesh), _max_kb_brute_force(mesh), rtol=1e-12)

@@ -75,21 +75,60 @@ def max_kb(mesh) -> np.ndarray:
     return out
 
 
-def _inside_areas(p, area):
-    """Zero the candidate areas whose triangle is not inside its (non-convex) cell."""
-    import shapely
+def _inside_areas(p, area, eps=1e-12):
+    """Zero the candidate areas whose triangle is not inside its (non-convex) cell.
 
+    The triangle T = ``(a, b, v)`` on the cell edge ``a -> b`` (cell on its
+    left) with apex vertex ``v`` lies inside the simple polygon iff the
+    polygon's boundary misses T's interior: no vertex and no edge midpoint
+    strictly inside T, and no edge properly crossing the sides ``a-v``,
+    ``b-v`` (an edge that enters T either has an end inside, crosses a side,
+    or joins two boundary points of T through its interior, and then its
+    midpoint is inside). Vertices merely touching a side are allowed.
+    Orientation tests in coordinates scaled by the cell size, batched over
+    cells, edges and apexes.
+
+    Parameters
+    ----------
+    p : ndarray of shape (m, k, 2)
+        Counter-clockwise cells with k vertices.
+    area : ndarray of shape (m, k, k)
+        Signed area of the triangle on edge e with apex j.
+    """
     m, k = p.shape[:2]
-    cells = shapely.polygons(p)
-    e, v = np.meshgrid(np.arange(k), np.arange(k), indexing="ij")
-    c_id, e_id, v_id = np.nonzero(area > 0)
-    tri = np.stack([p[c_id, e_id], p[c_id, (e_id + 1) % k], p[c_id, v_id]], axis=1)
-    tris = shapely.polygons(tri)
-    inter = shapely.area(shapely.intersection(tris, cells[c_id]))
-    inside = inter >= (1.0 - 1e-9) * area[c_id, e_id, v_id]
-    out = np.where(area > 0, 0.0, area)
-    out[c_id[inside], e_id[inside], v_id[inside]] = area[c_id[inside], e_id[inside], v_id[inside]]
+    q = p - p[:, :1]
+    scale = np.abs(q).max(axis=(1, 2))
+    q = q / np.where(scale > 0, scale, 1.0)[:, None, None]
+    out = np.where(area > 0, area, 0.0)
+    # chunk over cells to bound the (m, k, k, k) tables
+    step = max(1, 1_000_000 // (k**3))
+    for s in range(0, m, step):
+        Q = q[s : s + step]
+        nxt = np.roll(Q, -1, axis=1)
+        a = Q[:, :, None, None, :]  # edge start (n, e, 1, 1, 2)
+        b = nxt[:, :, None, None, :]
+        v = Q[:, None, :, None, :]  # apex (n, 1, j, 1, 2)
+        c = Q[:, None, None, :, :]  # every polygon edge c -> d (n, 1, 1, i, 2)
+        d = nxt[:, None, None, :, :]
+        bad = np.zeros(out[s : s + step].shape, dtype=bool)
+        for w in (c, 0.5 * (c + d)):
+            inside = (_orient(a, b, w) > eps) & (_orient(b, v, w) > eps) & (_orient(v, a, w) > eps)
+            bad |= inside.any(axis=3)
+        for x in (a, b):
+            cross = _opposite(_orient(x, v, c), _orient(x, v, d), eps) & _opposite(_orient(c, d, x), _orient(c, d, v), eps)
+            bad |= cross.any(axis=3)
+        out[s : s + step][bad] = 0.0
     return out
+
+
+def _opposite(s1, s2, eps):
+    """Both orientations clearly non-zero and of opposite signs."""
+    return ((s1 > eps) & (s2 < -eps)) | ((s1 < -eps) & (s2 > eps))
+
+
+def _orient(a, b, c):
+    """Twice the signed area of (a, b, c), broadcast over leading axes."""
+    return (b[..., 0] - a[..., 0]) * (c[..., 1] - a[..., 1]) - (b[..., 1] - a[..., 1]) * (c[..., 0] - a[..., 0])
 
 
 def locate(mesh, points) -> np.ndarray:
