@@ -365,10 +365,14 @@ class DGSpace:
 
 def _sym_face(w, jump, dn, sigma):
     """SIPG face block: sum_q w (sigma J_i J_j - D_j J_i - D_i J_j), shape (n, m, m)."""
-    wj = np.swapaxes(w[:, :, None] * jump, 1, 2)  # (n, m, q)
-    m = np.matmul(wj, jump) * sigma[:, None, None]
+    # a contiguous (n, m, q) left factor keeps matmul on its fast path (10x on small blocks)
+    wj = np.ascontiguousarray(np.swapaxes(w[:, :, None] * jump, 1, 2))
+    m = np.matmul(wj, jump)
+    m *= sigma[:, None, None]
     c = np.matmul(wj, dn)
-    return m - c - np.swapaxes(c, 1, 2)
+    m -= c
+    m -= np.swapaxes(c, 1, 2)
+    return m
 
 
 def pair_indices(rows, cols=None):
@@ -388,7 +392,7 @@ def pair_indices(rows, cols=None):
 
 def gram(a, b, w):
     """Batched ``sum_q w[t, q] a[t, q, i] b[t, q, j]`` -> (t, i, j) via matmul."""
-    return np.matmul(np.swapaxes(a * w[:, :, None], 1, 2), b)
+    return np.matmul(np.ascontiguousarray(np.swapaxes(a * w[:, :, None], 1, 2)), b)
 
 
 def _call(fn, pts):
