@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import importlib
 import logging
+import os
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
@@ -397,6 +398,19 @@ def _job(args):
     return _curve(hist), _times(hist), hist.meshes
 
 
+def _cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover (not Linux)
+        return os.cpu_count() or 1
+
+
+def _worker_init(threads: int) -> None:
+    # share the cores between the workers: rasterizer and ONNX Runtime threads per process
+    os.environ["POLYREFINE_THREADS"] = str(threads)
+    adapt._LOADED.clear()  # a forked worker builds its own classifier sessions
+
+
 def execute(jobs, n_jobs, done_callback=None, fn=None) -> dict:
     """Run ``jobs`` (key, cost, args) as ``fn(args)``, the most expensive first; results by key.
 
@@ -421,7 +435,10 @@ def execute(jobs, n_jobs, done_callback=None, fn=None) -> dict:
     # without a main guard); they build their own ONNX Runtime sessions, never use the parent's
     methods = multiprocessing.get_all_start_methods()
     ctx = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
-    with ProcessPoolExecutor(max_workers=min(n_jobs, len(jobs)), mp_context=ctx) as pool:
+    n_workers = min(n_jobs, len(jobs))
+    threads = max(1, _cores() // n_workers)
+    with ProcessPoolExecutor(max_workers=n_workers, mp_context=ctx, initializer=_worker_init,
+                             initargs=(threads,)) as pool:
         futures = {pool.submit(fn, jobs[i][2]): jobs[i][0] for i in order}
         for fut in as_completed(futures):
             key = futures[fut]
