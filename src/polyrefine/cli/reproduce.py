@@ -11,8 +11,8 @@ def register(subparsers) -> None:
         help="run the paper's whole study and write a report with every table, figure and verdict",
         description="Reproduce Antonietti & Manuzzi (2022), sections 5-6, on the shipped models: Table 1, refined "
                     "meshes, quality metrics, confusion matrices, convergence of VEM and PolyDG (uniform and "
-                    "adaptive; Poisson, advection-diffusion, Stokes), the 93%% vs 80%% network comparison and the "
-                    "classification-time share. Writes DIR/report.md, DIR/figures/*.png and DIR/results.json.",
+                    "adaptive; Poisson, advection-diffusion, Stokes), the 93% vs 80% network comparison and the "
+                    "classification-time share. Writes DIR/report.md, DIR/figures/*.png, DIR/meshes/*.vtu and DIR/results.json.",
     )
     p.add_argument("--out", required=True, metavar="DIR", help="report folder (replaced if it holds a previous report)")
     p.add_argument("--quick", action="store_true",
