@@ -74,6 +74,9 @@ MIN_CHILD_AREA = 1e-10
 
 RULES = ("mp", "cnn-mp", "cnn-rp")
 
+GROUP_CHUNK = 32_768
+"""Cells refined per vectorized batch (results do not depend on it; memory and cache do)."""
+
 _CENTRES = ("area", "vertex-mean")
 
 
@@ -303,11 +306,16 @@ class _Engine:
         lp = np.minimum(lab, sizes)
         self.used_labels[cells] = lab
         new_keys = []
-        for n_v in np.unique(sizes):
-            for l in np.unique(lp[sizes == n_v]):
-                sel = np.flatnonzero((sizes == n_v) & (lp == l))
+        # batches of equal (vertex count, effective label), in chunks that keep temporaries small
+        gkey = sizes * (int(lp.max()) + 1) + lp
+        order = np.argsort(gkey, kind="stable")
+        cuts = np.flatnonzero(np.diff(gkey[order])) + 1
+        for grp in np.split(order, cuts):
+            n_v, l = int(sizes[grp[0]]), int(lp[grp[0]])
+            for c0 in range(0, len(grp), GROUP_CHUNK):
+                sel = grp[c0 : c0 + GROUP_CHUNK]
                 idx = offs[sel][:, None] + np.arange(n_v)
-                self._refine_group(cells[sel], xy[idx], keys[idx], ce[idx], qa[idx], qb[idx], int(l), new_keys)
+                self._refine_group(cells[sel], xy[idx], keys[idx], ce[idx], qa[idx], qb[idx], l, new_keys)
         if new_keys:
             nk = np.concatenate(new_keys)
             nk = nk[(nk >= self.kb) & (nk < self.ki)] - self.kb
