@@ -71,8 +71,10 @@ def test_cnn_uses_the_training_rasterizer_and_batches(cnn4):
     polys = ds.polygons()
     proba = cnn4.predict_proba(polys)
     np.testing.assert_array_equal(proba, cnn4.proba_images(raster.rasterize(polys)))
-    small = classify.load("cnn4", batch_size=7, threads=1)
+    small = classify.load("cnn4", batch_size=7, threads=2)
     np.testing.assert_allclose(small.predict_proba(polys), proba, atol=1e-5)
+    piped = classify.load("cnn4", batch_size=16, pipeline=True)
+    np.testing.assert_allclose(piped.predict_proba(polys), proba, atol=1e-5)
     np.testing.assert_array_equal(cnn4.predict(ds), cnn4.predict(polys))  # object with polygons()
 
 
