@@ -358,3 +358,16 @@ def test_is_valid_agrees_with_shapely_on_perturbed_meshes():
         assert q.is_valid() == expect, f"trial {trial}: shapely says {expect}"
         outcomes.append(expect)
     assert 40 < sum(outcomes) < 260  # both outcomes exercised
+
+
+def test_to_shapely_matches_cells():
+    import shapely
+
+    from polyrefine import meshes
+
+    mesh = meshes.voronoi(40, rng=5)
+    geoms = mesh.to_shapely()
+    assert len(geoms) == mesh.n_cells
+    np.testing.assert_allclose(shapely.area(geoms), mesh.areas, rtol=1e-12)
+    for g, p in zip(geoms[:5], mesh.polygons()[:5]):
+        np.testing.assert_array_equal(np.asarray(g.exterior.coords)[:-1], p)

@@ -134,6 +134,20 @@ class PolyMesh:
         """Coordinates of every cell, a list of ``(k, 2)`` arrays."""
         return np.split(self.points[self.connectivity], self.offsets[1:-1])
 
+    def to_shapely(self) -> np.ndarray:
+        """Every cell as a shapely Polygon, an object ndarray of shape (n_cells,) (built without a per-cell loop)."""
+        import shapely
+
+        # shapely's ragged polygons need closed rings: repeat each cell's first vertex at its end
+        closed_offsets = self.offsets + np.arange(self.n_cells + 1)
+        pos = np.arange(len(self.connectivity)) + self.cell_index
+        coords = np.empty((len(self.connectivity) + self.n_cells, 2))
+        coords[pos] = self.xy
+        coords[closed_offsets[1:] - 1] = self.xy[self.offsets[:-1]]
+        return shapely.from_ragged_array(
+            shapely.GeometryType.POLYGON, coords, (closed_offsets, np.arange(self.n_cells + 1))
+        )
+
     def __len__(self) -> int:
         return self.n_cells
 
@@ -374,7 +388,7 @@ class PolyMesh:
         if self.n_cells <= union_check_max_cells:
             import shapely
 
-            polys = shapely.polygons([shapely.linearrings(p) for p in self.polygons()])
+            polys = self.to_shapely()
             union = shapely.union_all(polys)
             total = float(area.sum())
             if abs(union.area - total) > 1e-9 * max(total, scale * scale):
