@@ -371,3 +371,8 @@ def test_to_shapely_matches_cells():
     np.testing.assert_allclose(shapely.area(geoms), mesh.areas, rtol=1e-12)
     for g, p in zip(geoms[:5], mesh.polygons()[:5]):
         np.testing.assert_array_equal(np.asarray(g.exterior.coords)[:-1], p)
+
+
+def test_figure_eight_named_self_intersecting_not_zero_area():
+    # a bow-tie's signed area is exactly zero; the defect to report is the crossing
+    invalid(PolyMesh([[0, 0], [1, 1], [1, 0], [0, 1]], [[0, 1, 2, 3]]), r"cell 0 is self-intersecting")

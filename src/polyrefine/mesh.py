@@ -361,6 +361,12 @@ class PolyMesh:
         bad = np.flatnonzero(area <= tol_area)
         if len(bad):
             c = bad[0]
+            # a figure-eight has a small or zero signed area: name the real defect
+            poly = self.xy[offsets[c] : offsets[c + 1]]
+            d = poly[1:] - poly[0]
+            flat = np.abs(d[:-1, 0] * d[1:, 1] - d[:-1, 1] * d[1:, 0]).sum() <= 2 * tol_area
+            if not flat and not geometry.is_simple(poly, np.array([0, sizes[c]]))[0]:
+                raise MeshError(f"cell {c} is self-intersecting")
             if area[c] < -tol_area:
                 raise MeshError(f"cell {c} is clockwise (signed area {area[c]:.3g}); cells must be counter-clockwise")
             raise MeshError(f"cell {c} has zero area")
