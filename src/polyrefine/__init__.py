@@ -9,14 +9,28 @@ polygonal Discontinuous Galerkin.
 __version__ = "0.1.0"
 
 from . import geometry, problems
+from .mesh import MeshError, PolyMesh
+from . import io, meshes, quality, plot
 from . import raster, shapes, classify
-from .mesh import PolyMesh
-from . import meshes
-from . import io, plot, quality
 from . import refine
-from . import refine
-from . import vem
-from . import dg
+from . import vem, dg
 from . import adapt
 
-__all__ = ["PolyMesh", "geometry", "problems", "__version__"]
+__all__ = [
+    "PolyMesh",
+    "MeshError",
+    "geometry",
+    "meshes",
+    "io",
+    "quality",
+    "plot",
+    "raster",
+    "shapes",
+    "classify",
+    "refine",
+    "vem",
+    "dg",
+    "problems",
+    "adapt",
+    "__version__",
+]
