@@ -401,6 +401,12 @@ def _differences(R):
     out.append("The error comparison averages log(err_CNN / err_MP) over the common ndofs range; all strategies start "
                "from the same initial mesh, so the ratio is 1 at the left end of the range and the mean understates "
                "the gap at the finest meshes (the ratio at the largest common ndofs is listed beside it).")
+    tv = R.get("timing_verdicts", {}).get("share_small")
+    if tv and tv.get("share"):
+        out.append("Classification share (machine dependent): " + ", ".join(
+            f"{METHOD[m]} {x:.0%}" for m, x in tv["share"].items()) + " of the solve time against the paper's "
+            "about 3%: the paper timed MATLAB solvers, polyrefine's vectorized VEM and PolyDG solve these meshes "
+            "in milliseconds, so the same classification cost is a much larger share.")
     bad = [k for k, v in V.items() if v["verdict"] in ("not reproduced", "partly reproduced")]
     if bad:
         out.append("Claims not (fully) reproduced: " + ", ".join(bad) + "; the tables of each section give the "
