@@ -244,8 +244,10 @@ class _Engine:
 
     def coords(self, keys):
         keys = np.asarray(keys, dtype=np.int64)
-        out = np.empty((len(keys), 2))
         pts = self.mesh.points
+        if len(keys) and int(keys.max()) < self.kb:  # input points only (e.g. simultaneous order)
+            return pts[keys]
+        out = np.empty((len(keys), 2))
         a = keys < self.kb
         out[a] = pts[keys[a]]
         b = (keys >= self.kb) & (keys < self.ki)
@@ -534,28 +536,36 @@ def _chains(r, n2):
 
 
 def _assemble(prefix, s, t, first, cnt, suffix, n2, parent):
-    """Children rows [prefix..., s, evens from first (cnt of them), t, suffix...] (all flat over K children)."""
+    """Children rows [prefix..., s, evens from first (cnt of them), t, suffix...] (all flat over K children).
+
+    ``n2`` (scalar or (K,)) is the length of each parent's extended boundary;
+    ``s < n2``, ``s < first <= t <= s + n2``, so every boundary token is
+    below ``2 n2`` before it is wrapped.
+    """
     a = prefix.shape[1]
     bsz = suffix.shape[1]
     sizes = a + 2 + cnt + bsz
-    row, pos, offs = _ragged_positions(sizes)
-    tok = np.empty(len(row), dtype=np.int64)
-    chain = np.zeros(len(row), dtype=bool)
-    c = cnt[row]
-    m1 = pos < a
-    tok[m1] = prefix[row[m1], pos[m1]]
-    m2 = pos == a
-    tok[m2] = s[row[m2]] % n2[row[m2]]
-    m3 = (pos > a) & (pos <= a + c)
-    tok[m3] = (first[row[m3]] + 2 * (pos[m3] - a - 1)) % n2[row[m3]]
-    m4 = pos == a + 1 + c
-    tok[m4] = t[row[m4]] % n2[row[m4]]
-    m5 = pos > a + 1 + c
-    tok[m5] = suffix[row[m5], pos[m5] - (a + 2 + c[m5])]
-    chain[(pos >= a) & (pos <= a + c)] = True
+    offs = _offsets(sizes)
+    T = int(offs[-1])
+    start, end = offs[:-1], offs[1:]
+    n2 = np.asarray(n2)
+    n2r = n2 if n2.ndim == 0 else np.repeat(n2, sizes)
+    # evens: token at position pos of its child is first + 2 (pos - a - 1); the other slots are overwritten
+    tok = 2 * np.arange(T) + np.repeat(first - 2 * (a + 1) - 2 * start, sizes)
+    tok -= n2r * (tok >= n2r)
+    tok[start + a] = s % n2
+    tok[end - bsz - 1] = t % n2
+    chain = np.ones(T, dtype=bool)
+    chain[end - bsz - 1] = False
+    for i in range(a):
+        tok[start + i] = prefix[:, i]
+        chain[start + i] = False
+    for i in range(bsz):
+        tok[end - bsz + i] = suffix[:, i]
+        chain[end - bsz + i] = False
     nxt = np.empty_like(tok)
     nxt[:-1] = tok[1:]
-    nxt[offs[1:] - 1] = tok[offs[:-1]]
+    nxt[end - 1] = tok[start]
     return tok, chain, nxt, sizes, parent
 
 
@@ -589,7 +599,7 @@ def build_children(xy, lp, rule, center="area"):
     s, t, first, cnt = s.ravel(), t.ravel(), first.ravel(), cnt.ravel()
     K = m * lp
     par = np.repeat(np.arange(m), lp)
-    n2v = np.full(K, n2)
+    n2v = n2
     empty = np.zeros((K, 0), dtype=np.int64)
     if rule in ("mp", "cnn-mp") or lp == 4:
         special = c[:, None, :]
@@ -745,7 +755,6 @@ def _spokes_ok(rxy, W):
             _pt_seg_dist(np.roll(W, 1, axis=1), W, rxy),
             _pt_seg_dist(W, W1, r1),
             _pt_seg_dist(rxy, W1, r1),
-            _pt_seg_dist(W1, W, rxy),
             _pt_seg_dist(r1, W, rxy),
         ]
     )

@@ -39,8 +39,18 @@ _CHUNK = 4_000_000  # bound on the elements of temporary arrays
 
 
 def _distances(xy):
-    d = xy[:, :, None, :] - xy[:, None, :, :]
-    return np.sqrt((d * d).sum(-1))
+    x, y = xy[..., 0], xy[..., 1]
+    dx = x[:, :, None] - x[:, None, :]
+    dy = y[:, :, None] - y[:, None, :]
+    return np.sqrt(dx * dx + dy * dy)
+
+
+def _pair_distances(xy, ia, ib):
+    """Distances between vertices ``ia`` and ``ib`` (pairs,) of each polygon: (m, pairs)."""
+    x, y = xy[..., 0], xy[..., 1]
+    dx = x[:, ia] - x[:, ib]
+    dy = y[:, ia] - y[:, ib]
+    return np.sqrt(dx * dx + dy * dy)
 
 
 def subset_score(xy, idx):
@@ -104,19 +114,24 @@ def approximating_polygon(xy, L, method="auto"):
 
 @lru_cache(maxsize=256)
 def _subsets(n, lp):
-    """All increasing lp-subsets of range(n) (C, lp) and their index pairs (C, pairs) x 2, cached."""
+    """All increasing lp-subsets of range(n) (C, lp), and their vertex pairs as indices (C, pairs)
+    into the upper-triangle pair list ``np.triu_indices(n, 1)``, cached."""
     subsets = np.array(list(combinations(range(n), lp)), dtype=np.int64)
     ia, ib = np.triu_indices(lp, 1)
-    return subsets, subsets[:, ia] * n + subsets[:, ib]
+    va, vb = subsets[:, ia], subsets[:, ib]  # va < vb
+    # rank of pair (a, b), a < b, in row-major upper-triangle order
+    rank = va * n - va * (va + 1) // 2 + (vb - va - 1)
+    return subsets, rank
 
 
 def _exact(xy, lp):
     m, n, _ = xy.shape
     subsets, pairs = _subsets(n, lp)
+    ia, ib = np.triu_indices(n, 1)
     out = np.empty((m, lp), dtype=np.int64)
     chunk = max(1, _CHUNK // max(1, pairs.size))
     for s in range(0, m, chunk):
-        D = _distances(xy[s : s + chunk]).reshape(-1, n * n)  # (c, n * n)
+        D = _pair_distances(xy[s : s + chunk], ia, ib)  # (c, n (n - 1) / 2)
         score = D[:, pairs].sum(-1)  # (c, C)
         out[s : s + chunk] = subsets[np.argmax(score, axis=1)]
     return out
@@ -208,9 +223,10 @@ def _refinement_points(xy, approx, center):
     m, n, _ = xy.shape
     lp = approx.shape[1]
     rows = np.arange(m)[:, None]
-    k = np.arange(n)
     # chain owning each edge k (edge from vertex k to k+1): the last approx vertex <= k
-    owner = (k[None, None, :] >= approx[:, :, None]).sum(axis=1) - 1
+    is_approx = np.zeros((m, n), dtype=bool)
+    is_approx[rows, approx] = True
+    owner = np.cumsum(is_approx, axis=1) - 1
     owner[owner < 0] = lp - 1  # edges before the first approx vertex close the last chain
     a = xy[rows, approx]  # (m, lp, 2)
     b = np.roll(a, -1, axis=1)
@@ -228,8 +244,8 @@ def _refinement_points(xy, approx, center):
     hit = (den != 0) & (u >= 0) & (u <= 1) & (s_ray > 0) & np.isfinite(s_ray)
     s_ray = np.where(hit, s_ray, np.inf)
     # first hit along each chain's ray
-    first = np.full((m, lp), np.inf)
-    np.minimum.at(first, (np.broadcast_to(rows, (m, n)), owner), s_ray)
+    own = owner[:, None, :] == np.arange(lp)[None, :, None]  # (m, lp, n)
+    first = np.where(own, s_ray[:, None, :], np.inf).min(axis=2)
     target = np.where(
         np.isfinite(first)[..., None], center[:, None, :] + np.where(np.isfinite(first), first, 0)[..., None] * d, mhat
     )
@@ -237,8 +253,6 @@ def _refinement_points(xy, approx, center):
     ext = np.empty((m, 2 * n, 2))
     ext[:, 0::2] = xy
     ext[:, 1::2] = 0.5 * (p + q)
-    is_approx = np.zeros((m, n), dtype=bool)
-    is_approx[rows, approx] = True
     cand = np.ones((m, 2 * n), dtype=bool)
     cand[:, 0::2] = ~is_approx
     ext_owner = np.repeat(owner, 2, axis=1)  # vertex 2k and midpoint 2k+1 both belong to edge k's chain
@@ -246,5 +260,5 @@ def _refinement_points(xy, approx, center):
     dist = np.hypot(*(ext - tgt).transpose(2, 0, 1))
     dist[~cand] = np.inf
     # per chain argmin: mask (m, lp, 2n)
-    full = np.where(ext_owner[:, None, :] == np.arange(lp)[None, :, None], dist[:, None, :], np.inf)
+    full = np.where(np.repeat(own, 2, axis=2), dist[:, None, :], np.inf)
     return full.argmin(axis=2)
