@@ -307,6 +307,9 @@ class _Engine:
             lab = labels[cells]
         lp = np.minimum(lab, sizes)
         self.used_labels[cells] = lab
+        # cells whose P* is the input cell itself: its cached area and centroid are P*'s
+        moff = self.mesh.offsets
+        unchanged = sizes == moff[cells + 1] - moff[cells]
         new_keys = []
         # batches of equal (vertex count, effective label), in chunks that keep temporaries small
         gkey = sizes * (int(lp.max()) + 1) + lp
@@ -317,15 +320,19 @@ class _Engine:
             for c0 in range(0, len(grp), GROUP_CHUNK):
                 sel = grp[c0 : c0 + GROUP_CHUNK]
                 idx = offs[sel][:, None] + np.arange(n_v)
-                self._refine_group(cells[sel], xy[idx], keys[idx], ce[idx], qa[idx], qb[idx], l, new_keys)
+                known = None
+                if unchanged[sel].all():
+                    known = (self.mesh.centroids[cells[sel]] if self.center == "area" else None, self.mesh.areas[cells[sel]])
+                self._refine_group(cells[sel], xy[idx], keys[idx], ce[idx], qa[idx], qb[idx], l, new_keys, known)
         if new_keys:
             nk = np.concatenate(new_keys)
             nk = nk[(nk >= self.kb) & (nk < self.ki)] - self.kb
             self.present[nk] = True
 
-    def _refine_group(self, cells, xy, pkeys, pce, pqa, pqb, lp, new_keys):
-        """Refine m polygons P* with n vertices and effective label lp."""
-        ch = build_children(xy, lp, self.rule, self.center)
+    def _refine_group(self, cells, xy, pkeys, pce, pqa, pqb, lp, new_keys, known=None):
+        """Refine m polygons P* with n vertices and effective label lp (``known``: their (centres, areas) or None)."""
+        c, parea = known if known is not None else (None, None)
+        ch = build_children(xy, lp, self.rule, self.center, c, parea)
         ok = ch.valid
         good = np.flatnonzero(ok)
         if len(good):
@@ -569,7 +576,7 @@ def _assemble(prefix, s, t, first, cnt, suffix, n2, parent):
     return tok, chain, nxt, sizes, parent
 
 
-def build_children(xy, lp, rule, center="area"):
+def build_children(xy, lp, rule, center="area", c=None, parea=None):
     """Children of ``m`` polygons with ``n`` vertices and effective label ``lp``.
 
     Parameters
@@ -580,6 +587,9 @@ def build_children(xy, lp, rule, center="area"):
         Effective label ``min(L, n)`` (``n`` for "mp").
     rule : {"mp", "cnn-mp", "cnn-rp"}
     center : {"area", "vertex-mean"}
+    c, parea : ndarray of shape (m, 2) and (m,), optional
+        The centres and signed areas of the polygons, if already known
+        (they must equal what :func:`_centres` and ``geometry.signed_area`` give).
 
     Returns
     -------
@@ -587,7 +597,9 @@ def build_children(xy, lp, rule, center="area"):
     """
     m, n, _ = xy.shape
     n2 = 2 * n
-    c = _centres(xy, center)
+    if c is None:
+        c = _centres(xy, center)
+    ext = None
     if rule == "mp":
         lp = n
     approx = approximating_polygon(xy, lp)
@@ -628,9 +640,9 @@ def build_children(xy, lp, rule, center="area"):
         tok, chain, nxt, sizes, cpar = _merge_children(
             (tok, chain, nxt, sizes, cpar), (wtok, np.zeros(m * lp, bool), wnxt, np.full(m, lp), np.arange(m)), m
         )
-    child_xy = _token_xy(xy, special, tok, sizes, cpar)
+    child_xy = _token_xy(xy, special, tok, sizes, cpar, ext)
     star = geometry.is_convex(xy.reshape(-1, 2), np.arange(0, m * n + 1, n))
-    valid = _valid(xy, child_xy, sizes, cpar, m, star)
+    valid = _valid(xy, child_xy, sizes, cpar, m, star, parea)
     if rule == "cnn-rp" and lp >= 5:
         valid &= ~star | _spokes_ok(rxy, W)
     return Children(tok, chain, nxt, sizes, cpar, special, valid, child_xy)
@@ -660,15 +672,14 @@ def _extended(xy):
 
 def _boundary_distance(xy, c):
     """Distance from c (m, 2) to the boundary of each polygon (m, n, 2)."""
-    p = xy
-    q = np.roll(xy, -1, axis=1)
-    d = q - p
-    w = c[:, None, :] - p
-    L2 = (d * d).sum(-1)
+    px, py = xy[..., 0], xy[..., 1]
+    dx, dy = np.roll(px, -1, axis=1) - px, np.roll(py, -1, axis=1) - py
+    cx, cy = c[:, 0:1], c[:, 1:2]
+    wx, wy = cx - px, cy - py
+    L2 = dx * dx + dy * dy
     with np.errstate(invalid="ignore", divide="ignore"):
-        t = np.clip(np.where(L2 > 0, (w * d).sum(-1) / L2, 0.0), 0, 1)
-    proj = p + t[..., None] * d
-    return np.hypot(*(c[:, None, :] - proj).transpose(2, 0, 1)).min(axis=1)
+        t = np.clip(np.where(L2 > 0, (wx * dx + wy * dy) / L2, 0.0), 0, 1)
+    return np.hypot(cx - (px + t * dx), cy - (py + t * dy)).min(axis=1)
 
 
 def _inner_polygon(xy, c, rxy, lp):
@@ -683,12 +694,14 @@ def _inner_polygon(xy, c, rxy, lp):
     return c[:, None, :] + rho[:, None, None] * np.stack([np.cos(ang), np.sin(ang)], axis=-1)
 
 
-def _token_xy(xy, special, tok, sizes, cpar):
+def _token_xy(xy, special, tok, sizes, cpar, ext=None):
     n2 = 2 * xy.shape[1]
+    if ext is None:
+        ext = _extended(xy)
     row = np.repeat(cpar, sizes)
     ns = special.shape[1]
     # one table per parent: extended boundary then special points
-    table = np.concatenate([_extended(xy), special], axis=1).reshape(-1, 2)
+    table = np.concatenate([ext, special], axis=1).reshape(-1, 2)
     idx = np.where(tok >= 0, tok, n2 - 1 - tok)
     return table[row * (n2 + ns) + idx]
 
@@ -701,18 +714,20 @@ flags closer points as T-junctions (at 1e-10 of the mesh's scale)."""
 
 def _scale(xy):
     """Length scale of each polygon (m, k, 2) for tolerances: its extent or its distance from the origin."""
-    ext = xy.max(axis=1) - xy.min(axis=1)
-    return np.maximum(ext.max(axis=1), np.abs(xy).max(axis=(1, 2)))
+    x, y = xy[..., 0], xy[..., 1]
+    ext = np.maximum(x.max(axis=1) - x.min(axis=1), y.max(axis=1) - y.min(axis=1))
+    return np.maximum(ext, np.maximum(np.abs(x).max(axis=1), np.abs(y).max(axis=1)))
 
 
 def _pt_seg_dist(p, a, b):
     """Distance from points p to segments a-b (broadcast over leading axes)."""
-    d = b - a
-    L2 = (d * d).sum(-1)
+    ax, ay = a[..., 0], a[..., 1]
+    dx, dy = b[..., 0] - ax, b[..., 1] - ay
+    px, py = p[..., 0], p[..., 1]
+    L2 = dx * dx + dy * dy
     with np.errstate(invalid="ignore", divide="ignore"):
-        t = np.clip(np.where(L2 > 0, ((p - a) * d).sum(-1) / L2, 0.0), 0.0, 1.0)
-    q = a + t[..., None] * d
-    return np.hypot(p[..., 0] - q[..., 0], p[..., 1] - q[..., 1])
+        t = np.clip(np.where(L2 > 0, ((px - ax) * dx + (py - ay) * dy) / L2, 0.0), 0.0, 1.0)
+    return np.hypot(px - (ax + t * dx), py - (ay + t * dy))
 
 
 def _clearance(xy, offsets, tol):
@@ -761,7 +776,7 @@ def _spokes_ok(rxy, W):
     return (outward & ~cross & (gap > tol)).all(axis=1)
 
 
-def _valid(xy, child_xy, sizes, cpar, m, star_shaped):
+def _valid(xy, child_xy, sizes, cpar, m, star_shaped, parea=None):
     """Per parent: all children simple, not degenerate, absolute areas adding up to the parent's.
 
     ``star_shaped`` (m,) marks convex parents, whose children are simple by
@@ -775,7 +790,8 @@ def _valid(xy, child_xy, sizes, cpar, m, star_shaped):
     np.cumsum(sizes, out=offs[1:])
     a = geometry.signed_area(child_xy, offs)
     n = xy.shape[1]
-    parea = geometry.signed_area(xy.reshape(-1, 2), np.arange(0, m * n + 1, n))
+    if parea is None:
+        parea = geometry.signed_area(xy.reshape(-1, 2), np.arange(0, m * n + 1, n))
     simple = np.ones(len(sizes), dtype=bool)
     check = np.flatnonzero(~star_shaped[cpar])
     if len(check):
