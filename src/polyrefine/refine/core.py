@@ -650,6 +650,9 @@ def build_children(xy, lp, rule, center="area", c=None, parea=None):
 
 def _merge_children(a, b, m):
     """Concatenate two child sets and order children by parent (stable: a's before b's)."""
+    bsz = b[3]
+    if len(bsz) == m and m and np.array_equal(b[4], np.arange(m)) and (bsz == bsz[0]).all() and (np.diff(a[4]) >= 0).all():
+        return _append_per_parent(a, b, m, int(bsz[0]))
     tok = np.concatenate([a[0], b[0]])
     chain = np.concatenate([a[1], b[1]])
     nxt = np.concatenate([a[2], b[2]])
@@ -660,6 +663,34 @@ def _merge_children(a, b, m):
     row, pos, _ = _ragged_positions(sizes[perm])
     src = offs[perm][row] + pos
     return tok[src], chain[src], nxt[src], sizes[perm], par[perm]
+
+
+def _append_per_parent(a, b, m, k):
+    """:func:`_merge_children` where ``a``'s children are sorted by parent and ``b`` has one child of
+    ``k`` tokens for each parent ``0 .. m - 1``, in parent order: scatter both straight to their places."""
+    tok, chain, nxt, sizes, par = a
+    ntok_a = np.bincount(par, weights=sizes, minlength=m).astype(np.int64)  # a's tokens per parent
+    nch_a = np.bincount(par, minlength=m)  # a's children per parent
+    T = len(tok) + m * k
+    # a's token j of parent p moves past the b tokens of parents < p; b's child of p follows a's children of p
+    dst_a = np.arange(len(tok)) + k * np.repeat(par, sizes)
+    dst_b = ((np.cumsum(ntok_a) + k * np.arange(m))[:, None] + np.arange(k)).ravel()
+    out = []
+    for va, vb in ((tok, b[0]), (chain, b[1]), (nxt, b[2])):
+        o = np.empty(T, dtype=va.dtype)
+        o[dst_a] = va
+        o[dst_b] = vb
+        out.append(o)
+    C = len(sizes) + m
+    cdst_a = np.arange(len(sizes)) + par
+    cdst_b = np.cumsum(nch_a) + np.arange(m)
+    osz = np.empty(C, dtype=np.asarray(sizes).dtype)
+    osz[cdst_a] = sizes
+    osz[cdst_b] = b[3]
+    opar = np.empty(C, dtype=np.asarray(par).dtype)
+    opar[cdst_a] = par
+    opar[cdst_b] = b[4]
+    return out[0], out[1], out[2], osz, opar
 
 
 def _extended(xy):
