@@ -362,7 +362,7 @@ class _Engine:
             gpos[good] = np.arange(len(good))
             gpos_t = gpos[tpar]
         bnd = tok >= 0
-        p = np.where(bnd, tok, 0)
+        p = np.maximum(tok, 0)
         k = p >> 1
         even = (p & 1) == 0
         fi = tpar * n + k
@@ -370,17 +370,21 @@ class _Engine:
         qa_k, qb_k = pqa.ravel()[fi], pqb.ravel()[fi]
         mid = (qa_k + qb_k) >> 1
         odd = bnd & ~even
-        keys = np.where(even, pkeys.ravel()[fi], self.kb + 4 * e_k + mid)
+        keys = 4 * e_k
+        keys += mid
+        keys += self.kb
+        np.copyto(keys, pkeys.ravel()[fi], where=even)
         # interior points: one block of keys per good parent
         n_spec = ch.special_xy.shape[1]
         if n_spec:
             k0 = self._new_interior(ch.special_xy[good].reshape(-1, 2))[0]
-            spec = ~bnd
-            keys[spec] = k0 + gpos_t[spec] * n_spec + (-tok[spec] - 1)
+            np.copyto(keys, (k0 - 1) + gpos_t * n_spec - tok, where=~bnd)
         # chain data
         ce = np.where(chain, e_k, -1)
-        qa = np.where(chain, np.where(even, qa_k, mid), 0)
-        qb = np.where(chain, np.where(even & (nxt == p + 1), mid, qb_k), 0)
+        qa = np.where(even, qa_k, mid)
+        qa *= chain
+        qb = np.where(even & (nxt == p + 1), mid, qb_k)
+        qb *= chain
         self.blocks.append((cells[cpar], None, csizes, keys, ce, qa, qb))
         new_keys.append(keys[odd])
 

@@ -245,7 +245,10 @@ def _refinement_points(xy, approx, center):
     s_ray = np.where(hit, s_ray, np.inf)
     # first hit along each chain's ray
     own = owner[:, None, :] == np.arange(lp)[None, :, None]  # (m, lp, n)
-    first = np.where(own, s_ray[:, None, :], np.inf).min(axis=2)
+    # rotate each row to start at its first approx vertex: every chain is then a contiguous run
+    rot = (approx[:, :1] + np.arange(n)) % n
+    starts = (np.arange(m)[:, None] * n + (approx - approx[:, :1])).ravel()
+    first = np.minimum.reduceat(np.take_along_axis(s_ray, rot, axis=1).ravel(), starts).reshape(m, lp)
     target = np.where(
         np.isfinite(first)[..., None], center[:, None, :] + np.where(np.isfinite(first), first, 0)[..., None] * d, mhat
     )
