@@ -242,23 +242,30 @@ class _Engine:
         self.n_interior += len(xy)
         return k
 
-    def coords(self, keys):
+    def coords(self, keys, is_sorted=False):
+        """Coordinates (k, 2) of point keys (k,); ``is_sorted``: the keys are known to increase."""
         keys = np.asarray(keys, dtype=np.int64)
         pts = self.mesh.points
         if len(keys) and int(keys.max()) < self.kb:  # input points only (e.g. simultaneous order)
             return pts[keys]
         out = np.empty((len(keys), 2))
-        a = keys < self.kb
+        if is_sorted:  # input, boundary and interior keys are three consecutive runs
+            i1, i2 = np.searchsorted(keys, [self.kb, self.ki])
+            a, b, c = slice(0, i1), slice(i1, i2), slice(i2, len(keys))
+            any_b, any_c = i2 > i1, len(keys) > i2
+        else:
+            a = keys < self.kb
+            b = (keys >= self.kb) & (keys < self.ki)
+            c = keys >= self.ki
+            any_b, any_c = b.any(), c.any()
         out[a] = pts[keys[a]]
-        b = (keys >= self.kb) & (keys < self.ki)
-        if b.any():
+        if any_b:
             r = keys[b] - self.kb
-            e, q = r // 4, r % 4
+            e, q = r >> 2, r & 3
             ed = self.mesh.edges[e]
             t = (q / 4.0)[:, None]
             out[b] = (1 - t) * pts[ed[:, 0]] + t * pts[ed[:, 1]]
-        c = keys >= self.ki
-        if c.any():
+        if any_c:
             allint = np.concatenate(self.interior) if self.interior else np.zeros((0, 2))
             out[c] = allint[keys[c] - self.ki]
         return out
@@ -918,8 +925,8 @@ def refine_mesh(mesh, rule, marked=None, labeler=None, order="sequential", cente
         labels = np.full(mesh.n_cells, -1, dtype=np.int64)
         cells = np.flatnonzero(mask)
         if len(cells):
-            xy, off = mesh.xy, mesh.offsets
-            # slices are views: much cheaper than np.split for many cells
+            xy, off = mesh.xy, mesh.offsets.tolist()
+            # slices (with Python-int bounds) are views: much cheaper than np.split for many cells
             got = np.asarray(labeler([xy[off[i] : off[i + 1]] for i in cells.tolist()]))
             if got.shape != (len(cells),):
                 raise ValueError(f"classifier returned labels of shape {got.shape} for {len(cells)} polygons")
@@ -937,7 +944,7 @@ def refine_mesh(mesh, rule, marked=None, labeler=None, order="sequential", cente
     used[: eng.np0] = True
     newid = np.cumsum(used) - 1
     newk = np.flatnonzero(used[eng.np0 :]) + eng.np0
-    pts = np.concatenate([mesh.points, eng.coords(newk)])
+    pts = np.concatenate([mesh.points, eng.coords(newk, is_sorted=True)])
     conn = newid[keys]
     new = PolyMesh(pts, (conn, offs), parent=parent)
     t3 = time.perf_counter()
