@@ -239,13 +239,19 @@ def is_convex(xy, offsets=None, tol=1e-12):
     """
     xy, offsets = _args(xy, offsets)
     nxt = next_index(offsets)
-    prv = prev_index(offsets)
-    a = xy - xy[prv]
-    b = xy[nxt] - xy
-    cross = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
-    scale = np.hypot(*a.T) * np.hypot(*b.T)
-    bad = (cross < -tol * scale).astype(np.float64)
-    return _segment_sum(bad, offsets) == 0
+    x, y = xy[:, 0], xy[:, 1]
+    # edge k runs from vertex k to nxt[k]; the turn at vertex nxt[k] is edge k x edge nxt[k]
+    ex, ey = x[nxt] - x, y[nxt] - y
+    fx, fy = ex[nxt], ey[nxt]
+    cross = ex * fy - ey * fx
+    # a right turn beyond round-off: cross < -tol |e| |f|, compared squared to avoid square roots
+    bad = (cross < 0) & (cross * cross > (tol * tol) * (ex * ex + ey * ey) * (fx * fx + fy * fy))
+    out = np.ones(len(offsets) - 1, dtype=bool)
+    if len(bad):
+        starts = offsets[:-1]
+        nonempty = starts < offsets[1:]
+        out[nonempty] = np.logical_or.reduceat(bad, starts[nonempty]) == 0
+    return out
 
 
 def is_simple(xy, offsets=None):
