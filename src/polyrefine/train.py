@@ -27,7 +27,6 @@ Everything is seeded: the same arguments give the same weights.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import logging
 import time
@@ -37,6 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from . import raster, shapes
+from .classify.cnn import _sha256
 from .shapes import split_indices
 
 __all__ = ["PaperCNN", "train", "RECIPES", "split_indices", "confusion_matrix", "plot_confusion"]
@@ -147,14 +147,6 @@ def plot_confusion(cm, labels, title=""):
     ax.set_title(title, fontsize=9)
     fig.tight_layout()
     return fig
-
-
-def _sha256(path):
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def _augment(x, gen):
