@@ -7,15 +7,8 @@ import pytest
 
 import polyrefine as pr
 from polyrefine import dg
-from test_dg_meshes import chevrons, hanging, triangles, u_shapes, voronoi
+from test_dg_meshes import MESHES, chevrons, hanging, triangles, u_shapes, voronoi
 
-MESHES = {
-    "triangles": lambda: triangles(3),
-    "voronoi": lambda: voronoi(12, rng=3),
-    "chevrons": lambda: chevrons(3),
-    "u_shapes": lambda: u_shapes(2),
-    "hanging": lambda: hanging(2),
-}
 
 
 def polynomial(degree, rng):

@@ -132,6 +132,16 @@ def u_shapes(n):
     return PolyMesh.from_polygons(polys)
 
 
+#: the small meshes of every kind the DG patch tests run on
+MESHES = {
+    "triangles": lambda: triangles(3),
+    "voronoi": lambda: voronoi(12, rng=3),
+    "chevrons": lambda: chevrons(3),
+    "u_shapes": lambda: u_shapes(2),
+    "hanging": lambda: hanging(2),
+}
+
+
 def test_helper_meshes_are_valid():
     meshes = [triangles(3), voronoi(20, rng=1, lloyd=3), chevrons(3), hanging(2), u_shapes(2)]
     for m in meshes:

@@ -7,7 +7,7 @@ import pytest
 
 import polyrefine as pr
 from polyrefine import dg
-from test_dg_meshes import chevrons, hanging, triangles, u_shapes, voronoi
+from test_dg_meshes import MESHES, voronoi
 
 
 class Poly:
@@ -49,13 +49,6 @@ def stokes_polynomial(p, rng):
     )
 
 
-MESHES = {
-    "triangles": lambda: triangles(3),
-    "voronoi": lambda: voronoi(12, rng=3),
-    "chevrons": lambda: chevrons(3),
-    "u_shapes": lambda: u_shapes(2),
-    "hanging": lambda: hanging(2),
-}
 
 
 @pytest.mark.parametrize("name", list(MESHES))
