@@ -47,6 +47,7 @@ __all__ = [
     "available",
     "MODELS_DIR",
     "CLASSICAL",
+    "read_metadata",
 ]
 
 #: Folder of the shipped models (``<name>.onnx`` + ``<name>.json`` + ``<name>.png``).

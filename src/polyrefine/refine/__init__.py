@@ -44,7 +44,6 @@ from __future__ import annotations
 import sys
 import types
 
-import numpy as np
 
 from . import core, points
 from .core import RefineResult, best_diagonal, build_children, normalize_marked

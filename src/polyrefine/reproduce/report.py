@@ -7,7 +7,6 @@ then one section per table / figure of the paper with a short text.
 
 from __future__ import annotations
 
-import numpy as np
 
 from .study import CNN_STRATEGIES, MESH_TITLES, METRICS, STRATEGIES
 
@@ -133,7 +132,7 @@ def render(results: dict, timings: dict, figs: dict, elapsed: float | None = Non
     # ---------------------------------------------------------------- table 1
     t1 = R["table1"]
     names = list(t1["initial"])
-    add(f"## Table 1: cells after three uniform refinements\n")
+    add("## Table 1: cells after three uniform refinements\n")
     if t1["steps"] != 3:
         add(f"(This run used {t1['steps']} steps.)\n")
     rows = [["initial grid"] + [f"{t1['initial'][m]} ({t1['paper']['initial'].get(m, 'n/a')})" for m in names]]
