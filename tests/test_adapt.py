@@ -146,8 +146,6 @@ def test_adaptive_advection_dg_reduces_error(corner):
 
 
 def test_stokes_dg_velocity_and_pressure(corner):
-    if not hasattr(pr.dg, "solve_stokes"):
-        pytest.skip("polyrefine.dg.solve_stokes has not landed yet")
     hist = adapt.run(pr.meshes.triangles(4), "stokes", method="dg", strategy="cnn-rp", steps=1, fraction=0.4,
                      classifier=corner)
     assert hist.settings["degree"] == 2

@@ -239,7 +239,7 @@ def test_polymesh_input(cnn4):
 
 
 def test_cli_classify(tmp_path, capsys):
-    io = pytest.importorskip("polyrefine.io")
+    from polyrefine import io
     from polyrefine import meshes
     from polyrefine.cli import main
 

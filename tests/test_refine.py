@@ -518,16 +518,6 @@ def test_cnn_rp_triangles_2048_with_exact_classifier(order):
     np.testing.assert_allclose(m.areas, 1 / 2048, rtol=1e-12)
 
 
-def _cnn4_available():
-    try:
-        from polyrefine import classify
-
-        return "cnn4" in classify.available()
-    except Exception:
-        return False
-
-
-@pytest.mark.skipif(not _cnn4_available(), reason="shipped cnn4 model not present")
 def test_cnn_rp_triangles_2048_with_cnn4():
     from polyrefine import classify
 

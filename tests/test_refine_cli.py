@@ -7,7 +7,7 @@ from test_refine import grid_triangles, voronoi_mesh
 import polyrefine as pr
 from polyrefine.cli import main
 
-io = pytest.importorskip("polyrefine.io")
+from polyrefine import io
 
 
 @pytest.fixture
@@ -70,16 +70,6 @@ def test_refine_bad_input_one_line_exit_2(tmp_path, vtu, capsys):
     assert not out.exists()
 
 
-def _has_cnn4():
-    try:
-        from polyrefine import classify
-
-        return "cnn4" in classify.available()
-    except Exception:
-        return False
-
-
-@pytest.mark.skipif(not _has_cnn4(), reason="shipped cnn4 model not present")
 def test_refine_default_model_three_steps_as_a_new_user_types_it(tmp_path, capsys):
     """`polyrefine refine m.vtu -o r.vtu --strategy cnn-rp --steps 3` on the paper's triangles: 2048 cells."""
     src = tmp_path / "m.vtu"

@@ -3,7 +3,6 @@
 import json
 import math
 import re
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -91,9 +90,8 @@ def test_failure_leaves_nothing_behind(tmp_path, monkeypatch):
 def quick(tmp_path_factory):
     from polyrefine import classify
 
-    missing = sorted({"cnn4", "cnn6", "cnn4-weak"} - set(classify.available()))
-    if missing:  # the shipped models land with the classification issue
-        pytest.skip(f"shipped model(s) {', '.join(missing)} not in the package yet")
+    # the models ship inside the package: a missing one is a packaging defect, not a reason to skip
+    assert {"cnn4", "cnn6", "cnn4-weak"} <= set(classify.available())
     out = tmp_path_factory.mktemp("rep") / "results"
     assert main(["reproduce", "--out", str(out), "--quick", "--no-progress"]) == 0
     return out, json.loads((out / "results.json").read_text()), (out / "report.md").read_text()
