@@ -6,13 +6,15 @@ Usage::
 
 Prints
 
-0. the fast path (``backend="fast"``, the default) against the ONNX Runtime
-   path that shipped before it (``backend="onnx"``), end to end (polygons ->
-   labels) on ``--compare-cells`` Voronoi cells, both timed in this process,
-   interleaved (best of 3 each), with the ratio and the label agreement (also
-   with ``packed=True``, bit-packed rasterization, and with 2 threads); then
-   both on the test split of every shipped model (regenerated from its
-   metadata) with their accuracies;
+0. the compiled kernel (``backend="native"``, the default where it is built),
+   the NumPy kernel (``backend="fast"``) and the ONNX Runtime path that
+   shipped before them (``backend="onnx"``, one thread: the default then),
+   end to end (polygons -> labels) on ``--compare-cells`` Voronoi cells, all
+   timed in this process, interleaved (best of 3 each), on one thread and on
+   all usable cores, with the ratios to ONNX Runtime on one thread and on as
+   many threads, and the label agreement; then every backend on the test
+   split of every shipped model (regenerated from its metadata) with its
+   accuracy;
 1. end-to-end polygons/s (rasterize + classify) of ``classify.load("cnn4")``
    on the cells of a Voronoi mesh, for a few ONNX Runtime thread / batch
    settings;
@@ -106,13 +108,25 @@ def test_split(meta, quick):
 
 
 def compare_backends(n_cells, quick):
-    """Fast path vs the ONNX Runtime path: speed ratio in one process, label agreement, test-split accuracies."""
+    """Native and NumPy kernels vs the ONNX Runtime path: speed ratios in one process, label agreement, accuracies."""
+    from polyrefine.classify import native
+
     mesh = meshes.voronoi(n_cells, rng=0)
-    print(f"\n## fast path vs ONNX Runtime path, {n_cells} Voronoi cells, end to end (rasterize + classify)")
-    print(f"load average before: {os.getloadavg()[0]:.2f} on {len(os.sched_getaffinity(0))} usable cores")
-    paths = {"fast": classify.load("cnn4"), "onnx": classify.load("cnn4", backend="onnx"),
-             "fast, packed": classify.load("cnn4", packed=True), "fast, 2 threads": classify.load("cnn4", threads=2),
-             "packed, 2 thr.": classify.load("cnn4", packed=True, threads=2)}
+    cores = len(os.sched_getaffinity(0))
+    print(f"\n## classification backends vs the ONNX Runtime path, {n_cells} Voronoi cells, end to end (rasterize + classify)")
+    print(f"load average before: {os.getloadavg()[0]:.2f} on {cores} usable cores; compiled kernel: "
+          f"{native.variant() or 'not built'} ({native.library_path()})")
+    # the path that shipped before the kernels: ONNX Runtime, one thread (the default before 0.3)
+    paths = {"onnx, 1 thread": classify.load("cnn4", backend="onnx", threads=1)}
+    if cores > 1:
+        paths[f"onnx, {cores} threads"] = classify.load("cnn4", backend="onnx", threads=cores)
+    paths["numpy, 1 thread"] = classify.load("cnn4", backend="fast", threads=1)
+    if native.available():
+        paths["native, 1 thread"] = classify.load("cnn4", backend="native", threads=1)
+        if cores > 1:
+            paths[f"native, {cores} threads"] = classify.load("cnn4", backend="native", threads=cores)
+    default = classify.load("cnn4")
+    paths[f"default ({default.backend}, {default.threads} thr.)"] = default
     best = dict.fromkeys(paths, np.inf)
     labels = {}
     for _ in range(2 if quick else 3):
@@ -120,23 +134,29 @@ def compare_backends(n_cells, quick):
             t = time.perf_counter()
             labels[key] = clf.predict(mesh)
             best[key] = min(best[key], time.perf_counter() - t)
-    for key in paths:
-        print(f"  cnn4 {key:16s} ({paths[key].backend}): {n_cells / best[key]:9,.0f} polygons/s, ratio to onnx {best['onnx'] / best[key]:.2f}x")
+    base = best["onnx, 1 thread"]
+    for key, clf in paths.items():
+        same = best.get(f"onnx, {clf.threads} threads" if clf.threads > 1 else "onnx, 1 thread", np.nan)
+        print(f"  cnn4 {key:24s}: {n_cells / best[key]:9,.0f} polygons/s, {base / best[key]:5.2f}x onnx 1 thread, "
+              f"{same / best[key]:5.2f}x onnx at {clf.threads} thread(s); same labels as onnx on "
+              f"{100 * np.mean(labels[key] == labels['onnx, 1 thread']):.3f}%")
     print(f"load average after: {os.getloadavg()[0]:.2f}")
     seen = {}
+    backends = ["fast"] + (["native"] if native.available() else [])
     for name in ("cnn4", "cnn6", "cnn4-weak"):
-        fast, ref = classify.load(name), classify.load(name, backend="onnx")
-        lf, lr = fast.predict(mesh), ref.predict(mesh)
-        key = (tuple(fast.labels), fast.metadata["seed"], fast.metadata["dataset"]["per_class"])
+        ref = classify.load(name, backend="onnx")
+        key = (tuple(ref.labels), ref.metadata["seed"], ref.metadata["dataset"]["per_class"])
         if key not in seen:
-            seen[key] = test_split(fast.metadata, quick)
+            seen[key] = test_split(ref.metadata, quick)
         polys, truth = seen[key]
-        tf, tr = fast.predict(polys), ref.predict(polys)
-        pf, pr_ = fast.predict_proba(polys), ref.predict_proba(polys)
-        print(f"  {name:9s}: same labels on {100 * np.mean(lf == lr):.3f}% of the Voronoi cells ({np.sum(lf != lr)} differ), "
-              f"{100 * np.mean(tf == tr):.3f}% of the test split ({len(truth)}); test accuracy fast {100 * np.mean(tf == truth):.2f}% "
-              f"onnx {100 * np.mean(tr == truth):.2f}% (metadata {100 * fast.metadata['test_accuracy']:.2f}%); "
-              f"max |p_fast - p_onnx| {np.abs(pf - pr_).max():.1e}")
+        lr, tr, pr_ = ref.predict(mesh), ref.predict(polys), ref.predict_proba(polys)
+        for backend in backends:
+            fast = classify.load(name, backend=backend)
+            lf, tf, pf = fast.predict(mesh), fast.predict(polys), fast.predict_proba(polys)
+            print(f"  {name:9s} {backend:6s}: same labels on {100 * np.mean(lf == lr):.3f}% of the Voronoi cells ({np.sum(lf != lr)} differ), "
+                  f"{100 * np.mean(tf == tr):.3f}% of the test split ({len(truth)}); test accuracy {backend} {100 * np.mean(tf == truth):.2f}% "
+                  f"onnx {100 * np.mean(tr == truth):.2f}% (metadata {100 * ref.metadata['test_accuracy']:.2f}%); "
+                  f"max |p - p_onnx| {np.abs(pf - pr_).max():.1e}")
 
 
 def refined_cells(n_voronoi, rng):
@@ -171,8 +191,8 @@ def refined_cells(n_voronoi, rng):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cells", type=int, default=20000)
-    ap.add_argument("--compare-cells", type=int, default=100000, help="Voronoi cells of the fast vs ONNX comparison")
-    ap.add_argument("--only-compare", action="store_true", help="stop after the fast vs ONNX comparison")
+    ap.add_argument("--compare-cells", type=int, default=100000, help="Voronoi cells of the backend comparison")
+    ap.add_argument("--only-compare", action="store_true", help="stop after the backend comparison")
     ap.add_argument("--quick", action="store_true", help="fewer cells and repeats")
     args = ap.parse_args()
     n = 2000 if args.quick else args.cells
@@ -197,7 +217,9 @@ def main():
 
     # 1. end-to-end throughput of both backends, a few settings
     best = None
-    for backend, batches in (("fast", (128, 256, 512)), ("onnx", (256, 1024, 4096))):
+    for backend, batches in (("native", (128, 256, 512)), ("fast", (128, 256, 512)), ("onnx", (256, 1024, 4096))):
+        if backend == "native" and not classify.native.available():
+            continue
         for threads in (1, 2):
             for batch in batches:
                 clf = classify.load("cnn4", threads=threads, batch_size=batch, backend=backend)

@@ -7,12 +7,12 @@ from polyrefine import classify, meshes, raster, shapes
 from polyrefine.classify import kernel
 from polyrefine.errors import InputError, ModelError
 
-MODELS = ("cnn4", "cnn6", "cnn4-weak")
+MODELS = ("cnn4", "cnn6", "cnn4-weak", "cnn4-ranked")
 
 
 @pytest.fixture(scope="module")
 def pairs():
-    return {name: (classify.load(name), classify.load(name, backend="onnx")) for name in MODELS}
+    return {name: (classify.load(name, backend="fast"), classify.load(name, backend="onnx")) for name in MODELS}
 
 
 def first_block_reference(images, w, b):
@@ -83,7 +83,7 @@ def test_rasterize_rows_is_rasterize_bitpacked():
 def test_fast_equals_onnx(pairs, name):
     fast, ref = pairs[name]
     assert fast.backend == "fast" and ref.backend == "onnx"
-    m = fast.metadata
+    m = classify.load("cnn4").metadata  # synthetic polygons (cnn4-ranked's dataset is made of mesh cells)
     data = shapes.generate(fast.labels, per_class=150, params=shapes.ShapeParams(**m["dataset"]["params"]), rng=6)
     rng = np.random.default_rng(7)
     for polys in (meshes.voronoi(3000, rng=8), data.polygons(), [shapes.regular_polygon(L, rng.uniform(0, 7)) for L in range(3, 9)]):
@@ -91,7 +91,8 @@ def test_fast_equals_onnx(pairs, name):
         assert p_fast.dtype == np.float32 and p_fast.shape == p_ref.shape
         np.testing.assert_allclose(p_fast, p_ref, atol=1e-5)
         np.testing.assert_array_equal(fast.predict(polys), ref.predict(polys))
-        np.testing.assert_array_equal(classify.load(name, packed=True).predict_proba(polys), p_fast)
+        np.testing.assert_array_equal(classify.load(name, backend="fast", packed=True).predict_proba(polys), p_fast)
+        np.testing.assert_array_equal(classify.load(name, backend="fast", packed=False).predict_proba(polys), p_fast)
     images = raster.rasterize(data.polygons()[:100])
     np.testing.assert_allclose(fast.proba_images(images), ref.proba_images(images), atol=1e-5)
 
@@ -101,7 +102,7 @@ def test_fast_path_is_deterministic_over_threads_and_batches(pairs):
     mesh = meshes.voronoi(1500, rng=9)
     p = fast.predict_proba(mesh)
     for kw in (dict(threads=2), dict(batch_size=7), dict(threads=2, batch_size=100), dict(packed=True), dict(packed=True, threads=2)):
-        np.testing.assert_array_equal(classify.load("cnn4", **kw).predict_proba(mesh), p)
+        np.testing.assert_array_equal(classify.load("cnn4", backend="fast", **kw).predict_proba(mesh), p)
     np.testing.assert_array_equal(fast.proba_images(raster.rasterize(mesh)), p)
 
 
@@ -136,3 +137,24 @@ def test_bad_backend_and_bad_graph(tmp_path):
     relu.write_bytes(b"\x3a" + bytes([len(graph)]) + graph)  # ModelProto.graph
     with pytest.raises(ModelError, match="architecture"):
         kernel.CNNKernel(relu, 64)
+
+
+def test_canonical_layer_is_the_graphs():
+    """cnn4-ranked's canonical-pose layer, read from its graph, is the eight symmetries with integer keys;
+    the kernel's pose equals the graph's on images whose keys tie, and every transform of an image gets one pose."""
+    clf = classify.load("cnn4-ranked", backend="fast")
+    keys = clf._kernel.canonical_keys
+    assert keys.shape == (4096, 16) and np.array_equal(keys, np.round(keys))
+    nodes, weights = kernel.read_onnx(clf.onnx_path)
+    np.testing.assert_array_equal(weights["canonical.perm"], kernel.d4_permutations(64))
+    assert classify.load("cnn4", backend="fast")._kernel.canonical_keys is None
+    rng = np.random.default_rng(13)
+    images = np.concatenate([raster.rasterize(meshes.voronoi(50, rng=14)), (rng.random((20, 64, 64)) < 0.5).astype(np.uint8),
+                             raster.rasterize([shapes.regular_polygon(4), shapes.regular_polygon(6)])])  # symmetric: ties
+    pose = clf._kernel.canonical_images(images)
+    for t in range(8):
+        moved = np.rot90(images if t < 4 else images.transpose(0, 2, 1), t % 4, axes=(1, 2))
+        np.testing.assert_array_equal(clf._kernel.canonical_images(np.ascontiguousarray(moved)), pose)
+    rows = kernel.pack_rows(images)
+    np.testing.assert_array_equal(kernel.unpack_rows(rows), images)
+    np.testing.assert_array_equal(clf._kernel.canonical_rows(rows), kernel.pack_rows(pose))

@@ -1,9 +1,12 @@
 """The paper's CNN at inference time (no PyTorch on this path).
 
-Two backends compute the same function: ``"fast"``, the NumPy + BLAS kernel of
-:mod:`polyrefine.classify.kernel` (first block as a lookup table, GEMMs in
-float32, batches on worker threads), and ``"onnx"``, the ONNX graph run by
-ONNX Runtime. They agree to float32 round-off (about 3e-6 in probability).
+Three backends compute the same function: ``"native"``, the compiled kernel
+of :mod:`polyrefine.classify.native` (C, vectorized, one image at a time in
+cache, batches on worker threads without the GIL); ``"fast"``, the NumPy +
+BLAS kernel of :mod:`polyrefine.classify.kernel` (first block as a lookup
+table, GEMMs in float32); and ``"onnx"``, the ONNX graph run by ONNX Runtime.
+They agree to float32 round-off (about 2e-5 in logits, 3e-6 in probability).
+docs/design.md §4.49.
 """
 
 from __future__ import annotations
@@ -13,21 +16,23 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
+from scipy.special import softmax
 
 from .. import raster
 from ..errors import InputError, ModelError
 from . import trust
 from .base import check_labels, ragged_input
-from .kernel import CNNKernel
+from . import native
+from .kernel import CNNKernel, pack_rows
 from .trust import FORMAT, sha256_file  # noqa: F401 (train.py imports sha256_file from here)
 
 __all__ = ["CNNClassifier", "read_metadata", "sha256_file", "BACKENDS"]
 
 #: Backends of :class:`CNNClassifier`.
-BACKENDS = ("auto", "fast", "onnx")
+BACKENDS = ("auto", "native", "fast", "onnx")
 
-#: Polygons rasterized and classified per step of the fast backend: the
-#: intermediate maps of 256 images (about 2 MB) stay in cache.
+#: Polygons rasterized and classified per step of the fast and native
+#: backends: the intermediate maps of 256 images (about 2 MB) stay in cache.
 FAST_BATCH = 256
 
 log = logging.getLogger(__name__)
@@ -59,35 +64,39 @@ class CNNClassifier:
     ----------
     json_path : str or Path
         Metadata file of the model (its ONNX file lies beside it).
-    threads : int, default 1
-        Worker threads. Fast backend: batches are rasterized and classified
-        on this many threads at once (BLAS itself single-threaded). ONNX
-        backend: ONNX Runtime intra-op threads. None: ``POLYREFINE_THREADS``
-        or the usable cores (at most 4). One thread is the default because
-        the machines this runs on are shared; see ``benchmarks/classify.py``
-        for both.
+    threads : int, optional
+        Worker threads. Native and fast backends: batches are rasterized and
+        classified on this many threads at once (BLAS itself single-threaded).
+        ONNX backend: ONNX Runtime intra-op threads. Default
+        (None): :func:`polyrefine.raster.default_threads`, i.e.
+        ``POLYREFINE_THREADS`` or the usable cores (at most 4); the study's
+        worker processes set ``POLYREFINE_THREADS`` so that they do not
+        oversubscribe the cores (before 0.3 the default was 1).
     batch_size : int, optional
         Polygons rasterized and classified per step; bounds memory at about
         ``batch_size * image_size**2`` bytes of images. Default
-        ``FAST_BATCH`` (256) for the fast backend, 2048 for ONNX Runtime.
+        ``FAST_BATCH`` (256) for the native and fast backends, 2048 for ONNX Runtime.
     pipeline : bool, default False
         ONNX backend only: rasterize the next batch in a background thread
         while the current one is classified (measured about 10% slower on the
         shared 2-core machine, hence off by default).
     packed : bool, default True
-        Fast backend at ``image_size`` 64: rasterize with
+        Native and fast backends at ``image_size`` 64: rasterize with
         :func:`polyrefine.raster.rasterize_rows` (bit-packed rows, the same
         pixels as the training's :func:`~polyrefine.raster.rasterize`, tested
         bit for bit in ``tests/test_classify_fast.py``; about 4x faster) and
         read the codes from the bits, never making uint8 images (end to end
         1.47x against 1.32x the ONNX path unpacked, 2e4 Voronoi cells, load 3.5).
         ``False`` rasterizes with :func:`~polyrefine.raster.rasterize`.
-    backend : {"auto", "fast", "onnx"}, default "auto"
+    backend : {"auto", "native", "fast", "onnx"}, default "auto"
+        ``"native"``: :class:`polyrefine.classify.native.NativeCNN`, the
+        compiled kernel (64x64 images of the paper's architecture);
         ``"fast"``: :class:`polyrefine.classify.kernel.CNNKernel`, NumPy +
         BLAS; ``"onnx"``: ONNX Runtime on the shipped graph (the path before
-        the fast kernel existed, kept as the reference); ``"auto"``: fast when
-        the graph has the paper's architecture (every model ``polyrefine
-        train`` writes has), else ONNX Runtime.
+        the fast kernels existed, kept as the reference); ``"auto"``: native
+        when the graph has the paper's architecture and the compiled kernel is
+        built and vectorized here (:func:`polyrefine.classify.native.available`),
+        else fast for the paper's architecture, else ONNX Runtime.
 
     Attributes
     ----------
@@ -96,7 +105,7 @@ class CNNClassifier:
     metadata : dict
         Everything recorded at training time (accuracy, confusion matrix, ...).
     backend : str
-        The backend in use, ``"fast"`` or ``"onnx"``.
+        The backend in use, ``"native"``, ``"fast"`` or ``"onnx"``.
     trusted : bool
         True for a shipped model whose files match the sha256, labels and
         image size pinned in :data:`polyrefine.classify.trust.PINNED`; False
@@ -111,7 +120,7 @@ class CNNClassifier:
     with ``packed=True``, the same pixels bit-packed).
     """
 
-    def __init__(self, json_path, threads=1, batch_size=None, pipeline=False, backend="auto", packed=True):
+    def __init__(self, json_path, threads=None, batch_size=None, pipeline=False, backend="auto", packed=True):
         self.metadata, self.onnx_path, self.trusted = trust.read_metadata(json_path)
         self.name = self.metadata.get("name", Path(json_path).stem)
         self.labels = check_labels(self.metadata["labels"])
@@ -124,19 +133,24 @@ class CNNClassifier:
         if self.threads < 1:
             raise InputError(f"threads must be >= 1, got {threads}")
         self._kernel = None
+        self._native = None
         self._session = None
-        if backend in ("auto", "fast"):
+        if backend != "onnx":
             try:
                 self._kernel = CNNKernel(self.onnx_path, self.image_size)
             except ModelError as exc:
-                if backend == "fast":
+                if backend != "auto":
                     raise
                 log.info("%s: ONNX Runtime backend (%s)", self.name, exc)
         if self._kernel is not None:  # one score per label, whichever backend runs the graph
             trust.check_outputs(len(self._kernel.fc[1]), self.metadata, self.onnx_path)
-        self.backend = "fast" if self._kernel is not None else "onnx"
+            if backend == "native" or (backend == "auto" and self.image_size == 64 and native.available()):
+                if self.image_size != 64:
+                    raise ModelError(f"{self.name}: the native backend classifies 64x64 images, not {self.image_size}")
+                self._native = native.NativeCNN(*self._kernel.weights, keys=self._kernel.canonical_keys)
+        self.backend = "native" if self._native is not None else "fast" if self._kernel is not None else "onnx"
         if batch_size is None:
-            batch_size = FAST_BATCH if self.backend == "fast" else 2048
+            batch_size = 2048 if self.backend == "onnx" else FAST_BATCH
         self.batch_size = int(batch_size)
         if self.batch_size < 1:
             raise InputError(f"batch_size must be >= 1, got {batch_size}")
@@ -162,12 +176,15 @@ class CNNClassifier:
         return f"CNNClassifier({self.name!r}, labels={self.labels}{acc}, backend={self.backend!r})"
 
     def _classify(self, images):
+        if self._native is not None:
+            rows = pack_rows(images)
+            return softmax(self._native.logits_rows(rows), axis=1).astype(np.float32, copy=False)
         if self._kernel is not None:
             return self._kernel.proba(images)
         return self._session.run(None, {self._input: images})[0]
 
     def _map(self, fn, chunks):
-        """``fn`` over chunks, on ``threads`` workers for the fast backend (BLAS single-threaded)."""
+        """``fn`` over chunks, on ``threads`` workers for the native and fast backends (BLAS single-threaded)."""
         if self._kernel is None:
             return map(fn, chunks)
         from threadpoolctl import threadpool_limits
@@ -217,7 +234,10 @@ class CNNClassifier:
                 # bit-packed rows straight from the scan lines: no uint8 images at all
                 b0, b1 = chunk
                 rows = raster.rasterize_rows((xy[offsets[b0] : offsets[b1]], offsets[b0 : b1 + 1] - offsets[b0]), size=64)
-                out[b0:b1] = self._kernel.proba_rows(rows)
+                if self._native is not None:
+                    out[b0:b1] = softmax(self._native.logits_rows(rows), axis=1)
+                else:
+                    out[b0:b1] = self._kernel.proba_rows(rows)
             else:
                 out[chunk[0] : chunk[1]] = self._classify(images(chunk))
 

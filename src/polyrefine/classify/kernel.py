@@ -44,6 +44,10 @@ __all__ = ["read_onnx", "CNNKernel", "first_block_table", "patch_codes", "row_co
 
 #: op types of the graph polyrefine.train exports, for 6 conv blocks
 _EXPECTED_OPS = ["Constant", "Unsqueeze", "Cast"] + ["Conv", "Relu", "MaxPool"] * 5 + ["Conv", "Relu", "Flatten", "Gemm", "Softmax"]
+#: the ops torch 2.13 exports for :class:`polyrefine.train.Canonical` (between Cast and the first Conv)
+_CANONICAL_OPS = ["Shape", "Constant", "Gather", "Constant", "Unsqueeze", "Constant", "Concat", "Reshape", "MatMul"] + [
+    "Constant"] * 4 + ["Slice"] + ["Constant"] * 4 + ["Slice", "ReduceMax", "Equal", "Shape", "ConstantOfShape", "Where",
+    "ArgMax", "Gather", "GatherElements", "Constant", "Unsqueeze", "Constant", "Constant", "Constant", "Concat", "Reshape"]
 
 
 # --------------------------------------------------------------------------- protobuf
@@ -104,6 +108,8 @@ def _tensor(buf):
             name = bytes(v).decode()
         elif f == 9:
             raw = v
+    if dtype == 7 and raw is not None:  # INT64 (the canonical layer's permutations)
+        return name, np.frombuffer(raw, dtype="<i8").astype(np.int64).reshape(dims)
     if dtype != 1:  # FLOAT
         return name, None
     data = np.frombuffer(raw, dtype="<f4") if raw is not None else np.concatenate(floats or [np.zeros(0, "<f4")])
@@ -130,7 +136,7 @@ def read_onnx(path):
     Returns
     -------
     nodes : list of (op_type, inputs, attributes)
-    weights : dict name -> ndarray (float32)
+    weights : dict name -> ndarray (float32; int64 for INT64 tensors)
 
     Raises
     ------
@@ -171,10 +177,44 @@ def _read_onnx(path):
     return nodes, weights
 
 
-def _paper_cnn_weights(path, size):
-    """``[(W, b) x 6], (Wfc, bfc)`` of a graph of the shipped architecture, else ModelError."""
+def d4_permutations(size):
+    """(8, size * size) pixel permutations of the square's symmetries, as :class:`polyrefine.train.Canonical` builds them.
+
+    Transform ``t`` maps an image ``x`` to ``x.flat[perm[t]]``, which is
+    ``np.rot90(x if t < 4 else x.T, t % 4)``.
+    """
+    idx = np.arange(size * size).reshape(size, size)
+    return np.stack([np.rot90(idx if t < 4 else idx.T, t % 4).reshape(-1) for t in range(8)])
+
+
+def _canonical_weights(path, nodes, weights, size):
+    """The (size^2, 16) key matrix of the canonical-pose layer, checked against the transforms it assumes."""
+    matmul = next(i for op, i, _ in nodes if op == "MatMul")
+    gather = [i for op, i, _ in nodes if op == "Gather"]
+    keys = weights.get(matmul[1])
+    perm = weights.get(gather[-1][0]) if gather else None
+    if keys is None or keys.shape != (size * size, 16) or perm is None or perm.shape != (8, size * size):
+        raise ModelError(f"{path}: canonical-pose layer without its key matrix and permutations")
+    if not np.array_equal(perm, d4_permutations(size)):
+        raise ModelError(f"{path}: canonical-pose permutations are not the square's eight symmetries")
+    if not np.array_equal(keys, np.round(keys)) or keys.min() < 0 or keys.max() >= 2**11:
+        raise ModelError(f"{path}: canonical-pose keys are not integers below 2**11 (exact float32 sums)")
+    return np.ascontiguousarray(keys, dtype=np.float32)
+
+
+def _paper_cnn_weights(path, size, canonical=False):
+    """``[(W, b) x 6], (Wfc, bfc)`` of a graph of the shipped architecture, else ModelError.
+
+    With ``canonical=True`` also the canonical-pose key matrix (or None when
+    the graph has no such layer) as a third value.
+    """
     nodes, weights = read_onnx(path)
     ops = [op for op, _, _ in nodes]
+    keys = None
+    if ops[3:-len(_EXPECTED_OPS) + 3] == _CANONICAL_OPS and ops[:3] + ops[-len(_EXPECTED_OPS) + 3:] == _EXPECTED_OPS:
+        keys = _canonical_weights(path, nodes[3 : 3 + len(_CANONICAL_OPS)], weights, size)
+        nodes = nodes[:3] + nodes[3 + len(_CANONICAL_OPS):]
+        ops = [op for op, _, _ in nodes]
     if ops != _EXPECTED_OPS:
         raise ModelError(f"{path}: graph {ops} is not the architecture the fast kernel implements")
     for op, inputs, a in nodes:
@@ -206,7 +246,7 @@ def _paper_cnn_weights(path, size):
         c_in = w.shape[0]
     if size % 32 or fc[0].shape[1] != c_in * (size // 32) ** 2:
         raise ModelError(f"{path}: Gemm weights {fc[0].shape} do not fit {size}x{size} images")
-    return convs, fc
+    return (convs, fc, keys) if canonical else (convs, fc)
 
 
 # --------------------------------------------------------------------------- block 1
@@ -413,6 +453,43 @@ def _to_phases(m, out):
     return out
 
 
+# --------------------------------------------------------------------------- canonical pose
+
+
+def canonical_images(images, keys):
+    """Each uint8 image in the pose :class:`polyrefine.train.Canonical` picks, shape (n, S, S).
+
+    The keys of the eight transforms are ``image.flat @ keys`` (integers below
+    2**24: exact in float32 in any summation order, so the choice is the
+    graph's bit for bit); the transform with the largest first key wins, ties
+    broken by the second key, then by the lower index (ONNX ArgMax).
+    """
+    n, s = images.shape[:2]
+    k = images.reshape(n, s * s).astype(np.float32) @ keys
+    k1, k2 = k[:, :8], k[:, 8:]
+    t = np.where(k1 == k1.max(axis=1, keepdims=True), k2, -1.0).argmax(axis=1)
+    out = images.copy()
+    for tt in np.unique(t[t > 0]):
+        sel = t == tt
+        x = images[sel]
+        out[sel] = np.rot90(x if tt < 4 else x.transpose(0, 2, 1), tt % 4, axes=(1, 2))
+    return out
+
+
+def pack_rows(images):
+    """Bit-packed rows (n, S) uint64 of uint8 images (n, S, S), S <= 64 (bit c = column c)."""
+    n, s = images.shape[:2]
+    padded = images if s == 64 else np.pad(images, ((0, 0), (0, 0), (0, 64 - s)))
+    return np.packbits(padded, axis=2, bitorder="little").view("<u8")[:, :, 0]
+
+
+def unpack_rows(rows, size=64):
+    """uint8 images (n, size, size) of bit-packed rows, the inverse of :func:`pack_rows`."""
+    n = len(rows)
+    bits = np.unpackbits(np.ascontiguousarray(rows, dtype="<u8").view(np.uint8).reshape(n, size, 8), axis=2, bitorder="little")
+    return bits[:, :, :size]
+
+
 class CNNKernel:
     """The shipped CNN as NumPy + BLAS; see the module docstring.
 
@@ -427,11 +504,15 @@ class CNNKernel:
     Raises
     ------
     ModelError
-        If the graph is not the paper's architecture.
+        If the graph is not the paper's architecture (optionally behind the
+        canonical-pose layer of :class:`polyrefine.train.Canonical`, which
+        :meth:`canonical_images` evaluates exactly).
     """
 
     def __init__(self, onnx_path, size):
-        convs, (wfc, bfc) = _paper_cnn_weights(onnx_path, size)
+        convs, (wfc, bfc), self.canonical_keys = _paper_cnn_weights(onnx_path, size, canonical=True)
+        #: the graph's weights as read: ``([(W, b)] * 6, (Wfc, bfc))`` (for :mod:`.native`)
+        self.weights = (convs, (wfc, bfc))
         self.size = int(size)
         w1, b1 = convs[0]
         # (C, 65537): the extra last entry is block 2's zero padding (a pixel outside the map)
@@ -449,9 +530,19 @@ class CNNKernel:
         self.last = (_dense_matrix(w6, s), np.repeat(b6.astype(np.float32), s * s))
         self.fc = (np.ascontiguousarray(wfc.T), bfc.astype(np.float32))
 
+    def canonical_images(self, images):
+        """The images in the graph's canonical pose (:func:`canonical_images`); unchanged without that layer."""
+        return images if self.canonical_keys is None else canonical_images(images, self.canonical_keys)
+
+    def canonical_rows(self, rows):
+        """:meth:`canonical_images` of bit-packed rows (n, S) uint64, as rows."""
+        if self.canonical_keys is None:
+            return rows
+        return pack_rows(canonical_images(unpack_rows(rows, self.size), self.canonical_keys))
+
     def logits(self, images):
         """Pre-softmax outputs, ndarray of shape (n, n_classes), float32, of uint8 images (n, S, S)."""
-        return self.logits_codes(patch_codes(images))
+        return self.logits_codes(patch_codes(self.canonical_images(images)))
 
     def logits_codes(self, codes):
         """:meth:`logits` from the first block's patch codes (n, S / 2, S / 2) (:func:`patch_codes`, :func:`row_codes`)."""
@@ -505,4 +596,4 @@ class CNNKernel:
 
     def proba_rows(self, rows):
         """Softmax of the logits of bit-packed images (n, S) uint64 (S <= 64), shape (n, n_classes)."""
-        return softmax(self.logits_codes(row_codes(rows, self.size)), axis=1).astype(np.float32, copy=False)
+        return softmax(self.logits_codes(row_codes(self.canonical_rows(rows), self.size)), axis=1).astype(np.float32, copy=False)
