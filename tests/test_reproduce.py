@@ -346,3 +346,36 @@ def test_real_meshes_section(quick):
         assert set(d["errors"]) == set(real["columns"])
         assert all(v > 0 for e in d["errors"].values() for v in e.values())
         assert d["cells_after"]["MP"] > d["n_cells"]
+
+
+def test_ranked_studies_follow_from_the_curves(quick):
+    """Every convergence study with cnn4-ranked: the cnn4 column is the main study's ratio, the marks and the
+    count follow from the ranked ratios, and the report shows the section."""
+    _, res, md = quick
+    R = res["ranked_studies"]
+    if not R["present"]:
+        assert "not shipped" in R["note"]
+        return
+    specs = [s for s in STUDIES if s.classifier == "cnn4"]
+    assert set(R["studies"]) == {s.key for s in specs}
+    n = ok = ok4 = 0
+    for spec in specs:
+        conv = res["convergence"][spec.key]["curves"]
+        for meth in spec.methods:
+            for norm in spec.norms[meth]:
+                for g in R["grids"]:
+                    mp = conv[meth][g]["mp"]
+                    for s in ("cnn-rp", "cnn-mp"):
+                        pair = R["studies"][spec.key]["ratios"][meth][norm][g][s]
+                        c4 = conv[meth][g][s]
+                        ref = verdicts.compare_at_equal_ndofs(c4["ndofs"], c4["errors"][norm], mp["ndofs"],
+                                                              mp["errors"][norm])["mean_ratio"]
+                        assert pair["cnn4"] == pytest.approx(ref, rel=1e-12)
+                        assert pair["cnn4-ranked"] > 0
+                        assert pair["no_higher_than_mp"] == (pair["cnn4-ranked"] <= 1 + R["tol"])
+                        n += 1
+                        ok += pair["no_higher_than_mp"]
+                        ok4 += pair["cnn4"] <= 1 + R["tol"]
+    assert (R["n_items"], R["n_no_higher"], R["n_no_higher_cnn4"]) == (n, ok, ok4)
+    assert R["verdict"] == ("holds" if ok == n else f"missed on {n - ok} of {n}")
+    assert f"Holds on {ok} of {n} (study, norm, grid, strategy) items (`cnn4`: {ok4})" in md

@@ -410,6 +410,36 @@ def _pm(sp, nd=2):
     return f"{sp['mean']:.{nd}f} ± {sp['std']:.{nd}f} [{sp['min']:.{nd}f}, {sp['max']:.{nd}f}]"
 
 
+def _ranked_studies(R) -> list:
+    """Every convergence study with `cnn4-ranked` beside `cnn4` (results.json "ranked_studies")."""
+    if not R:
+        return []
+    if not R.get("present"):
+        return [f"**Every problem with `cnn4-ranked`**: {R.get('note', 'not computed.')}", ""]
+    L = [f"**Every problem with `cnn4-ranked`** (the paper's convergence studies on today's grids, the CNN "
+         f"strategies' classifier `cnn4-ranked` beside `cnn4`): geometric-mean error ratio CNN / MP at equal ndofs, "
+         f"`cnn4` → `cnn4-ranked`; \u2713 where `cnn4-ranked` is no higher than MP (ratio <= 1 + {R['tol']:g}). "
+         f"Holds on {R['n_no_higher']} of {R['n_items']} (study, norm, grid, strategy) items "
+         f"(`cnn4`: {R['n_no_higher_cnn4']}).\n"]
+    rows = []
+    for key, d in R["studies"].items():
+        for meth, by_norm in d["ratios"].items():
+            for norm, by_grid in by_norm.items():
+                for s in CNN_STRATEGIES:
+                    cells = []
+                    for g in R["grids"]:
+                        p = by_grid[g][s]
+                        if p["cnn4-ranked"] is None:
+                            cells.append("-")
+                            continue
+                        c4 = "-" if p["cnn4"] is None else f"{p['cnn4']:.3f}"
+                        cells.append(f"{c4} → {p['cnn4-ranked']:.3f}" + (" \u2713" if p["no_higher_than_mp"] else ""))
+                    rows.append([d["title"], f"{METHOD.get(meth, meth)} {norm}", LABEL.get(s, s)] + cells)
+    L.append(_table(["study", "norm", "strategy"] + [_mesh(g) for g in R["grids"]], rows))
+    L.append("")
+    return L
+
+
 def _beyond(r: ReportInput) -> list:
     S = r.results.get("seeds")
     if not S:
@@ -460,6 +490,7 @@ def _beyond(r: ReportInput) -> list:
                 for g, by in q["per_mesh"].items() for s, d in by.items()]
         L.append(_table(["mesh", "strategy", "metrics", "which", "at least 5"], rows))
         L.append("")
+    L += _ranked_studies(r.results.get("ranked_studies"))
     real = r.results.get("real_meshes")
     if real is not None:
         L.append("**Real meshes** (`../shared/meshes/real`, read at run time): " + real.get("note", ""))

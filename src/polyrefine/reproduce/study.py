@@ -210,6 +210,74 @@ def _seed_study(config, prog, n_jobs):
     return out
 
 
+def _ranked_studies(config, st, prog, n_jobs):
+    """Every convergence study of ``cnn4`` (Poisson, advection-diffusion, Stokes; uniform and adaptive) with the
+    CNN strategies' classifier ``cnn4-ranked``: error ratio CNN / MP at equal ndofs on today's grids, beside
+    ``cnn4``'s ratio from the main study (issue 12: "the error at equal ndofs ... for MP, cnn4 and cnn4-ranked
+    side by side")."""
+    from .. import classify
+    from .verdicts import TOL, compare_at_equal_ndofs
+
+    clf = "cnn4-ranked"
+    if clf not in classify.available():
+        return {"present": False, "note": f"`{clf}` is not shipped in this installation: not computed."}
+    names = list(st.coarse)
+    specs = [spec for spec in STUDIES if spec.classifier == "cnn4"]
+    n_uniform = max(st.convergence[spec.key].steps for spec in specs if spec.fraction == 1.0)
+    keys = [(m, s) for m in names for s in CNN_STRATEGIES]
+    task = prog.add(f"{clf}: uniform refinement", len(keys))
+    seqs = execute([Task(k, st.coarse[k[0]].n_cells, SequenceJob(st.coarse[k[0]], k[1], n_uniform, clf, config.order))
+                    for k in keys], n_jobs, lambda key: prog.advance(task))
+    tasks = []
+    for spec in specs:
+        study = st.convergence[spec.key]
+        initial = st.coarse if spec.initial == "coarse" else st.fine
+        weight = 15.0 if spec.problem == "stokes" else 1.0
+        for meth in spec.methods:
+            degree = study.degree[meth]
+            for m in names:
+                for s in CNN_STRATEGIES:
+                    if spec.fraction == 1.0:
+                        seq, cst = seqs[(m, s)]
+                        job = UniformRunJob(seq[:study.steps + 1], cst[:study.steps + 1], spec.problem, meth, degree,
+                                            s, clf, config.order)
+                        cost = weight * seq[study.steps].n_cells
+                    else:
+                        job = AdaptiveRunJob(initial[m], spec.problem, meth, s, study.steps, spec.fraction, clf,
+                                             degree, config.order)
+                        cost = weight * initial[m].n_cells * 3.0 ** study.steps
+                    tasks.append(Task((spec.key, meth, m, s), cost, job))
+    task = prog.add(f"{clf}: convergence studies", len(tasks))
+    runs = execute(tasks, n_jobs, lambda key: prog.advance(task))
+    out = {"present": True, "classifier": clf, "compared_with": "cnn4", "tol": TOL, "grids": names, "studies": {}}
+    n_ok = n_all = n_cnn4 = 0
+    for spec in specs:
+        study = st.convergence[spec.key]
+        d = {"title": study.title, "problem": spec.problem, "fraction": spec.fraction, "steps": study.steps,
+             "ratios": {}}
+        for meth in spec.methods:
+            for norm in spec.norms[meth]:
+                rows = {}
+                for m in names:
+                    mp = study.curves[(meth, m, "mp")]
+                    for s in CNN_STRATEGIES:
+                        pair = {}
+                        for who, curve in (("cnn4", study.curves[(meth, m, s)]), (clf, runs[(spec.key, meth, m, s)].curve)):
+                            pair[who] = compare_at_equal_ndofs(curve.ndofs, curve.errors[norm], mp.ndofs,
+                                                               mp.errors[norm])["mean_ratio"]
+                        r = pair[clf]
+                        pair["no_higher_than_mp"] = None if r is None else bool(r <= 1.0 + TOL)
+                        n_all += 1
+                        n_ok += bool(pair["no_higher_than_mp"])
+                        n_cnn4 += pair["cnn4"] is not None and pair["cnn4"] <= 1.0 + TOL
+                        rows.setdefault(m, {})[s] = pair
+                d["ratios"].setdefault(meth, {})[norm] = rows
+        out["studies"][spec.key] = d
+    out["n_no_higher"], out["n_items"], out["n_no_higher_cnn4"] = n_ok, n_all, int(n_cnn4)
+    out["verdict"] = "holds" if n_ok == n_all else f"missed on {n_all - n_ok} of {n_all}"
+    return out
+
+
 def real_meshes_folder():
     """``$POLYREFINE_REAL_MESHES`` if set; else ``../shared/meshes/real`` beside the source checkout (the CI
     layout) or beside the current folder (a user running the README's command in a clone with ``pip install .``),
@@ -478,6 +546,7 @@ def compute(config: Config = FULL, progress=None, n_jobs: int = 1) -> Study:
     R["seeds"] = _seed_study(config, prog, n_jobs)
     R["seeds"]["verdicts"] = seed_verdicts(R["seeds"])
     R["real_meshes"] = _real_meshes(config, prog, n_jobs)
+    R["ranked_studies"] = _ranked_studies(config, st, prog, n_jobs)
 
     # ---- sample cells refined by each strategy (labels 3..6); ONNX Runtime is used in this process only
     # after the worker pools have forked
