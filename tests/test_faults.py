@@ -40,8 +40,11 @@ def env():
 def start(argv, cwd, code=None):
     """The CLI (or a Python snippet) in a new session: its pid is its process group id."""
     cmd = [sys.executable, "-c", code] if code else [sys.executable, "-m", "polyrefine.cli", *argv]
+    # SIGINT at its default disposition in the child, as in a terminal: a test run started in the background
+    # of a shell without job control inherits it ignored, and Python then never installs its Ctrl-C handler
     return subprocess.Popen(cmd, cwd=cwd, env=env(), start_new_session=True, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+                            stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
 
 
 def group(pgid):
