@@ -31,10 +31,10 @@
 #endif
 #define INLINE static inline __attribute__((always_inline))
 
-/* 8 floats; the unaligned variant for loads and stores anywhere (GCC and
+/* 8 floats; the unaligned (and aliasing) variant for loads and stores of float arrays (GCC and
    Clang vector extensions: SSE pairs, AVX or AVX-512 per target clone) */
 typedef float v8 __attribute__((vector_size(32)));
-typedef float v8u __attribute__((vector_size(32), aligned(4)));
+typedef float v8u __attribute__((vector_size(32), aligned(4), may_alias));
 
 /* conv3x3 of a padded channel-first map (CI, H+2, H+2) -> (CO, H, H): a row
    of H = 8 G floats for OB output channels at a time, so that each input load
