@@ -9,7 +9,7 @@ import pytest
 
 from polyrefine import classify, meshes, raster, shapes
 from polyrefine.classify import kernel, native
-from polyrefine.errors import ModelError
+from polyrefine.errors import InputError, ModelError
 
 MODELS = ("cnn4", "cnn6", "cnn4-weak", "cnn4-ranked")
 
@@ -105,6 +105,8 @@ def test_bad_input():
         native.NativeCNN(wide, fc)
     with pytest.raises(ModelError, match="channels"):
         native.pack_params(convs, (np.zeros((4, 128), np.float32), np.zeros(4, np.float32)))
+    with pytest.raises(InputError, match="variant"):
+        native.NativeCNN(convs, fc, force="sse9")
     too_far = native.VARIANTS[-1] if native.variant() != native.VARIANTS[-1] else None
     if too_far is not None:
         with pytest.raises(ModelError, match="not supported"):
@@ -131,3 +133,22 @@ def test_canonical_pose_equals_the_numpy_one():
         np.testing.assert_array_equal(native.canonical_rows(rows_of(moved), keys), rows_of(pose))
     with pytest.raises(ModelError, match="keys"):
         native.canonical_rows(rows_of(images), keys[:100])
+
+
+def test_a_damaged_library_falls_back_to_the_numpy_kernel(tmp_path):
+    """A file that is not a loadable library (a broken build, another platform's) is not used: warning, NumPy kernel."""
+    pkg = tmp_path / "polyrefine"
+    import shutil
+
+    shutil.copytree(os.path.dirname(classify.__file__).rsplit(os.sep, 1)[0], pkg,
+                    ignore=shutil.ignore_patterns("*.so", "__pycache__"))
+    import importlib.machinery
+
+    (pkg / "classify" / f"_cnn{importlib.machinery.EXTENSION_SUFFIXES[0]}").write_bytes(b"not an ELF file")
+    code = ("from polyrefine import classify; from polyrefine.classify import native; "
+            "print(native.variant(), classify.load('cnn4').backend)")
+    env = {k: v for k, v in os.environ.items() if k != "POLYREFINE_NATIVE"}
+    out = subprocess.run([sys.executable, "-c", code], env={**env, "PYTHONPATH": str(tmp_path)}, capture_output=True,
+                         text=True, check=True, cwd=tmp_path)
+    assert out.stdout.split() == ["None", "fast"]
+    assert "cannot be loaded" in out.stderr

@@ -237,7 +237,7 @@ def _block_hierarchy(A, blocksize, B, symmetric):
         # pyamg warns when B has fewer columns than the block size (DG p >= 2 with B = 1, x, y): intended
         warnings.filterwarnings("ignore", message="Having less target vectors")
         # strength threshold AMG_STRENGTH_THETA and energy-minimizing prolongation smoothing (pyamg's defaults:
-        # 0 and Jacobi): SIPG p = 1 on Voronoi meshes, rtol 1e-10, one core, load ~1 (/work notes, issue #14):
+        # 0 and Jacobi): SIPG p = 1 on Voronoi meshes, rtol 1e-10, one core, load ~1 (docs/design.md §4.38):
         # 10^5 cells 78 -> 52 iterations, setup + solve 12.0 -> 8.9 s; 10^6 cells 91 -> 56 iterations,
         # 179 -> 131 s (setup 42.7 s of it); theta 0.08 alone 61 iterations at 10^5, with symmetric block
         # Gauss-Seidel 46-50 iterations but 153 s at 10^6 (dearer sweeps), theta 0.25 363 iterations

@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import ModelError
+from ..errors import InputError, ModelError
 
 __all__ = ["available", "variant", "VARIANTS", "library_path", "NativeCNN", "pack_params", "canonical_rows"]
 
@@ -63,7 +63,11 @@ def _library():
     path = library_path()
     if path is None:
         return None
-    lib = ctypes.CDLL(str(path))
+    try:
+        lib = ctypes.CDLL(str(path))
+    except OSError as exc:  # a damaged or foreign file: fall back, say why
+        log.warning("%s cannot be loaded (%s): using the NumPy kernel (reinstall polyrefine)", path, exc)
+        return None
     try:
         version = lib.pr_cnn_abi_version()
     except AttributeError:
@@ -180,6 +184,8 @@ class NativeCNN:
     ModelError
         If the library is not loaded, the architecture is another one, or the
         forced variant is not supported here.
+    InputError
+        If ``force`` is not a name of :data:`VARIANTS`.
     """
 
     def __init__(self, convs, fc, keys=None, force=None):
@@ -192,6 +198,8 @@ class NativeCNN:
         if len(self.params) != self._lib.pr_cnn_param_count(self.n_classes):
             raise ModelError("compiled kernel and parameter layout disagree; rebuild polyrefine")
         best = self._lib.pr_cnn_variant()
+        if force is not None and force not in VARIANTS:
+            raise InputError(f"unknown kernel variant {force!r}: use one of {', '.join(VARIANTS)}")
         self.variant_index = best if force is None else VARIANTS.index(force)
         if self.variant_index > best:
             raise ModelError(f"kernel variant {force!r} is not supported on this processor (best: {VARIANTS[best]!r})")

@@ -210,6 +210,21 @@ def _seed_study(config, prog, n_jobs):
     return out
 
 
+def _convergence_task(spec, meth, degree, steps, mesh_name, strategy, classifier, uniform, initial, order):
+    """The :class:`Task` of one convergence run of ``spec``: a uniform run on the first ``steps + 1`` meshes of
+    ``uniform = (meshes, costs)``, or an adaptive run from ``initial``; its cost orders the pool (Stokes systems
+    are ~15x larger per cell and their direct solves dominate)."""
+    weight = 15.0 if spec.problem == "stokes" else 1.0
+    if spec.fraction == 1.0:
+        seq, cst = uniform[0][:steps + 1], uniform[1][:steps + 1]
+        job = UniformRunJob(seq, cst, spec.problem, meth, degree, strategy, classifier, order)
+        cost = weight * seq[-1].n_cells
+    else:
+        job = AdaptiveRunJob(initial, spec.problem, meth, strategy, steps, spec.fraction, classifier, degree, order)
+        cost = weight * initial.n_cells * 3.0 ** steps
+    return Task((spec.key, meth, mesh_name, strategy), cost, job)
+
+
 def _ranked_studies(config, st, prog, n_jobs):
     """Every convergence study of ``cnn4`` (Poisson, advection-diffusion, Stokes; uniform and adaptive) with the
     CNN strategies' classifier ``cnn4-ranked``: error ratio CNN / MP at equal ndofs on today's grids, beside
@@ -232,21 +247,12 @@ def _ranked_studies(config, st, prog, n_jobs):
     for spec in specs:
         study = st.convergence[spec.key]
         initial = st.coarse if spec.initial == "coarse" else st.fine
-        weight = 15.0 if spec.problem == "stokes" else 1.0
         for meth in spec.methods:
-            degree = study.degree[meth]
             for m in names:
                 for s in CNN_STRATEGIES:
-                    if spec.fraction == 1.0:
-                        seq, cst = seqs[(m, s)]
-                        job = UniformRunJob(seq[:study.steps + 1], cst[:study.steps + 1], spec.problem, meth, degree,
-                                            s, clf, config.order)
-                        cost = weight * seq[study.steps].n_cells
-                    else:
-                        job = AdaptiveRunJob(initial[m], spec.problem, meth, s, study.steps, spec.fraction, clf,
-                                             degree, config.order)
-                        cost = weight * initial[m].n_cells * 3.0 ** study.steps
-                    tasks.append(Task((spec.key, meth, m, s), cost, job))
+                    uniform = seqs[(m, s)] if spec.fraction == 1.0 else None
+                    tasks.append(_convergence_task(spec, meth, study.degree[meth], study.steps, m, s, clf, uniform,
+                                                   initial[m], config.order))
     task = prog.add(f"{clf}: convergence studies", len(tasks))
     runs = execute(tasks, n_jobs, lambda key: prog.advance(task))
     out = {"present": True, "classifier": clf, "compared_with": "cnn4", "tol": TOL, "grids": names, "studies": {}}
@@ -515,22 +521,13 @@ def compute(config: Config = FULL, progress=None, n_jobs: int = 1) -> Study:
         T["convergence"][spec.key] = {}
         for meth in spec.methods:
             degree = study.degree[meth]
-            # Stokes systems are ~15x larger per cell and their direct solves dominate the run
-            weight = 15.0 if spec.problem == "stokes" else 1.0
             for m in names:
                 for s in spec.strategies:
                     clf_name = None if s == "mp" else spec.classifier
-                    if spec.fraction == 1.0:
-                        src = spec.classifier if s != "mp" else "cnn4"
-                        seq = st.uniform[(src, m, s)][:steps + 1]
-                        cst = costs[(src, m, s)][:steps + 1]
-                        job = UniformRunJob(seq, cst, spec.problem, meth, degree, s, clf_name, config.order)
-                        cost = weight * seq[-1].n_cells
-                    else:
-                        job = AdaptiveRunJob(initial[m], spec.problem, meth, s, steps, spec.fraction, clf_name,
-                                             degree, config.order)
-                        cost = weight * initial[m].n_cells * 3.0 ** steps
-                    tasks.append(Task((spec.key, meth, m, s), cost, job))
+                    src = spec.classifier if s != "mp" else "cnn4"
+                    uniform = (st.uniform[(src, m, s)], costs[(src, m, s)]) if spec.fraction == 1.0 else None
+                    tasks.append(_convergence_task(spec, meth, degree, steps, m, s, clf_name, uniform, initial[m],
+                                                   config.order))
     done = execute(tasks, n_jobs, lambda key: prog.advance(bars[key[0]]))
     for task_ in tasks:
         key, meth, m, s = task_.key
