@@ -25,6 +25,8 @@ def test_square_quad_rule_and_its_score():
     q = quality.metrics([SQUARE * 0.5])
     Q = np.mean([q[k][0] for k in quality.METRICS])  # four equal children: worst = mean
     assert np.isclose(r.quality[0, a, 0], Q)
+    # four squares similar to the parent: k E_children / E_parent = 4 * 4 / 2^4 = 1, no efficiency charge
+    assert abs(r.efficiency[0, a, 0]) < 1e-12
     assert np.isclose(r.rule_score[0, a, 0], Q)
     # the L = 3 rules leave a child of diameter 0.79 of the square's: not a real refinement
     assert np.all(r.rho[0, 0] > lb.RHO_MAX) and r.score[0, 0] == -np.inf
@@ -37,10 +39,10 @@ def test_triangle_every_label_is_the_triangle_rule():
 
 
 def test_cost_term_charges_children_per_size_reduction():
-    # the score is Q - beta log2(k rho^2): recompute it from the recorded parts
+    # the score is Q - beta log2(k rho^2) - gamma log2(k E_children / E_parent): recompute it from the parts
     cells = pr.meshes.voronoi(60, rng=4)
-    r = lb.rank_cells(cells, beta=0.4)
-    s = r.quality - 0.4 * np.log2(r.n_children * r.rho**2)
+    r = lb.rank_cells(cells, beta=0.4, gamma=0.7)
+    s = r.quality - 0.4 * np.log2(r.n_children * r.rho**2) - 0.7 * r.efficiency
     s[(r.rho > lb.RHO_MAX) | (r.n_children < 2)] = -np.inf
     np.testing.assert_allclose(r.rule_score, s)
     np.testing.assert_allclose(r.score, s.mean(axis=2))
@@ -71,6 +73,70 @@ def test_ranking_is_similarity_invariant():
     assert np.array_equal(lb.rank_cells([p[::-1] for p in polys]).labels, base.labels)
 
 
+def _reference_interpolation_error(poly):
+    """Independent of lb.interpolation_error: the VEM interpolant built explicitly (trapezoid edge integrals
+    of the vertex values give the projection's gradient), |grad q - g|^2 integrated over a fan of triangles
+    with the three-edge-midpoint rule (exact for the quadratic integrand), the stabilization summed."""
+    poly = np.asarray(poly, float)
+    if np.sum(poly[:, 0] * np.roll(poly[:, 1], -1) - np.roll(poly[:, 0], -1) * poly[:, 1]) < 0:
+        poly = poly[::-1]
+    total = 0.0
+    for H in (np.eye(2), np.diag([1.0, -1.0]), np.array([[0.0, 1.0], [1.0, 0.0]])):
+        q = lambda x: 0.5 * np.einsum("...i,ij,...j->...", x, H, x)
+        a, b = poly, np.roll(poly, -1, axis=0)
+        t = b - a
+        normal = np.stack([t[:, 1], -t[:, 0]], axis=1)  # outward, times the length
+        area = 0.5 * np.sum(a[:, 0] * b[:, 1] - b[:, 0] * a[:, 1])
+        g = np.sum(normal * (0.5 * (q(a) + q(b)))[:, None], axis=0) / area
+        c = poly.mean(axis=0)
+        integral = 0.0
+        for i in range(len(poly)):
+            tri = np.array([c, a[i], b[i]])
+            (ux, uy), (vx, vy) = tri[1] - tri[0], tri[2] - tri[0]
+            ar = 0.5 * abs(ux * vy - uy * vx)
+            mids = 0.5 * (tri + np.roll(tri, -1, axis=0))
+            integral += ar / 3 * sum(np.sum((H @ m - g) ** 2) for m in mids)
+        proj = poly @ g
+        proj += np.mean(q(poly)) - np.mean(proj)
+        total += integral + np.sum((q(poly) - proj) ** 2)
+    return total
+
+
+def test_interpolation_error_closed_form():
+    # unit square: g = 0 for the three quadratics by symmetry; each consistency term is int |x|^2 = 1/6; xy has
+    # vertex values +-1/4 and adds 4/16 of stabilization
+    assert np.isclose(lb.interpolation_error([SQUARE])[0], 3 / 6 + 1 / 4, rtol=1e-14)
+    # a triangle: the projection is the linear interpolant, no stabilization, the error is that of
+    # linear interpolation; it blows up as the largest angle tends to 180 degrees (maximum-angle condition)
+    flat = [np.array([[0.0, 0.0], [1.0, 0.0], [0.5, h]]) for h in (0.3, 0.1, 0.03, 0.01)]
+    e = lb.interpolation_error(flat) / np.array([0.5 * h for h in (0.3, 0.1, 0.03, 0.01)])  # per unit area
+    assert np.all(np.diff(e) > 0) and e[-1] > 50 * e[0]
+    polys = pr.meshes.voronoi(30, rng=6).polygons() + [TRIANGLE, regular(7), *flat]
+    polys += pr.refine(pr.meshes.voronoi(6, rng=1), "cnn-rp", classifier="corner").polygons()  # hanging nodes
+    ref = np.array([_reference_interpolation_error(p) for p in polys])
+    np.testing.assert_allclose(lb.interpolation_error(polys), ref, rtol=1e-10)
+
+
+def test_interpolation_error_scaling_and_invariance():
+    polys = pr.meshes.voronoi(40, rng=7).polygons()
+    e = lb.interpolation_error(polys)
+    c, s = np.cos(1.1), np.sin(1.1)
+    R = np.array([[c, s], [-s, c]])
+    np.testing.assert_allclose(lb.interpolation_error([0.5 * p @ R + [3.0, -7.0] for p in polys]), e / 16, rtol=1e-9)
+    np.testing.assert_allclose(lb.interpolation_error([p[::-1] * [-1.0, 1.0] for p in polys]), e, rtol=1e-9)
+    np.testing.assert_allclose(lb.interpolation_error([np.roll(p, 2, axis=0) for p in polys]), e, rtol=1e-9)
+
+
+def test_error_term_refuses_the_large_angle_child():
+    # a quadrilateral with an angle of 150 degrees: read as a triangle (L = 3), CNN-RP cuts it into a sliver
+    # with an angle near 180 degrees. Quality and count alone prefer that rule; the error per unknown does not.
+    quad = np.array([[0.0, 0.0], [1.0, 0.0], [0.85, 0.43], [-0.06, 1.19]])
+    r0, r = lb.rank_cells([quad], gamma=0.0), lb.rank_cells([quad])
+    assert r0.labels.tolist() == [3] and r.labels.tolist() == [4]
+    assert r.efficiency[0, 0, 0] > r.efficiency[0, 1, 0] + 0.3
+    np.testing.assert_allclose(r0.quality, r.quality)
+
+
 def test_lookahead_adds_the_childrens_best_scores():
     r0 = lb.rank_cells([SQUARE, regular(5)])
     r1 = lb.rank_cells([SQUARE, regular(5)], lookahead=True)
@@ -84,12 +150,12 @@ def test_ranked_classifier_and_bad_input():
     assert clf.predict([SQUARE, TRIANGLE]).tolist() == [4, 3]
     m = pr.refine(pr.meshes.voronoi(9, rng=1), "cnn-rp", classifier=clf)
     assert m.is_valid()
-    for kw in (dict(labels=(4,)), dict(labels=(2, 3)), dict(rho_max=0.0), dict(beta=-1.0)):
+    for kw in (dict(labels=(4,)), dict(labels=(2, 3)), dict(rho_max=0.0), dict(beta=-1.0), dict(gamma=-0.1)):
         with pytest.raises(pr.errors.InputError):
             lb.rank_cells([SQUARE], **kw)
 
 
-SMALL = dict(seeds=(1,), triangles=(2,), voronoi=(12,), smoothed_voronoi=(), nonconvex=(2,), quads=(3,),
+SMALL = dict(seeds=(1,), triangles=(2,), distorted=(4,), distortion=(0.12,), voronoi=(12,), smoothed_voronoi=(), nonconvex=(2,), quads=(3,),
              quad_noise=(0.2,), skew=(0.5,), aspects=(1.0, 3.0), levels=1, max_per_source=60,
              large_voronoi=(), large_lloyd=())
 
@@ -110,6 +176,38 @@ def test_dataset_is_deduplicated_balanced_and_seeded():
         lb.dataset(params={"no_such": 1})
 
 
+def test_candidates_and_margin():
+    r = lb.rank_cells([SQUARE, TRIANGLE, regular(5), np.array([[0.0, 0.0], [1.0, 0.0], [0.85, 0.43], [-0.06, 1.19]])])
+    c = r.candidates
+    # square: labels 4, 5, 6 are one rule (4 stands for it), label 3 is not a real refinement
+    assert c[0].tolist() == [-np.inf, r.score[0, 1], -np.inf, -np.inf]
+    # triangle: every label is the triangle rule: one candidate, no runner-up
+    assert np.isfinite(c[1, 0]) and np.all(c[1, 1:] == -np.inf) and r.margin[1] == np.inf and r.margin[0] == np.inf
+    # pentagon: 5 and 6 are one rule
+    assert c[2, 3] == -np.inf and c[2, 2] == r.score[2, 2]
+    # in general: the finite candidates are distinct, every label's score is that of a candidate label <= it,
+    # the margin is the gap between the best two candidates
+    v = lb.rank_cells(pr.meshes.voronoi(80, rng=3))
+    for sc, cand, mg in zip(v.score, v.candidates, v.margin):
+        fin = np.sort(cand[np.isfinite(cand)])
+        assert len(np.unique(fin)) == len(fin)
+        for j in np.flatnonzero(np.isfinite(sc)):
+            assert np.any(cand[: j + 1] == sc[j])
+        assert mg == (np.inf if len(fin) == 1 else fin[-1] - fin[-2])
+    assert r.margin[3] > 0 and np.argmax(c[3]) == r.label_set.index(r.labels[3])
+
+
+def test_dataset_carries_scores_and_drops_near_ties():
+    d, info = lb.dataset((3, 4, 5), per_class=40, params=SMALL, rng=3)
+    assert d.scores.shape == (len(d), 3)
+    # the best candidate is the label; a subset keeps the rows
+    np.testing.assert_array_equal(np.asarray((3, 4, 5))[np.argmax(d.scores, axis=1)], d.labels)
+    np.testing.assert_array_equal(d.subset([2, 0]).scores, d.scores[[2, 0]])
+    d2, info2 = lb.dataset((3, 4, 5), per_class=40, params={**SMALL, "min_margin": 0.02}, rng=3)
+    assert info2["n_ambiguous"] > 0 and info["n_ambiguous"] == 0
+    assert np.all(lb.rank_cells(d2.ragged(), (3, 4, 5)).margin >= 0.02)
+
+
 def test_canonical_keys_are_orbit_invariant():
     img = raster.rasterize(pr.meshes.voronoi(30, rng=6))
     k = lb._canonical_keys(img)
@@ -125,3 +223,19 @@ def test_real_cells_carry_hanging_nodes():
     assert len(src) == len(sizes)
     # refined cells have aligned vertices (hanging nodes): more vertices than any base triangle or quad
     assert sizes[np.char.find(src.astype(str), "/") >= 0].max() > sizes[src == "quads"].max()
+
+
+def test_distorted_grids_have_near_flat_corners():
+    rng = np.random.default_rng(0)
+    m = lb._distorted_grid(16, 0.15, rng)
+    assert m is not None and m.is_valid() and m.n_cells == 256
+    np.testing.assert_allclose(m.areas.sum(), 1.0, rtol=1e-12)  # periodic map: opposite sides move alike, the total area stays 1
+    worst = []
+    for p in m.polygons():
+        e_in, e_out = p - np.roll(p, 1, axis=0), np.roll(p, -1, axis=0) - p
+        cos = np.sum(e_in * e_out, axis=1) / np.linalg.norm(e_in, axis=1) / np.linalg.norm(e_out, axis=1)
+        worst.append(180.0 - np.degrees(np.arccos(np.clip(cos, -1, 1))).min())
+    assert max(worst) > 150.0
+    # the source is in the dataset
+    _, _, src = lb.real_cells(SMALL, rng=0)
+    assert "distorted_quads" in set(src.tolist()) and any(s.startswith("distorted_quads/") for s in src.tolist())

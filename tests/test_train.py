@@ -125,7 +125,7 @@ def test_canonical_pose_is_one_image_per_orbit():
             assert torch.equal(canon(x), base)
 
 
-SMALL = dict(seeds=(1,), triangles=(2,), voronoi=(12,), smoothed_voronoi=(), nonconvex=(2,), quads=(3,),
+SMALL = dict(seeds=(1,), triangles=(2,), distorted=(4,), distortion=(0.12,), voronoi=(12,), smoothed_voronoi=(), nonconvex=(2,), quads=(3,),
              quad_noise=(0.2,), skew=(0.5,), aspects=(1.0, 3.0), levels=1, max_per_source=80,
              large_voronoi=(300,), large_lloyd=())
 
@@ -152,3 +152,15 @@ def test_ranked_training_is_exactly_orientation_invariant(tmp_path):
                     p[:, 0] = -p[:, 0]
                 q.append(p)
             np.testing.assert_array_equal(clf.predict_proba(q), p0)
+
+
+def test_soft_targets_from_the_ranking_scores(tmp_path):
+    meta = T.train(tmp_path, labels=(3, 4, 5), per_class=60, name="s", source="ranked", canonical=True,
+                   ranked_params=SMALL, max_epochs=1, batch_size=32, seed=1, temperature=0.05)
+    assert meta["training"]["temperature"] == 0.05 and "softmax" in meta["training"]["loss"]
+    assert 0.0 <= meta["test_accuracy"] <= 1.0 and meta["confusion_matrix"]
+    with pytest.raises(ValueError, match="temperature"):
+        T.train(tmp_path, labels=(3, 4, 5), per_class=20, name="x", temperature=0.05, max_epochs=1)
+    with pytest.raises(ValueError, match="temperature"):
+        T.train(tmp_path, labels=(3, 4, 5), per_class=60, name="y", source="ranked", ranked_params=SMALL,
+                max_epochs=1, temperature=0.0)

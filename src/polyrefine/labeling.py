@@ -19,21 +19,31 @@ all of them with one rule: ``2 * len(labels)`` calls per batch, no Python
 loop per cell.
 
 Score of one outcome (one cell, one rule), with ``k`` children, ``rho`` the
-largest child diameter over the parent's diameter, and the six metrics of
-:mod:`polyrefine.quality` of each child (UF relative to the largest sibling)::
+largest child diameter over the parent's diameter, the six metrics of
+:mod:`polyrefine.quality` of each child (UF relative to the largest sibling)
+and ``E`` the interpolation error of :func:`interpolation_error` (of the
+children summed, of the parent)::
 
     Q     = mean over the six metrics of (worst + mean over the children) / 2
-    cost  = log2(k * rho**2)          # children per unit of size reduction
-    score = Q - beta * cost           if rho <= rho_max (a real refinement)
-          = -inf                      otherwise
+    cost  = log2(k * rho**2)                  # children per unit of size reduction
+    eff   = log2(k * E_children / E_parent)   # error per degree of freedom, relative
+    score = Q - beta * cost - gamma * eff     if rho <= rho_max (a real refinement)
+          = -inf                              otherwise
 
 ``k * rho**2`` is 1 for the ideal isotropic halving (four children of half
 the diameter) and grows with each child that does not buy a size reduction;
-``beta`` (:data:`BETA`) converts one doubling of it into quality. The score
-of a label is the mean of its CNN-RP and CNN-MP scores (one classifier serves
+``beta`` (:data:`BETA`) converts one doubling of it into quality. ``E`` is
+the squared VEM energy error of the interpolant of the quadratics (h^4
+scaling), so ``k * E_children / E_parent`` is 1 when the children are similar
+to the parent, whatever their number, and grows when a rule makes children
+on which a first-order method approximates worse per unknown: sliver
+triangles with an angle near 180 degrees (the maximum-angle condition), cells
+of very unequal sizes. ``gamma`` (:data:`GAMMA`) weights it. The score of a
+label is the mean of its CNN-RP and CNN-MP scores (one classifier serves
 both strategies); a label none of whose rules is a real refinement of the
-cell is never chosen (``-inf``). ``BETA`` and ``RHO_MAX`` were chosen by the
-study of ``benchmarks/train.py --study`` (docs/design.md §4.35).
+cell is never chosen (``-inf``). ``BETA``, ``GAMMA`` and ``RHO_MAX`` were
+chosen by the study of ``benchmarks/labeling.py`` (docs/design.md
+§4.35, §4.50).
 
 Optional one-step look-ahead (``lookahead=True``): the score of a rule adds
 the mean, over its children, of the best score of each child (the children
@@ -54,11 +64,13 @@ from .ragged import Ragged, polygons as _polygons
 
 __all__ = [
     "BETA",
+    "GAMMA",
     "RHO_MAX",
     "STRATEGIES",
     "Ranking",
     "ConstantLabel",
     "rank_cells",
+    "interpolation_error",
     "RankedClassifier",
     "real_cells",
     "dataset",
@@ -67,6 +79,8 @@ __all__ = [
 
 #: Weight of the cost term log2(k rho^2) against the children quality Q (study: docs/design.md §4.35).
 BETA = 0.15
+#: Weight of the error-per-unknown term log2(k E_children / E_parent) (study: docs/design.md §4.50).
+GAMMA = 0.3
 #: A rule is a real refinement of a cell when its largest child has at most this fraction of the parent's diameter.
 RHO_MAX = 0.75
 #: The strategies whose rules are ranked for each label.
@@ -102,6 +116,9 @@ class Ranking:
     n_children : ndarray of shape (n, n_labels, n_strategies), int
     rho : ndarray of shape (n, n_labels, n_strategies)
         Largest child diameter over the parent's.
+    efficiency : ndarray of shape (n, n_labels, n_strategies)
+        ``log2(k E_children / E_parent)`` of each rule (:func:`interpolation_error`; 0: children similar
+        to the parent).
     feasible : ndarray of shape (n,), bool
         Some label has a finite score.
     params : dict
@@ -115,8 +132,92 @@ class Ranking:
     quality: np.ndarray
     n_children: np.ndarray
     rho: np.ndarray
+    efficiency: np.ndarray
     feasible: np.ndarray
     params: dict = field(default_factory=dict)
+
+    @property
+    def candidates(self):
+        """:attr:`score` with each label that is the same rule as a smaller one (an equal score: labels >= n
+        of an n-gon) set to ``-inf``: the distinct candidates, the smallest label standing for its rule (the
+        image of a cell does not show its hanging nodes, so the smallest label is the one to learn)."""
+        s = np.where(np.isfinite(self.score), self.score, -np.inf)
+        out = s.copy()
+        for j in range(1, s.shape[1]):
+            same = np.any(s[:, :j] == s[:, j : j + 1], axis=1)
+            out[same, j] = -np.inf
+        return out
+
+    @property
+    def margin(self):
+        """Score of the best label minus that of the best label of a different score (another rule; labels
+        >= n are one rule and tie), per cell: inf when every label is the same rule, -inf when infeasible."""
+        s = np.where(np.isfinite(self.score), self.score, -np.inf)
+        best = s.max(axis=1)
+        with np.errstate(invalid="ignore"):
+            other = np.where(s < best[:, None] - 1e-12, s, -np.inf).max(axis=1)
+            return np.where(np.isfinite(best), best - other, -np.inf)
+
+
+#: Hessians of the quadratics of :func:`interpolation_error`: an orthogonal basis of the symmetric 2 x 2
+#: matrices, all of Frobenius norm sqrt(2), so the summed error is invariant under rotations and mirrors.
+_HESSIANS = (np.eye(2), np.diag([1.0, -1.0]), np.array([[0.0, 1.0], [1.0, 0.0]]))
+
+
+def interpolation_error(polygons):
+    """Squared VEM energy error of the interpolant of quadratics, per polygon (closed form, no quadrature).
+
+    For a polygon ``E`` and ``q(x) = x^T H x / 2``: ``I q`` is the lowest-order virtual element
+    interpolant (the vertex values, linear along the edges), ``g`` the gradient of its projection
+    ``Pi^nabla I q`` (``|E|^-1 sum_e |e| (q(a) + q(b)) / 2 n_e``, what the VEM computes) and ``p``
+    that projection (its vertex mean equal to the mean of ``q``). The error is the VEM energy of
+    ``q - I q`` seen by the method::
+
+        |grad q - g|^2_{L2(E)}  +  sum_i (q(v_i) - p(v_i))^2       (consistency + "dofi-dofi" stabilization)
+
+    summed over ``H`` in ``I``, ``diag(1, -1)`` and ``[[0, 1], [1, 0]]`` (rotation invariant). The first
+    term is exact from the polygon's area, first and second moments (shoelace sums); on a triangle it is
+    the H1 error of linear interpolation, which grows without bound as an angle tends to 180 degrees (the
+    maximum-angle condition) and the second term vanishes. It scales as the fourth power of the size.
+
+    Parameters
+    ----------
+    polygons : PolyMesh, sequence of (k, 2) arrays or (xy, offsets)
+        Simple polygons (either orientation).
+
+    Returns
+    -------
+    ndarray of shape (n,)
+    """
+    xy, rag = _polygons(polygons)
+    if rag.n == 0:
+        return np.zeros(0)
+    # vertex-mean coordinates (round-off: cells far from the origin); q changes by an affine function,
+    # which the interpolant and the projection reproduce exactly
+    p = xy - (rag.sum(xy) / rag.sizes[:, None])[rag.owner]
+    x, y = p[:, 0], p[:, 1]
+    xn, yn = x[rag.next], y[rag.next]
+    cross = x * yn - xn * y
+    sign = np.sign(rag.sum(cross))
+    area = 0.5 * np.abs(rag.sum(cross))
+    w = cross * sign[rag.owner]  # counter-clockwise
+    first = np.stack([rag.sum((x + xn) * w), rag.sum((y + yn) * w)], axis=1) / 6.0
+    ixx = rag.sum((x * x + x * xn + xn * xn) * w) / 12.0
+    iyy = rag.sum((y * y + y * yn + yn * yn) * w) / 12.0
+    ixy = rag.sum((x * yn + 2.0 * x * y + 2.0 * xn * yn + xn * y) * w) / 24.0
+    second = np.stack([np.stack([ixx, ixy], -1), np.stack([ixy, iyy], -1)], -2)
+    normal = np.stack([yn - y, x - xn], axis=1) * sign[rag.owner, None]  # outward, times the edge length
+    total = np.zeros(rag.n)
+    for H in _HESSIANS:
+        q = 0.5 * np.einsum("ni,ij,nj->n", p, H, p)
+        g = rag.sum(normal * (0.5 * (q + q[rag.next]))[:, None]) / area[:, None]
+        # int |H x - g|^2 = tr(H^2 M2) - 2 g . H M1 + |E| |g|^2
+        consistency = (np.einsum("jk,njk->n", H @ H, second) - 2.0 * np.einsum("ni,ij,nj->n", g, H, first)
+                       + area * np.einsum("ni,ni->n", g, g))
+        r = q - np.einsum("ni,ni->n", g[rag.owner], p)
+        r -= (rag.sum(r) / rag.sizes)[rag.owner]
+        total += consistency + rag.sum(r * r)
+    return total
 
 
 def _normalized_layout(xy, rag):
@@ -140,7 +241,8 @@ def _normalized_layout(xy, rag):
 
 
 def _outcomes(mesh, label, strategy):
-    """(Q, k, rho, child mesh) of every cell of ``mesh`` refined with one rule."""
+    """(Q, k, rho, summed interpolation error of the children, child mesh) of every cell of ``mesh`` refined
+    with one rule."""
     from .refinement import refine
 
     res = refine(mesh, strategy, classifier=ConstantLabel(label), order="simultaneous", validate=False, result=True)
@@ -162,17 +264,18 @@ def _outcomes(mesh, label, strategy):
         mean = np.bincount(parent, weights=v, minlength=n) / k
         q += 0.5 * (worst + mean)
     q /= len(quality.METRICS)
+    err = np.bincount(parent, weights=interpolation_error(child), minlength=n)
     # a kept (unrefined) cell is its own only child: not a refinement
-    return q, k, rho, child
+    return q, k, rho, err, child
 
 
-def _score(q, k, rho, beta, rho_max):
+def _score(q, k, rho, eff, beta, gamma, rho_max):
     with np.errstate(divide="ignore", invalid="ignore"):
-        s = q - beta * np.log2(k * rho**2)
+        s = q - beta * np.log2(k * rho**2) - gamma * eff
     return np.where((rho <= rho_max) & (k > 1), s, -np.inf)
 
 
-def rank_cells(polygons, labels=(3, 4, 5, 6), *, beta=BETA, rho_max=RHO_MAX, strategies=STRATEGIES,
+def rank_cells(polygons, labels=(3, 4, 5, 6), *, beta=BETA, gamma=GAMMA, rho_max=RHO_MAX, strategies=STRATEGIES,
                lookahead=False, batch=20000):
     """Label each cell by the rule whose refinement scores best (module docstring).
 
@@ -183,6 +286,8 @@ def rank_cells(polygons, labels=(3, 4, 5, 6), *, beta=BETA, rho_max=RHO_MAX, str
     labels : sequence of int, default (3, 4, 5, 6)
         The label set.
     beta : float, default :data:`BETA`
+    gamma : float, default :data:`GAMMA`
+        Weight of the error-per-unknown term (0: the session-2 criterion, quality and count only).
     rho_max : float, default :data:`RHO_MAX`
     strategies : sequence of str, default ("cnn-rp", "cnn-mp")
     lookahead : bool, default False
@@ -201,6 +306,8 @@ def rank_cells(polygons, labels=(3, 4, 5, 6), *, beta=BETA, rho_max=RHO_MAX, str
         raise InputError(f"rho_max must lie in (0, 1], got {rho_max}")
     if beta < 0:
         raise InputError(f"beta must be >= 0, got {beta}")
+    if gamma < 0:
+        raise InputError(f"gamma must be >= 0, got {gamma}")
     strategies = tuple(strategies)
     xy, rag = _polygons(polygons)
     n = rag.n
@@ -208,32 +315,36 @@ def rank_cells(polygons, labels=(3, 4, 5, 6), *, beta=BETA, rho_max=RHO_MAX, str
     Q = np.zeros((n, nl, ns))
     K = np.zeros((n, nl, ns), dtype=np.int64)
     R = np.zeros((n, nl, ns))
+    EFF = np.zeros((n, nl, ns))
     LA = np.zeros((n, nl, ns))
     for b0 in range(0, n, batch):
         idx = np.arange(b0, min(n, b0 + batch))
         sub, rows = rag.take(idx)
         mesh, _ = _normalized_layout(xy[rows], sub)
+        e_parent = interpolation_error(mesh)
         for a, L in enumerate(label_set):
             for b, s in enumerate(strategies):
-                q, k, rho, child = _outcomes(mesh, L, s)
+                q, k, rho, e_children, child = _outcomes(mesh, L, s)
                 Q[idx, a, b], K[idx, a, b], R[idx, a, b] = q, k, rho
+                EFF[idx, a, b] = np.log2(k * e_children / e_parent)
                 if lookahead:
-                    inner = rank_cells(child, label_set, beta=beta, rho_max=rho_max, strategies=strategies,
-                                       lookahead=False, batch=batch)
+                    inner = rank_cells(child, label_set, beta=beta, gamma=gamma, rho_max=rho_max,
+                                       strategies=strategies, lookahead=False, batch=batch)
                     best = inner.rule_score.max(axis=(1, 2))
                     best = np.where(np.isfinite(best), best, -1.0)  # a child that cannot be refined costs a point
                     LA[idx, a, b] = np.bincount(child.parent, weights=best, minlength=len(idx)) / k
-    rule = _score(Q, K, R, beta, rho_max) + LA
+    rule = _score(Q, K, R, EFF, beta, gamma, rho_max) + LA
     with np.errstate(invalid="ignore"):
         score = rule.mean(axis=2)  # -inf if one strategy's rule is not a real refinement
     feasible = np.isfinite(score).any(axis=1)
     best = np.where(feasible, np.argmax(np.where(np.isfinite(score), score, -np.inf), axis=1), 0)
     return Ranking(
         labels=np.asarray(label_set)[best], label_set=label_set, strategies=strategies, score=score,
-        rule_score=rule, quality=Q, n_children=K, rho=R, feasible=feasible,
-        params={"beta": float(beta), "rho_max": float(rho_max), "strategies": list(strategies),
-                "lookahead": bool(lookahead), "criterion": "Q - beta log2(k rho^2), rho <= rho_max; "
-                "Q = mean over UF CR APR MA ER NPD of (worst + mean)/2 over the children; label score = mean over strategies"},
+        rule_score=rule, quality=Q, n_children=K, rho=R, efficiency=EFF, feasible=feasible,
+        params={"beta": float(beta), "gamma": float(gamma), "rho_max": float(rho_max), "strategies": list(strategies),
+                "lookahead": bool(lookahead), "criterion": "Q - beta log2(k rho^2) - gamma log2(k E_children / "
+                "E_parent), rho <= rho_max; Q = mean over UF CR APR MA ER NPD of (worst + mean)/2 over the children; "
+                "E = VEM interpolation error of quadratics; label score = mean over strategies"},
     )
 
 
@@ -266,12 +377,15 @@ DATASET_DEFAULTS = dict(
     quad_noise=(0.15, 0.3),
     skew=(0.0, 0.4, 0.8, 1.5, 2.5),
     aspects=(1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0),
+    distorted=(),  # opt-in, e.g. (4, 8, 16) with distortion (0.08, 0.12, 0.15): measured worse (docs/design.md §4.50)
+    distortion=(0.08, 0.12, 0.15),
     large_voronoi=(2000, 2000, 2000),
     large_lloyd=(300,),
     levels=2,
     refiners=("mp", "cnn-mp", "cnn-rp"),
     refine_classifier="corner",
     max_per_source=2000,
+    min_margin=0.0,
 )
 
 
@@ -290,6 +404,22 @@ def _quad_grid(n, noise, skew, rng, aspect=1.0):
     a = (j * (n + 1) + i).ravel()
     cells = np.stack([a, a + 1, a + n + 2, a + n + 1], axis=1)
     return PolyMesh(pts, cells)
+
+
+def _distorted_grid(n, amplitude, rng):
+    """An n x n quadrilateral grid of the unit square under the smooth map x + a s, y + a s with
+    s = sin(2 pi (x + p)) sin(2 pi (y + q)) (random phases p, q; the classic distorted-quadrilateral test
+    mesh of the VEM and finite-volume literature): cells with one angle of 150-175 degrees, which a 64-pixel
+    image hardly tells from a triangle. None if the map folds a cell."""
+    t = np.linspace(0.0, 1.0, n + 1)
+    X, Y = np.meshgrid(t, t, indexing="xy")
+    ph = rng.uniform(0.0, 1.0, 2)
+    s = np.sin(2 * np.pi * (X + ph[0])) * np.sin(2 * np.pi * (Y + ph[1]))
+    pts = np.stack([(X + amplitude * s).ravel(), (Y + amplitude * s).ravel()], axis=1)
+    i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="xy")
+    a = (j * (n + 1) + i).ravel()
+    mesh = PolyMesh(pts, np.stack([a, a + 1, a + n + 2, a + n + 1], axis=1))
+    return mesh if mesh.is_valid() else None
 
 
 def _rectangles(aspect, nx=3, ny=3):
@@ -329,6 +459,11 @@ def _base_meshes(p, rng):
                 for sk in p["skew"]:
                     # strongly sheared grids (angles of 145-160 degrees, like FVCA5 mesh4) are a source of their own
                     out.append(("quads" if sk < 1.5 else "skewed_quads", _quad_grid(n, noise, sk, rng)))
+        for n in p["distorted"]:
+            for a in p["distortion"]:
+                m = _distorted_grid(n, a, rng)
+                if m is not None:
+                    out.append(("distorted_quads", m))
     return out
 
 
@@ -407,6 +542,8 @@ def dataset(labels=(3, 4, 5, 6), per_class=3000, params=None, rng=0, size=64, ra
     each label then keeps ``min(per_class, count of the rarest label)`` cells drawn at random (seeded);
     with ``balance="repeat"`` each label keeps at most ``per_class`` cells and the rarer labels are
     balanced later by repeating their training cells (:func:`polyrefine.train.train` does).
+    A cell whose best label beats every other rule by less than ``params["min_margin"]`` (:attr:`Ranking.margin`,
+    default 0: keep all) is left out: near-ties are labels the network cannot learn and that matter little.
 
     Returns
     -------
@@ -447,7 +584,8 @@ def dataset(labels=(3, 4, 5, 6), per_class=3000, params=None, rng=0, size=64, ra
     sub, rows = rag.take(keep)
     xy, rag, source = xy[rows], sub, source[keep]
     ranking = rank_cells((xy, rag), labels, **(rank_kwargs or {}))
-    ok = ranking.feasible
+    margin = ranking.margin
+    ok = ranking.feasible & (margin >= float(p["min_margin"]))
     lab = ranking.labels
     counts = {int(L): int(np.sum(ok & (lab == L))) for L in ranking.label_set}
     take = min(per_class, min(counts.values())) if balance == "drop" else int(per_class)
@@ -465,7 +603,8 @@ def dataset(labels=(3, 4, 5, 6), per_class=3000, params=None, rng=0, size=64, ra
         "n_drawn": int(len(pre)),
         "n_unique": int(n_unique),
         "n_ranked": int(len(keep)),
-        "n_infeasible": int(np.sum(~ok)),
+        "n_infeasible": int(np.sum(~ranking.feasible)),
+        "n_ambiguous": int(np.sum(ranking.feasible & ~ok)),
         "label_counts_unique": counts,
         "per_class": int(take),
         "balance": balance,
@@ -473,4 +612,4 @@ def dataset(labels=(3, 4, 5, 6), per_class=3000, params=None, rng=0, size=64, ra
         "per_class_requested": int(per_class),
         "sources": {s: int(c) for s, c in zip(*np.unique(source[chosen], return_counts=True))},
     }
-    return Dataset(xy[rows2], sub2.offsets.copy(), lab[chosen].astype(np.int64)), info
+    return Dataset(xy[rows2], sub2.offsets.copy(), lab[chosen].astype(np.int64), ranking.candidates[chosen]), info

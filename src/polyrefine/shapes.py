@@ -144,11 +144,16 @@ class Dataset:
         Polygon ``i`` owns ``xy[offsets[i]:offsets[i + 1]]``.
     labels : ndarray of shape (n,), int64
         The class of each polygon: the number of sides of its regular polygon.
+    scores : ndarray of shape (n, n_labels), optional
+        Score of every label of the label set per polygon (outcome-ranked data,
+        :func:`polyrefine.labeling.dataset`; ``-inf``: not a candidate); None for
+        the synthetic data.
     """
 
     xy: np.ndarray
     offsets: np.ndarray
     labels: np.ndarray
+    scores: np.ndarray | None = None
 
     def __len__(self):
         return len(self.labels)
@@ -165,7 +170,8 @@ class Dataset:
         """The samples ``index`` (an integer array), in that order."""
         index = np.asarray(index, dtype=np.int64)
         sub, rows = Ragged(self.offsets, check=False).take(index)
-        return Dataset(self.xy[rows], sub.offsets.copy(), self.labels[index].copy())
+        return Dataset(self.xy[rows], sub.offsets.copy(), self.labels[index].copy(),
+                       None if self.scores is None else self.scores[index].copy())
 
 
 def regular_polygon(n, angle=0.0):

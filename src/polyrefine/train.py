@@ -64,9 +64,10 @@ RECIPES = {
     "cnn6": dict(labels=(3, 4, 5, 6, 7, 8), per_class=20000, seed=0, max_epochs=3, patience=3, eval_every=125),
     "cnn4-weak": dict(labels=(3, 4, 5, 6), per_class=20000, seed=0, max_epochs=4, max_steps=125, eval_every=125, patience=1),
     # outcome-ranked labels on real cells (polyrefine.labeling); canonical pose layer: exactly invariant
-    # under the eight symmetries of the square. Sized to train in ~10 minutes on 2 shared cores.
-    "cnn4-ranked": dict(labels=(3, 4, 5, 6), source="ranked", per_class=4000, seed=0, max_epochs=12, patience=3,
-                        eval_every=60, canonical=True),
+    # under the eight symmetries of the square; soft targets from the ranking scores (docs/design.md §4.50).
+    # About 9 minutes on 2 idle cores.
+    "cnn4-ranked": dict(labels=(3, 4, 5, 6), source="ranked", per_class=20000, seed=0, max_epochs=20, patience=5,
+                        eval_every=120, canonical=True, temperature=0.05, ranked_params={"max_per_source": 8000}),
 }
 
 
@@ -220,7 +221,7 @@ def _evaluate(net, images, labels_idx, batch=4096):
             y = labels_idx[b0 : b0 + batch]
             out = net(x)
             loss += float(nn.functional.cross_entropy(out, y, reduction="sum"))
-            correct += int((out.argmax(1) == y).sum())
+            correct += int((out.argmax(1) == (y.argmax(1) if y.ndim == 2 else y)).sum())  # soft targets: best
     net.train()
     return loss / max(len(images), 1), correct / max(len(images), 1)
 
@@ -247,6 +248,7 @@ def train(
     canonical=False,
     ranked_params=None,
     rank_kwargs=None,
+    temperature=None,
 ):
     """Generate the dataset, train the paper's CNN, export and test it.
 
@@ -297,6 +299,12 @@ def train(
         Overrides of :data:`polyrefine.labeling.DATASET_DEFAULTS` (``source="ranked"``).
     rank_kwargs : dict, optional
         Arguments of :func:`polyrefine.labeling.rank_cells` (``source="ranked"``).
+    temperature : float, optional
+        ``source="ranked"`` only: train on soft targets ``softmax(score / temperature)`` over the distinct
+        candidate labels of each cell (:attr:`polyrefine.labeling.Ranking.candidates`) instead of the best
+        label alone, so that a near-tie costs little and a label whose rule refines the cell badly is
+        pushed down in proportion to how badly (docs/design.md §4.50). None: cross-entropy on the best
+        label.
 
     Returns
     -------
@@ -350,6 +358,15 @@ def train(
     else:
         tr_used = tr
     x_tr, y_tr, x_va, y_va = net_in[tr_used], y[tr_used], net_in[va], y[va]
+    if temperature is not None:
+        if source != "ranked" or data.scores is None:
+            raise ValueError("temperature needs the scores of the ranked dataset (source='ranked')")
+        if not temperature > 0:
+            raise ValueError(f"temperature must be > 0, got {temperature}")
+        # soft targets: softmax of the distinct candidates' scores; -inf (not a candidate) gets 0
+        sc = torch.from_numpy(data.scores / float(temperature))
+        soft = torch.softmax(sc - sc.max(dim=1, keepdim=True).values, dim=1).float()
+        y_tr, y_va = soft[tr_used], soft[va]
     t_data = time.perf_counter() - t_start
     log.info("dataset: %d images in %.1f s (%s)", len(images), t_data,
              {k: dataset_meta[k] for k in ("label_counts", "label_counts_unique", "n_unique", "n_ranked") if k in dataset_meta})
@@ -466,6 +483,8 @@ def train(
         "integer key (exactly invariant under 90-degree turns and mirrors)",
         "seed": int(seed),
         "training": {"optimizer": "Adam", "lr": lr, "batch_size": batch_size, "augment": bool(augment),
+                     "loss": "cross-entropy on the best label" if temperature is None else
+                     f"cross-entropy on softmax(candidate scores / {temperature})", "temperature": temperature,
                      "max_epochs": max_epochs, "patience": patience, "eval_every": eval_every,
                      "max_steps": max_steps, "steps": step, "best_step": best[2], "stopped": stopped,
                      "history": history, "threads": int(threads), "torch": torch.__version__},
