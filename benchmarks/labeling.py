@@ -12,8 +12,9 @@ Shipped classifiers given by ``--classifiers`` run beside it. Printed per grid a
 seeds:
 
 - ``cnt``: MP cells / CNN cells after three steps (Table 1's ratio);
-- ``vem``, ``dg``: error ratio CNN / MP at equal ndofs of Poisson "sine" over the three steps (VEM H1,
-  PolyDG p = 1 energy), as the reproduction computes it;
+- ``vem``, ``dg``: error ratio CNN / MP at equal ndofs of Poisson "sine" over the steps (VEM H1,
+  PolyDG p = 1 energy; geometric mean over the common range, as the reproduction computes it; ``end``: the
+  ratio at the largest common ndofs);
 - ``q``: the six metrics' means on today's grid after three steps (UF CR APR MA ER NPD);
 
 and on the meshes of ``../shared/meshes/real`` (``$POLYREFINE_REAL_MESHES``; skipped when absent): how many
@@ -77,7 +78,8 @@ def _grid_job(args):
             r["q"] = {k: float(v.mean()) for k, v in quality.metrics(seq[-1]).items()}
         for meth in ("vem", "dg"):
             a, b = np.array([_error(m, meth) for m in seq]), mp_err[meth]
-            r[meth] = compare_at_equal_ndofs(a[:, 0], a[:, 1], b[:, 0], b[:, 1])["mean_ratio"]
+            cmp = compare_at_equal_ndofs(a[:, 0], a[:, 1], b[:, 0], b[:, 1])
+            r[meth], r[meth + "_end"] = cmp["mean_ratio"], cmp["end_ratio"]
         res[strategy] = r
     return name, grid, res
 
@@ -106,13 +108,17 @@ def main():
                     help=f"named ({', '.join(CONFIGS)}) or key=value[,key=value] arguments of rank_cells")
     ap.add_argument("--classifiers", nargs="*", default=["cnn4", "cnn4-ranked"], help="shipped classifiers beside")
     ap.add_argument("--steps", type=int, default=3)
+    ap.add_argument("--grids", nargs="*", default=None, help="a subset of the seeded grids (default: all four)")
+    ap.add_argument("--no-real", action="store_true", help="skip the real meshes")
     args = ap.parse_args()
     runs = [(c, c) for c in args.classifiers] + [parse_config(c) for c in args.configs]
     grids = seed_grids(args.seeds)
+    if args.grids:
+        grids = {g: grids[g] for g in args.grids}
     jobs = [(name, spec, g, i, m, args.steps) for name, spec in runs for g, lst in grids.items()
             for i, (_, m) in enumerate(lst)]
     folder = real_meshes_folder()
-    files = sorted(glob.glob(str(folder / "*.npz")))
+    files = [] if args.no_real else sorted(glob.glob(str(folder / "*.npz")))
     t0 = time.perf_counter()
     with Pool(2) as pool:
         out = pool.map(_grid_job, jobs, chunksize=1)
@@ -125,15 +131,15 @@ def main():
             rows = [r for n, gg, r in out if n == name and gg == g]
             line = f"  {g[:10]:10s}"
             for s in ("cnn-rp", "cnn-mp"):
-                c, v, d = (np.mean([r[s][k] for r in rows]) for k in ("count", "vem", "dg"))
+                c, v, d, de = (np.mean([r[s][k] for r in rows]) for k in ("count", "vem", "dg", "dg_end"))
                 sd = np.std([r[s]["count"] for r in rows])
                 q = next(r[s]["q"] for r in rows if "q" in r[s])
-                line += (f" | {s} cnt {c:.2f}±{sd:.2f} vem {v:.3f} dg {d:.3f} q "
+                line += (f" | {s} cnt {c:.2f}±{sd:.2f} vem {v:.3f} dg {d:.3f} (end {de:.3f}) q "
                          + " ".join(f"{q[k]:.3f}" for k in quality.METRICS))
             print(line)
         rr = [r for r in real if r[0] == name]
         if not rr:
-            print(f"  real meshes: {folder} absent")
+            print("  real meshes: skipped" if args.no_real else f"  real meshes: {folder} absent")
             continue
         m41 = next((r for r in rr if r[1].startswith("fvca5_mesh4_1")), None)
         print(f"  real meshes: CNN-RP lowers the VEM H1 error on {sum(r[4] < r[2] for r in rr)}/{len(rr)}"
