@@ -24,23 +24,13 @@ import numpy as np
 
 import polyrefine as pr
 from polyrefine import classify, raster, shapes
+from polyrefine.classify.base import d4_transforms
 from polyrefine.ragged import Ragged, polygons as as_polygons
 
 REAL = Path(os.environ.get("POLYREFINE_REAL_MESHES", Path(__file__).resolve().parents[2] / "shared" / "meshes" / "real"))
 
 
-def transforms(xy):
-    """The eight symmetries of the square applied to coordinates (k = quarter turns, then mirror x -> -x)."""
-    out = []
-    for k in range(4):
-        for mirror in (False, True):
-            p = xy.copy()
-            for _ in range(k):
-                p = np.stack([-p[:, 1], p[:, 0]], axis=1)
-            if mirror:
-                p[:, 0] = -p[:, 0]
-            out.append(((k, mirror), p))
-    return out
+transforms = d4_transforms
 
 
 def raster_equivariant(xy, offsets):

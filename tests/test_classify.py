@@ -255,3 +255,28 @@ def test_cli_classify(tmp_path, capsys):
     assert main(["classify", str(path), "--model", "nope"]) == 2
     assert main(["classify", str(tmp_path / "missing.vtu")]) == 2
     assert "error" in capsys.readouterr().err
+
+
+def test_d4_transforms_and_orientation_invariance():
+    from polyrefine.classify.base import d4_transforms, orientation_invariant
+
+    p = np.array([[0.0, 0.0], [3.0, 0.0], [3.0, 1.0], [0.0, 1.0]])
+    ts = d4_transforms(p)
+    assert [t for t, _ in ts][0] == (0, False) and len({t for t, _ in ts}) == 8
+    np.testing.assert_array_equal(ts[0][1], p)
+    # the eight images are distinct for an asymmetric cell and all preserve lengths
+    q = np.array([[0.0, 0.0], [2.0, 0.0], [0.3, 1.0]])
+    imgs = {tuple(np.round(x, 12).ravel()) for _, x in d4_transforms(q)}
+    assert len(imgs) == 8
+    for _, x in d4_transforms(q):
+        np.testing.assert_allclose(np.linalg.norm(x - x[[1, 2, 0]], axis=1), np.linalg.norm(q - q[[1, 2, 0]], axis=1))
+
+    class Wide:  # label 4 for cells wider than tall, else 3: not invariant under quarter turns
+        def predict(self, polygons):
+            xy, off = raster.as_ragged(polygons)
+            w = np.array([np.ptp(xy[a:b, 0]) > np.ptp(xy[a:b, 1]) for a, b in zip(off[:-1], off[1:])])
+            return np.where(w, 4, 3)
+
+    square = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+    assert orientation_invariant(Wide(), [p, square]).tolist() == [False, True]
+    assert orientation_invariant(CornerClassifier(), [p, square, q]).all()

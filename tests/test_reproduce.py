@@ -379,3 +379,31 @@ def test_ranked_studies_follow_from_the_curves(quick):
     assert (R["n_items"], R["n_no_higher"], R["n_no_higher_cnn4"]) == (n, ok, ok4)
     assert R["verdict"] == ("holds" if ok == n else f"missed on {n - ok} of {n}")
     assert f"Holds on {ok} of {n} (study, norm, grid, strategy) items (`cnn4`: {ok4})" in md
+
+
+def test_ranked_targets_follow_from_the_results(quick):
+    """Issue 12's targets: each row recomputed from the keys it summarizes; the report shows the table."""
+    _, res, md = quick
+    T = res["ranked_targets"]
+    rows = {t["target"].split(" ")[0] + " " + t["target"].split(" ")[2]: t for t in T["targets"]}
+    assert T["n"] == len(T["targets"]) == 10 and T["n_hold"] == sum(t["holds"] is True for t in T["targets"])
+    v = res["seeds"]["verdicts"]["cnn4-ranked"]
+    rp = min(d["mean"] for d in v["count_ratio_mp_cnn_rp"]["per_mesh"].values())
+    mp = min(d["mean"] for d in v["count_ratio_mp_cnn_mp"]["per_mesh"].values())
+    assert rows["MP CNN-RP"]["holds"] == (rp >= 3.0) and rows["MP CNN-MP"]["holds"] == (mp >= 4.5)
+    q = [d["n"] for by in v["quality_vs_cnn4"]["per_mesh"].values() for d in by.values()]
+    assert T["targets"][2]["holds"] == (min(q) >= 5)
+    dg = [d["mean"] for by in v["poisson_uniform_dg_lower_error"]["per_mesh"].values() for d in by.values()]
+    assert T["targets"][4]["holds"] == (max(dg) <= 1 + verdicts.TOL)
+    real = res["real_meshes"]
+    if real["present"]:
+        e = real["meshes"][verdicts.MESH4_1]["errors"]
+        assert T["targets"][8]["holds"] == (e["CNN-RP cnn4-ranked"]["vem"] <= e["MP"]["vem"])
+    sh = res["orientation"]["share"]["cnn4-ranked"]
+    assert T["targets"][9]["holds"] == (min(sh.values()) >= 0.99) and sh["voronoi"] == 1.0  # exact by construction
+    assert f"{T['n_hold']} of {T['n_known']} hold" in md and "**Targets of the outcome-ranked labels**" in md
+
+
+def test_ranked_targets_without_inputs():
+    T = verdicts.ranked_targets({})
+    assert T["n_known"] == 0 and all(t["holds"] is None and t["value"] == "not computed" for t in T["targets"])

@@ -9,7 +9,8 @@ import numpy as np
 from ..errors import InputError
 from ..raster import as_ragged
 
-__all__ = ["Classifier", "check_labels", "check_cell_labels", "MAX_LABEL", "ragged_input"]
+__all__ = ["Classifier", "check_labels", "check_cell_labels", "MAX_LABEL", "ragged_input", "d4_transforms",
+           "orientation_invariant"]
 
 #: The largest label :func:`check_cell_labels` accepts (labels are numbers of sides).
 MAX_LABEL = 2**31 - 1
@@ -108,3 +109,33 @@ def ragged_input(polygons):
 def _py(x):
     """A NumPy scalar as the Python value it holds (for messages)."""
     return x.item() if isinstance(x, np.generic) else x
+
+
+def d4_transforms(xy):
+    """The eight symmetries of the square applied to coordinates: ``[((k, mirror), xy'), ...]`` with ``k``
+    quarter turns counter-clockwise, then the mirror x -> -x when ``mirror`` (the identity first)."""
+    xy = np.asarray(xy, dtype=np.float64)
+    out = []
+    for k in range(4):
+        for mirror in (False, True):
+            p = xy.copy()
+            for _ in range(k):
+                p = np.stack([-p[:, 1], p[:, 0]], axis=1)
+            if mirror:
+                p[:, 0] = -p[:, 0]
+            out.append(((k, mirror), p))
+    return out
+
+
+def orientation_invariant(classifier, polygons):
+    """Per polygon, whether ``classifier`` gives it one label under all eight symmetries of the square
+    (rotations by multiples of 90 degrees and mirrors; issue 12's orientation measure). A mirrored polygon
+    is clockwise; it is passed as it is (classifiers accept either orientation).
+
+    Returns
+    -------
+    ndarray of bool, shape (n,)
+    """
+    xy, offsets = ragged_input(polygons)
+    labels = np.stack([np.asarray(classifier.predict((p, offsets))) for _, p in d4_transforms(xy)])
+    return (labels == labels[0]).all(axis=0)

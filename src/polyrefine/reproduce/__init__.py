@@ -270,6 +270,7 @@ def run(out, quick: bool = False, progress: bool = True, config: Config | None =
             st = compute(config, prog, n_jobs=n_jobs)
             R, T = st.results, st.timings
             R["verdicts"] = {key: c.to_json() for key, c in verdicts.decide_all(R).items()}
+            R["ranked_targets"] = verdicts.ranked_targets(R)
             T["classification_share"] = classification_shares(T)
             T["solve_includes_assembly"] = sorted({
                 meth for c in st.convergence.values() for (meth, _, _), cur in c.curves.items()

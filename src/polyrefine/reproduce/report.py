@@ -440,6 +440,27 @@ def _ranked_studies(R) -> list:
     return L
 
 
+def _ranked_targets(T, orientation) -> list:
+    """Issue 12's targets for `cnn4-ranked`, each with its numbers (results.json "ranked_targets")."""
+    if not T:
+        return []
+    L = []
+    if orientation:
+        L.append("**Orientation**: cells given one label under the eight symmetries of the square (turns by "
+                 "multiples of 90 degrees, mirrors): " + "; ".join(
+                     f"`{c}` " + ", ".join(f"{k} {100 * x:.1f}%" for k, x in sh.items())
+                     for c, sh in orientation["share"].items())
+                 + " (" + "; ".join(f"{k}: `{v}`" for k, v in orientation["sets"].items()) + ").")
+        L.append("")
+    L.append(f"**Targets of the outcome-ranked labels** (`{T['classifier']}`; issue 12): {T['n_hold']} of "
+             f"{T['n_known']} hold" + (f", {T['n'] - T['n_known']} not computed in this run" if T["n"] > T["n_known"]
+                                         else "") + ".\n")
+    mark = {True: "holds", False: "**missed**", None: "not computed"}
+    L.append(_table(["target", "this run", "verdict"], [[t["target"], t["value"], mark[t["holds"]]] for t in T["targets"]]))
+    L.append("")
+    return L
+
+
 def _beyond(r: ReportInput) -> list:
     S = r.results.get("seeds")
     if not S:
@@ -491,6 +512,7 @@ def _beyond(r: ReportInput) -> list:
         L.append(_table(["mesh", "strategy", "metrics", "which", "at least 5"], rows))
         L.append("")
     L += _ranked_studies(r.results.get("ranked_studies"))
+    L += _ranked_targets(r.results.get("ranked_targets"), r.results.get("orientation"))
     real = r.results.get("real_meshes")
     if real is not None:
         L.append("**Real meshes** (`../shared/meshes/real`, read at run time): " + real.get("note", ""))

@@ -344,6 +344,25 @@ def _real_meshes(config, prog, n_jobs):
     return out
 
 
+#: Cell sets of the orientation measure (the same as ``benchmarks/orientation.py``): synthetic perturbed
+#: polygons, 500 per label 3-6 (the synthetic models' test distribution), and the cells of a Voronoi mesh.
+ORIENTATION_SETS = {"synthetic": "shapes.generate((3, 4, 5, 6), 500, rng=7)", "voronoi": "meshes.voronoi(2000, rng=8)"}
+
+
+def _orientation():
+    """Share of cells to which each shipped classifier of the seeds study gives one label under the eight
+    symmetries of the square (issue 12: at least 99% with cnn4-ranked)."""
+    from .. import classify, meshes, shapes
+    from ..classify.base import orientation_invariant
+
+    d = shapes.generate((3, 4, 5, 6), 500, rng=7)
+    sets = {"synthetic": (d.xy, d.offsets), "voronoi": meshes.voronoi(2000, rng=8)}
+    clfs = [c for c in SEED_CLASSIFIERS if c in classify.available()]
+    share = {c: {k: float(np.mean(orientation_invariant(classify.resolve(c), cells))) for k, cells in sets.items()}
+             for c in clfs}
+    return {"sets": dict(ORIENTATION_SETS), "n_cells": {"synthetic": len(d), "voronoi": 2000}, "share": share}
+
+
 @dataclass
 class Study:
     """What :func:`compute` returns."""
@@ -555,6 +574,7 @@ def compute(config: Config = FULL, progress=None, n_jobs: int = 1) -> Study:
         once = st.uniform[("cnn4", m, "mp")][1]
         pool += [(f"{m} after one MP step, cell {i}", p) for i, p in enumerate(once.polygons())]
     picked = _pick_samples(pool, cnn4)
+    R["orientation"] = _orientation()
     R["sample_cells"] = {}
     for L, info in picked.items():
         cell = _single_cell(info["polygon"])
