@@ -117,6 +117,12 @@ def test_interpolation_error_closed_form():
     np.testing.assert_allclose(lb.interpolation_error(polys), ref, rtol=1e-10)
 
 
+def test_interpolation_error_refuses_zero_area():
+    with pytest.raises(pr.errors.InputError, match="polygon 1 has area 0"):
+        lb.interpolation_error([SQUARE, np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]])])
+    assert lb.interpolation_error([]).shape == (0,)
+
+
 def test_interpolation_error_scaling_and_invariance():
     polys = pr.meshes.voronoi(40, rng=7).polygons()
     e = lb.interpolation_error(polys)

@@ -188,6 +188,11 @@ def interpolation_error(polygons):
     Returns
     -------
     ndarray of shape (n,)
+
+    Raises
+    ------
+    InputError
+        A polygon of zero area (or a NaN coordinate).
     """
     xy, rag = _polygons(polygons)
     if rag.n == 0:
@@ -200,6 +205,9 @@ def interpolation_error(polygons):
     cross = x * yn - xn * y
     sign = np.sign(rag.sum(cross))
     area = 0.5 * np.abs(rag.sum(cross))
+    if not np.all(area > 0):
+        bad = int(np.flatnonzero(~(area > 0))[0])
+        raise InputError(f"interpolation_error needs polygons of positive area; polygon {bad} has area {area[bad]:g}")
     w = cross * sign[rag.owner]  # counter-clockwise
     first = np.stack([rag.sum((x + xn) * w), rag.sum((y + yn) * w)], axis=1) / 6.0
     ixx = rag.sum((x * x + x * xn + xn * xn) * w) / 12.0

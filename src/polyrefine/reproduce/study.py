@@ -360,7 +360,8 @@ def _orientation():
     clfs = [c for c in SEED_CLASSIFIERS if c in classify.available()]
     share = {c: {k: float(np.mean(orientation_invariant(classify.resolve(c), cells))) for k, cells in sets.items()}
              for c in clfs}
-    return {"sets": dict(ORIENTATION_SETS), "n_cells": {"synthetic": len(d), "voronoi": 2000}, "share": share}
+    return {"sets": dict(ORIENTATION_SETS), "n_cells": {"synthetic": len(d), "voronoi": sets["voronoi"].n_cells},
+            "share": share}
 
 
 @dataclass
