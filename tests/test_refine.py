@@ -297,6 +297,72 @@ def test_approximating_polygon_skips_aligned_vertices_and_handles_large_labels()
         approximating_polygon(sq, 2)
 
 
+def _with_hanging_nodes(xy, rng, k):
+    """The polygon with a hanging node at the midpoint of k random edges; returns it and the corner indices."""
+    n = len(xy)
+    edges = np.sort(rng.choice(n, size=k, replace=False))
+    out, corner = [], []
+    for i in range(n):
+        corner.append(len(out))
+        out.append(xy[i])
+        if i in edges:
+            out.append((xy[i] + xy[(i + 1) % n]) / 2)
+    return np.array(out), np.array(corner)
+
+
+def test_straight_vertices_are_the_hanging_nodes():
+    from polyrefine.refinement.points import straight_vertices
+
+    rng = np.random.default_rng(11)
+    for n, k in [(4, 1), (5, 3), (7, 7)]:
+        p, corner = _with_hanging_nodes(_random_star_polygons(rng, 1, n)[0], rng, k)
+        flags = straight_vertices(p[None])[0]
+        assert flags.sum() == k and not flags[corner].any()
+    # a vertex where the boundary turns back (a 0-degree spike) is not straight
+    assert not straight_vertices(np.array([[[0, 0], [2, 0], [1, 0], [1, 1]]], float))[0, 2]
+
+
+def test_corners_are_preferred_to_hanging_nodes():
+    """A thin parallelogram with 167-degree corners and a hanging node on a long edge: the largest distance
+    sum over all vertices drops a corner for the hanging node (corners=False); corners=True keeps the four
+    corners, and over random polygons with hanging nodes it is the brute-force optimum among the corners."""
+    t = np.radians(13.0)
+    quad = np.array([[0, 0], [1, 0], [1 + 3 * np.cos(t), 3 * np.sin(t)], [3 * np.cos(t), 3 * np.sin(t)]])
+    p = np.insert(quad, 3, (quad[2] + quad[3]) / 2, axis=0)[None]  # hanging node on the long top edge
+    assert 3 in approximating_polygon(p, 4, corners=False)[0]
+    assert approximating_polygon(p, 4).tolist() == [[0, 1, 2, 4]]
+    rng = np.random.default_rng(5)
+    for n, L, k in [(5, 3, 2), (6, 4, 3), (7, 5, 4), (8, 6, 2)]:
+        for poly in _random_star_polygons(rng, 20, n):
+            q, corner = _with_hanging_nodes(poly, rng, k)
+            idx = approximating_polygon(q[None], L)[0]
+            assert set(idx) <= set(corner)
+            best, _ = _brute_force(poly, L)
+            assert subset_score(q[None], idx[None])[0] == pytest.approx(best, rel=1e-12)
+    # fewer corners than L': hanging nodes fill in (a triangle with two hanging nodes, label 5)
+    tri, corner = _with_hanging_nodes(np.array([[0, 0], [1, 0], [0.3, 0.8]]), rng, 2)
+    assert approximating_polygon(tri[None], 5).tolist() == [list(range(5))]
+    tri3, _ = _with_hanging_nodes(np.array([[0, 0], [1, 0], [0.3, 0.8]]), rng, 3)
+    assert approximating_polygon(tri3[None], 4).tolist() == approximating_polygon(tri3[None], 4, corners=False).tolist()
+
+
+def test_sequential_label_4_on_skewed_quads_is_the_conforming_split():
+    """On a grid of strongly skewed quadrilaterals, CNN-RP and CNN-MP with label 4 in sequential order cut
+    every cell at its edge midpoints and centroid: the mesh of simultaneous MP (the conforming 4-split),
+    whatever the hanging nodes that neighbours refined first left on a cell. Before the corners rule 153
+    extra points appeared on FVCA5 mesh4_1 and the VEM H1 error was 5% higher."""
+    from polyrefine.labeling import ConstantLabel, _quad_grid
+
+    mesh = _quad_grid(8, 0.2, 2.5, np.random.default_rng(0))
+    ref = pr.refine(mesh, "mp", order="simultaneous")
+    for strategy in ("cnn-rp", "cnn-mp"):
+        out = pr.refine(mesh, strategy, classifier=ConstantLabel(4), order="sequential")
+        assert out.n_cells == ref.n_cells == 4 * mesh.n_cells and out.n_points == ref.n_points
+        a = np.sort(np.round(out.centroids, 12), axis=0)
+        b = np.sort(np.round(ref.centroids, 12), axis=0)
+        np.testing.assert_allclose(a, b, atol=1e-12)
+
+
 def test_refinement_points_straight_chain_and_hanging_nodes():
     sq = np.array([[0, 0], [0.5, 0], [1, 0], [1, 0.5], [1, 1], [0, 1]], float)[None]
     approx = approximating_polygon(sq, 4)

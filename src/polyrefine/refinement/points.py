@@ -32,7 +32,8 @@ import numpy as np
 
 from ..errors import InputError
 
-__all__ = ["EXACT_LIMIT", "approximating_polygon", "subset_score", "refinement_points"]
+__all__ = ["EXACT_LIMIT", "STRAIGHT_TOL", "approximating_polygon", "straight_vertices", "subset_score",
+           "refinement_points"]
 
 EXACT_LIMIT = 20_000
 """Largest number of vertex subsets searched exhaustively by :func:`approximating_polygon`."""
@@ -74,7 +75,32 @@ def subset_score(xy, idx):
     return _distances(p).sum(axis=(1, 2)) / 2.0
 
 
-def approximating_polygon(xy, L, method="auto"):
+#: A vertex is straight (a hanging node: interior angle 180 degrees) when the cross product of its two edges
+#: is at most this fraction of the product of their lengths, the edges pointing the same way.
+STRAIGHT_TOL = 1e-9
+
+
+def straight_vertices(xy):
+    """Which vertices of each polygon are straight: the interior angle is 180 degrees (hanging nodes).
+
+    Parameters
+    ----------
+    xy : ndarray of shape (m, n, 2)
+
+    Returns
+    -------
+    ndarray of shape (m, n), bool
+    """
+    xy = np.asarray(xy, dtype=np.float64)
+    a = xy - np.roll(xy, 1, axis=1)
+    b = np.roll(xy, -1, axis=1) - xy
+    cross = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+    dot = (a * b).sum(axis=-1)
+    la, lb = np.hypot(a[..., 0], a[..., 1]), np.hypot(b[..., 0], b[..., 1])
+    return (np.abs(cross) <= STRAIGHT_TOL * la * lb) & (dot > 0)
+
+
+def approximating_polygon(xy, L, method="auto", corners=True):
     """Choose ``L' = min(L, n)`` vertices maximizing the sum of pairwise distances.
 
     Parameters
@@ -85,6 +111,11 @@ def approximating_polygon(xy, L, method="auto"):
         Label (number of vertices wanted); ``L >= 3``.
     method : {"auto", "exact", "heuristic"}
         "auto" searches exhaustively when ``C(n, L') <= EXACT_LIMIT``.
+    corners : bool, default True
+        Choose among the corners only (the vertices that are not straight, :func:`straight_vertices`)
+        when a polygon has at least ``L'`` of them: a hanging node is never preferred to a corner
+        (docs/design.md §4.51). ``False``: among all ``n`` vertices (0.4 and before), where a
+        thin cell with a 167-degree corner drops that corner for the hanging node on its long edge.
 
     Returns
     -------
@@ -109,6 +140,24 @@ def approximating_polygon(xy, L, method="auto"):
     lp = min(L, n)
     if lp == n or m == 0:
         return np.broadcast_to(np.arange(lp), (m, lp)).copy()
+    if corners:
+        straight = straight_vertices(xy)
+        k = n - straight.sum(axis=1)
+        reduce = straight.any(axis=1) & (k >= lp)
+        if reduce.any():
+            out = np.empty((m, lp), dtype=np.int64)
+            rest = np.flatnonzero(~reduce)
+            if len(rest):
+                out[rest] = approximating_polygon(xy[rest], lp, method, corners=False)
+            # the corners of each polygon, in cyclic order (a stable sort puts them first)
+            order = np.argsort(straight, axis=1, kind="stable")
+            for kk in np.unique(k[reduce]):  # a few distinct corner counts per batch
+                rows = np.flatnonzero(reduce & (k == kk))
+                idx = order[rows, :kk]
+                sub = approximating_polygon(np.take_along_axis(xy[rows], idx[:, :, None], axis=1), lp, method,
+                                            corners=False)
+                out[rows] = np.take_along_axis(idx, sub, axis=1)
+            return out
     if method == "exact" or (method == "auto" and comb(n, lp) <= EXACT_LIMIT):
         return _exact(xy, lp)
     return _heuristic(xy, lp)
