@@ -32,7 +32,7 @@ from multiprocessing import Pool
 import numpy as np
 
 import polyrefine as pr
-from polyrefine import io, labeling, quality
+from polyrefine import classify, io, labeling, quality
 from polyrefine.problems import get
 from polyrefine.reproduce.study import real_meshes_folder, seed_grids
 from polyrefine.reproduce.verdicts import compare_at_equal_ndofs
@@ -62,7 +62,14 @@ def _sequence(mesh, strategy, clf, steps):
 
 
 def _classifier(spec):
-    return labeling.RankedClassifier(**spec) if isinstance(spec, dict) else spec
+    """A configuration's oracle; a shipped name; ``NAME:label`` / ``NAME:rule``, that model with the given
+    decision (docs/design.md §4.51)."""
+    if isinstance(spec, dict):
+        return labeling.RankedClassifier(**spec)
+    if ":" in spec:
+        name, decision = spec.rsplit(":", 1)
+        return classify.load(name, decision=decision)
+    return spec
 
 
 def _grid_job(args):
@@ -106,7 +113,7 @@ def main():
     ap.add_argument("--seeds", type=int, default=10, help="initial grids per random grid (today's included)")
     ap.add_argument("--configs", nargs="*", default=["default", "quality-only"],
                     help=f"named ({', '.join(CONFIGS)}) or key=value[,key=value] arguments of rank_cells")
-    ap.add_argument("--classifiers", nargs="*", default=["cnn4", "cnn4-ranked"], help="shipped classifiers beside")
+    ap.add_argument("--classifiers", nargs="*", default=["cnn4", "cnn4-ranked"], help="shipped classifiers beside (NAME:rule or NAME:label sets the decision)")
     ap.add_argument("--steps", type=int, default=3)
     ap.add_argument("--grids", nargs="*", default=None, help="a subset of the seeded grids (default: all four)")
     ap.add_argument("--no-real", action="store_true", help="skip the real meshes")

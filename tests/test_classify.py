@@ -280,3 +280,52 @@ def test_d4_transforms_and_orientation_invariance():
     square = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
     assert orientation_invariant(Wide(), [p, square]).tolist() == [False, True]
     assert orientation_invariant(CornerClassifier(), [p, square, q]).all()
+
+
+def test_merge_equivalent_sums_the_labels_of_one_rule():
+    """For an n-gon the labels >= n are one refinement rule (L' = min(L, n)): their probabilities are summed
+    onto the smallest, the others set to 0; smaller labels are untouched. Checked against a loop."""
+    from polyrefine.classify.base import merge_equivalent
+
+    labels = (3, 4, 5, 6)
+    rng = np.random.default_rng(2)
+    p = rng.dirichlet(np.ones(4), size=200)
+    n = rng.integers(3, 9, size=200)
+    out = merge_equivalent(p, labels, n)
+    for i in range(200):
+        ref = p[i].copy()
+        ge = [j for j, L in enumerate(labels) if L >= n[i]]
+        if ge:
+            ref[ge[0]] = p[i, ge].sum()
+            ref[ge[1:]] = 0.0
+        np.testing.assert_allclose(out[i], ref, rtol=1e-15)
+    np.testing.assert_allclose(out.sum(axis=1), p.sum(axis=1))
+    # the quadrilateral of docs/design.md §4.51: label 3 by argmax, rule 4 by 0.61
+    q = np.array([[0.39, 0.37, 0.24, 0.0]])
+    assert merge_equivalent(q, labels, [4]).argmax() == 1 and merge_equivalent(q, labels, [5]).argmax() == 0
+    with pytest.raises(ValueError, match="does not match"):
+        merge_equivalent(q, labels, [4, 4])
+
+
+def test_cnn_decision_rule_on_cells_with_hanging_nodes():
+    """decision="rule" changes a label only where the summed probability of labels >= n beats the argmax,
+    and never gives a label above the vertex count's rule; the paper's models keep "label" by default."""
+    from polyrefine.classify.base import merge_equivalent
+
+    m = classify.load("cnn4-ranked")
+    assert m.decision == "rule" and classify.load("cnn4").decision == "label"
+    with pytest.raises(ValueError, match="unknown decision"):
+        classify.load("cnn4", decision="vote")
+    rng = np.random.default_rng(4)
+    polys = [regular_with_nodes(L, int(rng.integers(0, 3)), rng) * rng.uniform(0.5, 2) for L in (3, 4, 5, 6)
+             for _ in range(60)]
+    polys += [np.array([[0, 0], [1, 0], [1 + 3 * np.cos(a), 3 * np.sin(a)], [3 * np.cos(a), 3 * np.sin(a)]])
+              for a in np.radians(np.linspace(8, 40, 60))]
+    p = m.predict_proba(polys)
+    n = np.array([len(q) for q in polys])
+    by_label = np.asarray(m.labels)[p.argmax(1)]
+    by_rule = m.predict(polys)
+    np.testing.assert_array_equal(by_rule, np.asarray(m.labels)[merge_equivalent(p, m.labels, n).argmax(1)])
+    changed = by_rule != by_label
+    assert np.all((n[changed] <= 6) & (by_rule[changed] == n[changed]))  # only ever to the vertex count's rule
+    assert np.all(np.asarray(classify.load("cnn4-ranked", decision="label").predict(polys)) == by_label)

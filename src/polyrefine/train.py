@@ -36,6 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from . import raster, shapes
+from .classify.base import DECISIONS, merge_equivalent
 from .classify.cnn import sha256_file
 from .shapes import split_indices
 
@@ -67,7 +68,8 @@ RECIPES = {
     # under the eight symmetries of the square; soft targets from the ranking scores (docs/design.md §4.50).
     # About 9 minutes on 2 idle cores.
     "cnn4-ranked": dict(labels=(3, 4, 5, 6), source="ranked", per_class=20000, seed=0, max_epochs=20, patience=5,
-                        eval_every=120, canonical=True, temperature=0.05, ranked_params={"max_per_source": 8000}),
+                        eval_every=120, canonical=True, temperature=0.05, ranked_params={"max_per_source": 8000},
+                        decision="rule"),
 }
 
 
@@ -249,6 +251,7 @@ def train(
     ranked_params=None,
     rank_kwargs=None,
     temperature=None,
+    decision="label",
 ):
     """Generate the dataset, train the paper's CNN, export and test it.
 
@@ -305,6 +308,11 @@ def train(
         label alone, so that a near-tie costs little and a label whose rule refines the cell badly is
         pushed down in proportion to how badly (docs/design.md §4.50). None: cross-entropy on the best
         label.
+    decision : {"label", "rule"}, default "label"
+        Recorded in the metadata: how the shipped classifier picks a label
+        (:class:`polyrefine.classify.cnn.CNNClassifier`); ``"rule"`` sums the probabilities of the labels
+        that are one refinement rule for the polygon (labels >= its vertex count, docs/design.md §4.51).
+        The test accuracy and confusion matrix are measured with it.
 
     Returns
     -------
@@ -312,6 +320,8 @@ def train(
         The metadata written to ``<name>.json``.
     """
     labels = sorted(int(L) for L in labels)
+    if decision not in DECISIONS:
+        raise ValueError(f"decision must be one of {', '.join(DECISIONS)}, got {decision!r}")
     if len(labels) < 2:
         raise ValueError(f"need at least two labels, got {labels}")
     if per_class < 5:
@@ -448,7 +458,8 @@ def train(
     sess = ort.InferenceSession(str(onnx_path), providers=["CPUExecutionProvider"])
     x_te = images[te].numpy()
     proba = np.concatenate([sess.run(None, {"images": x_te[b0 : b0 + 4096]})[0] for b0 in range(0, len(x_te), 4096)])
-    pred = np.asarray(labels)[proba.argmax(1)]
+    chosen = merge_equivalent(proba, labels, np.diff(data.offsets)[te.numpy()]) if decision == "rule" else proba
+    pred = np.asarray(labels)[chosen.argmax(1)]
     true = data.labels[te.numpy()]
     cm = confusion_matrix(true, pred, labels)
     acc = float(np.trace(cm) / cm.sum())
@@ -488,6 +499,7 @@ def train(
                      "max_epochs": max_epochs, "patience": patience, "eval_every": eval_every,
                      "max_steps": max_steps, "steps": step, "best_step": best[2], "stopped": stopped,
                      "history": history, "threads": int(threads), "torch": torch.__version__},
+        "decision": decision,
         "test_accuracy": acc,
         "confusion_matrix": cm.tolist(),
         "onnx_vs_torch_max_abs_diff": max_dev,

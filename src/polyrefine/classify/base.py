@@ -10,7 +10,10 @@ from ..errors import InputError
 from ..raster import as_ragged
 
 __all__ = ["Classifier", "check_labels", "check_cell_labels", "MAX_LABEL", "ragged_input", "d4_transforms",
-           "orientation_invariant"]
+           "orientation_invariant", "merge_equivalent", "DECISIONS"]
+
+#: How a CNN turns its label probabilities into a label (:func:`merge_equivalent`, docs/design.md §4.51).
+DECISIONS = ("label", "rule")
 
 #: The largest label :func:`check_cell_labels` accepts (labels are numbers of sides).
 MAX_LABEL = 2**31 - 1
@@ -104,6 +107,36 @@ def check_cell_labels(labels, n):
 def ragged_input(polygons):
     """``(xy, offsets)`` of any accepted polygon input (see :func:`polyrefine.raster.as_ragged`)."""
     return as_ragged(polygons)
+
+
+def merge_equivalent(proba, labels, n_vertices):
+    """Probabilities of the distinct refinement rules of each polygon (docs/design.md §4.51).
+
+    Refinement uses ``L' = min(L, n)`` for an ``n``-gon (§4.5): every label ``L >= n`` is one rule, the
+    one of the smallest such label. This sums their probabilities onto that label and sets the others to 0,
+    so that ``argmax`` picks the most probable *rule*, not the most probable label: a quadrilateral with
+    ``p = (0.39, 0.37, 0.24, 0)`` over labels 3-6 has rule "3" at 0.39 and rule "4" at 0.61.
+
+    Parameters
+    ----------
+    proba : ndarray of shape (n, len(labels))
+    labels : sequence of int, increasing
+    n_vertices : ndarray of shape (n,), int
+        Vertex count of each polygon (its hanging nodes included, as refinement counts them).
+
+    Returns
+    -------
+    ndarray of the shape of ``proba``; rows still sum to what they summed to.
+    """
+    p = np.asarray(proba)
+    L = np.asarray(labels)
+    n = np.asarray(n_vertices).reshape(-1, 1)
+    if p.ndim != 2 or p.shape != (len(n), len(L)):
+        raise InputError(f"proba of shape {p.shape} does not match {len(n)} polygons and {len(L)} labels")
+    tail = np.cumsum(p[:, ::-1], axis=1)[:, ::-1]  # sum of p over the labels >= each label
+    ge = L[None, :] >= n
+    first = ge & ~np.concatenate([np.zeros((len(n), 1), dtype=bool), ge[:, :-1]], axis=1)
+    return np.where(~ge, p, np.where(first, tail, 0.0)).astype(p.dtype, copy=False)
 
 
 def _py(x):

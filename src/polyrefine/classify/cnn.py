@@ -21,7 +21,7 @@ from scipy.special import softmax
 from .. import raster
 from ..errors import InputError, ModelError
 from . import trust
-from .base import check_labels, ragged_input
+from .base import DECISIONS, check_labels, merge_equivalent, ragged_input
 from . import native
 from .kernel import CNNKernel, pack_rows
 from .trust import FORMAT, sha256_file  # noqa: F401 (train.py imports sha256_file from here)
@@ -88,6 +88,12 @@ class CNNClassifier:
         read the codes from the bits, never making uint8 images (end to end
         1.47x against 1.32x the ONNX path unpacked, 2e4 Voronoi cells, load 3.5).
         ``False`` rasterizes with :func:`~polyrefine.raster.rasterize`.
+    decision : {"label", "rule"}, optional
+        How :meth:`predict` picks a label from the probabilities: ``"label"``, the most probable label (the
+        paper's argmax); ``"rule"``, the most probable refinement rule: for an n-gon the labels >= n are
+        one rule and their probabilities are summed (:func:`polyrefine.classify.base.merge_equivalent`,
+        docs/design.md §4.51). Default: the model's metadata ``"decision"``, else ``"label"`` (cnn4-ranked
+        records ``"rule"``; the paper's models ``"label"``).
     backend : {"auto", "native", "fast", "onnx"}, default "auto"
         ``"native"``: :class:`polyrefine.classify.native.NativeCNN`, the
         compiled kernel (64x64 images of the paper's architecture);
@@ -104,6 +110,8 @@ class CNNClassifier:
     image_size : int
     metadata : dict
         Everything recorded at training time (accuracy, confusion matrix, ...).
+    decision : str
+        ``"label"`` or ``"rule"`` (see the parameter).
     backend : str
         The backend in use, ``"native"``, ``"fast"`` or ``"onnx"``.
     trusted : bool
@@ -120,10 +128,15 @@ class CNNClassifier:
     with ``packed=True``, the same pixels bit-packed).
     """
 
-    def __init__(self, json_path, threads=None, batch_size=None, pipeline=False, backend="auto", packed=True):
+    def __init__(self, json_path, threads=None, batch_size=None, pipeline=False, backend="auto", packed=True,
+                 decision=None):
         self.metadata, self.onnx_path, self.trusted = trust.read_metadata(json_path)
         self.name = self.metadata.get("name", Path(json_path).stem)
         self.labels = check_labels(self.metadata["labels"])
+        self.decision = self.metadata.get("decision", "label") if decision is None else decision
+        if self.decision not in DECISIONS:
+            raise (InputError if decision is not None else ModelError)(
+                f"{self.name}: unknown decision {self.decision!r}: use one of {', '.join(DECISIONS)}")
         self.image_size = int(self.metadata["image_size"])
         self.pipeline = bool(pipeline)
         self.packed = bool(packed)
@@ -256,5 +269,10 @@ class CNNClassifier:
         return out
 
     def predict(self, polygons):
-        """Labels (numbers of sides), ndarray of shape (n,), int64."""
-        return np.asarray(self.labels, dtype=np.int64)[self.predict_proba(polygons).argmax(axis=1)]
+        """Labels (numbers of sides), ndarray of shape (n,), int64: the argmax of :meth:`predict_proba`, over
+        the labels or over the distinct rules of each polygon (``decision``)."""
+        xy, offsets = ragged_input(polygons)
+        p = self.predict_proba((xy, offsets))
+        if self.decision == "rule":
+            p = merge_equivalent(p, self.labels, np.diff(offsets))
+        return np.asarray(self.labels, dtype=np.int64)[p.argmax(axis=1)]
