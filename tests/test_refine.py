@@ -346,6 +346,17 @@ def test_corners_are_preferred_to_hanging_nodes():
     assert approximating_polygon(tri3[None], 4).tolist() == approximating_polygon(tri3[None], 4, corners=False).tolist()
 
 
+def test_corners_rule_on_the_heuristic_path():
+    """A 40-gon with 20 hanging nodes (C(60, 6) subsets: the heuristic): the chosen vertices are corners, the
+    same as the heuristic on the 40 corners alone."""
+    rng = np.random.default_rng(9)
+    poly = _random_star_polygons(rng, 1, 40)[0]
+    q, corner = _with_hanging_nodes(poly, rng, 20)
+    idx = approximating_polygon(q[None], 6)[0]
+    assert set(idx) <= set(corner)
+    np.testing.assert_array_equal(idx, corner[approximating_polygon(poly[None], 6, method="heuristic")[0]])
+
+
 def test_sequential_label_4_on_skewed_quads_is_the_conforming_split():
     """On a grid of strongly skewed quadrilaterals, CNN-RP and CNN-MP with label 4 in sequential order cut
     every cell at its edge midpoints and centroid: the mesh of simultaneous MP (the conforming 4-split),
