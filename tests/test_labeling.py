@@ -163,7 +163,7 @@ def test_ranked_classifier_and_bad_input():
 
 SMALL = dict(seeds=(1,), triangles=(2,), distorted=(4,), distortion=(0.12,), voronoi=(12,), smoothed_voronoi=(), nonconvex=(2,), quads=(3,),
              quad_noise=(0.2,), skew=(0.5,), aspects=(1.0, 3.0), levels=1, max_per_source=60,
-             large_voronoi=(), large_lloyd=())
+             large_voronoi=(), large_lloyd=(), sheared_aspects=(4.0,), sheared_skews=(6.0,))
 
 
 def test_dataset_is_deduplicated_balanced_and_seeded():
@@ -245,3 +245,42 @@ def test_distorted_grids_have_near_flat_corners():
     # the source is in the dataset
     _, _, src = lb.real_cells(SMALL, rng=0)
     assert "distorted_quads" in set(src.tolist()) and any(s.startswith("distorted_quads/") for s in src.tolist())
+
+
+def _angles(xy, off):
+    """Interior angles (degrees) of each 4-vertex cell, (n4, 4), and the cells' indices."""
+    q = np.flatnonzero(np.diff(off) == 4)
+    p = xy[off[q][:, None] + np.arange(4)]
+    e_in, e_out = p - np.roll(p, 1, axis=1), np.roll(p, -1, axis=1) - p
+    cos = -np.sum(e_in * e_out, axis=2) / np.linalg.norm(e_in, axis=2) / np.linalg.norm(e_out, axis=2)
+    return np.degrees(np.arccos(np.clip(cos, -1, 1))), q
+
+
+def test_sheared_grids_give_thin_parallelograms():
+    """The sheared source: thin parallelograms (a corner below 12 degrees, d^2 / A > 15; the 3 x 3 grid of
+    4:1 cells sheared by 6), each labelled 4 by the labeler."""
+    xy, off, src = lb.real_cells(SMALL, rng=0)
+    ang, q = _angles(xy, off)
+    base = src[q] == "sheared_quads"
+    assert base.sum() == 9 and ang[base].min(axis=1).max() < 12.0
+    cells = [xy[off[i] : off[i + 1]] for i in q[base]]
+    d = np.array([np.max(np.linalg.norm(c[:, None] - c[None], axis=2)) for c in cells])
+    area = np.array([abs(np.sum(c[:, 0] * np.roll(c[:, 1], -1) - c[:, 1] * np.roll(c[:, 0], -1))) / 2 for c in cells])
+    assert np.all(d**2 / area > 15)
+    assert np.all(lb.rank_cells(cells).labels == 4)
+
+
+def test_shipped_ranked_model_labels_thin_parallelograms_four():
+    """Thin parallelograms and trapezoids (corners of 10-40 degrees, sides 1:1 to 8:1): the labeler gives 4 to
+    all 210 (the 3-rule cuts them into triangles with a 150-170 degree angle); the shipped cnn4-ranked to
+    at least 85% (0.4's model: 70%; trained without the sheared source: 31%)."""
+    polys = []
+    for ang in (10, 13, 16, 20, 25, 30, 40):
+        a = np.radians(ang)
+        for ratio in (1, 2, 3, 5, 8):
+            for shrink in np.linspace(0, 0.5, 6):
+                top = ratio * (1 - shrink)
+                polys.append(np.array([[0, 0], [ratio, 0], [np.cos(a) + top, np.sin(a)], [np.cos(a), np.sin(a)]]))
+    assert np.all(lb.rank_cells(polys).labels == 4)
+    got = pr.classify.load("cnn4-ranked").predict(polys)
+    assert np.mean(got == 4) >= 0.85, np.mean(got == 4)

@@ -385,6 +385,10 @@ DATASET_DEFAULTS = dict(
     quad_noise=(0.15, 0.3),
     skew=(0.0, 0.4, 0.8, 1.5, 2.5),
     aspects=(1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0),
+    # sheared and stretched grids: cells with angles of 9-27 degrees and sides 1:8 to 6:1 (thin parallelograms,
+    # which no other source has; docs/design.md §4.51)
+    sheared_aspects=(0.5, 1.0, 2.0, 4.0),
+    sheared_skews=(2.0, 3.5, 6.0),
     distorted=(),  # opt-in, e.g. (4, 8, 16) with distortion (0.08, 0.12, 0.15): measured worse (docs/design.md §4.50)
     distortion=(0.08, 0.12, 0.15),
     large_voronoi=(2000, 2000, 2000),
@@ -467,6 +471,9 @@ def _base_meshes(p, rng):
                 for sk in p["skew"]:
                     # strongly sheared grids (angles of 145-160 degrees, like FVCA5 mesh4) are a source of their own
                     out.append(("quads" if sk < 1.5 else "skewed_quads", _quad_grid(n, noise, sk, rng)))
+                for a in p["sheared_aspects"]:
+                    for sk in p["sheared_skews"]:
+                        out.append(("sheared_quads", _quad_grid(n, noise, sk, rng, aspect=a)))
         for n in p["distorted"]:
             for a in p["distortion"]:
                 m = _distorted_grid(n, a, rng)

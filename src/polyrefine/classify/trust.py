@@ -42,7 +42,7 @@ FORMAT = "polyrefine-cnn/1"
 #: its new line here (``sha256sum src/polyrefine/classify/models/*.onnx``).
 PINNED = {
     "cnn4": ("4df8b0c82bade5c2b54d77e87e6c8ba7e85b3842b8c36e7ab39e3010ebe67368", (3, 4, 5, 6), 64),
-    "cnn4-ranked": ("3e4398b79015aa9f5f9e57422e648a53c6a37d1d3369dba4c8c5f8d3dc94a65f", (3, 4, 5, 6), 64),
+    "cnn4-ranked": ("988204ad476782529c819d0ea7c43af7d2cd19dcd25511d64c0ef1d94a31cbee", (3, 4, 5, 6), 64),
     "cnn4-weak": ("db042c0cb12c68e12124897e3a31e36cb8b05f1f8424da71d1d68cf43721178a", (3, 4, 5, 6), 64),
     "cnn6": ("a3c66ac59e7f79f3ac153a6d30957c19ffd5000571c34764fa7a5a824b539047", (3, 4, 5, 6, 7, 8), 64),
 }
