@@ -407,3 +407,19 @@ def test_ranked_targets_follow_from_the_results(quick):
 def test_ranked_targets_without_inputs():
     T = verdicts.ranked_targets({})
     assert T["n_known"] == 0 and all(t["holds"] is None and t["value"] == "not computed" for t in T["targets"])
+
+
+def test_distinct_grids_sees_through_symmetry_and_seeds():
+    """A mesh, its mirror image and a rotated, scaled copy are one grid; a different Voronoi draw is another;
+    the seeded smoothed Voronoi grids of the reproduction collapse to fewer grids than seeds."""
+    from polyrefine import meshes
+    from polyrefine.reproduce.study import distinct_grids, seed_grids
+
+    m = meshes.voronoi(12, rng=3)
+    mirrored = PolyMesh.from_polygons([p * [-1.0, 1.0] for p in m.polygons()])
+    turned = PolyMesh.from_polygons([p[:, ::-1] * 3.0 for p in m.polygons()])
+    assert distinct_grids([m, mirrored, turned]) == 1
+    assert distinct_grids([m, meshes.voronoi(12, rng=4)]) == 2
+    g = seed_grids(10)
+    assert distinct_grids([x for _, x in g["voronoi"]]) == 10
+    assert distinct_grids([x for _, x in g["smoothed_voronoi"]]) < 10

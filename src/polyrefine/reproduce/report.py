@@ -469,7 +469,10 @@ def _beyond(r: ReportInput) -> list:
     clfs = S["classifiers"]
     L = [f"Initial grids drawn from {S['n_seeds']} seeds (same cell counts; today's grid, the one compared "
          "with the paper above, is the first seed; the triangles grid has no randomness, the non-convex grid's "
-         f"interior nodes are jittered by up to {S['nonconvex_jitter']:g} of its shortest edge). Classifiers of "
+         f"interior nodes are jittered by up to {S['nonconvex_jitter']:g} of its shortest edge"
+         + ("; distinct grids among the seeds: " + ", ".join(f"{g} {n}" for g, n in S["distinct_grids"].items())
+            + " (Lloyd's iterations on few cells converge to a few configurations)" if "distinct_grids" in S else "")
+         + "). Classifiers of "
          "the CNN strategies: " + ", ".join(f"`{c}`" for c in clfs)
          + (" (`cnn4-ranked`: outcome-ranked labels on real cells, `polyrefine.labeling`)." if "cnn4-ranked" in clfs
             else " (`cnn4-ranked` is not shipped in this installation)."), ""]

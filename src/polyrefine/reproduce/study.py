@@ -159,6 +159,17 @@ def seed_grids(n_seeds):
     }
 
 
+def distinct_grids(meshes, decimals=4) -> int:
+    """How many of the meshes differ, compared by the sorted cell areas relative to the total (rounded to
+    ``decimals``): Lloyd's iterations on few cells converge to a few configurations, so seeds of the
+    smoothed Voronoi grid repeat grids up to a symmetry (docs/design.md §4.51)."""
+    keys = set()
+    for m in meshes:
+        a = np.abs(np.asarray(m.areas, dtype=float))
+        keys.add(tuple(np.round(np.sort(a) / a.sum(), decimals)))
+    return len(keys)
+
+
 def _seed_study(config, prog, n_jobs):
     """Table 1, quality and Poisson-uniform error ratios over seeded initial grids, per classifier."""
     from .. import classify, quality
@@ -183,6 +194,7 @@ def _seed_study(config, prog, n_jobs):
                       for k, meth in runs], n_jobs, lambda key: prog.advance(task))
     out = {"n_seeds": n_seeds, "seeds": {g: [sd for sd, _ in lst] for g, lst in grids.items()},
            "initial_cells": {g: [m.n_cells for _, m in lst] for g, lst in grids.items()},
+           "distinct_grids": {g: distinct_grids([m for _, m in lst]) for g, lst in grids.items()},
            "classifiers": clfs, "steps": config.table_steps, "uniform_steps": config.uniform_steps,
            "problem": "sine", "nonconvex_jitter": NONCONVEX_JITTER, "counts": {}, "error_ratio": {}, "quality": {}}
     k = config.table_steps
