@@ -113,7 +113,8 @@ def main():
     ap.add_argument("--seeds", type=int, default=10, help="initial grids per random grid (today's included)")
     ap.add_argument("--configs", nargs="*", default=["default", "quality-only"],
                     help=f"named ({', '.join(CONFIGS)}) or key=value[,key=value] arguments of rank_cells")
-    ap.add_argument("--classifiers", nargs="*", default=["cnn4", "cnn4-ranked"], help="shipped classifiers beside (NAME:rule or NAME:label sets the decision)")
+    ap.add_argument("--classifiers", nargs="*", default=["cnn4", "cnn4-ranked"],
+                    help="shipped classifiers beside (NAME:rule or NAME:label sets the decision)")
     ap.add_argument("--steps", type=int, default=3)
     ap.add_argument("--grids", nargs="*", default=None, help="a subset of the seeded grids (default: all four)")
     ap.add_argument("--no-real", action="store_true", help="skip the real meshes")

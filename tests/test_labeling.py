@@ -163,7 +163,8 @@ def test_ranked_classifier_and_bad_input():
 
 SMALL = dict(seeds=(1,), triangles=(2,), distorted=(4,), distortion=(0.12,), voronoi=(12,), smoothed_voronoi=(), nonconvex=(2,), quads=(3,),
              quad_noise=(0.2,), skew=(0.5,), aspects=(1.0, 3.0), levels=1, max_per_source=60,
-             large_voronoi=(), large_lloyd=(), sheared_aspects=(4.0,), sheared_skews=(6.0,))
+             large_voronoi=(), large_lloyd=(),
+             sheared_aspects=(4.0,), sheared_skews=(6.0,))
 
 
 def test_dataset_is_deduplicated_balanced_and_seeded():

@@ -156,9 +156,15 @@ def test_ranked_training_is_exactly_orientation_invariant(tmp_path):
 
 def test_soft_targets_from_the_ranking_scores(tmp_path):
     meta = T.train(tmp_path, labels=(3, 4, 5), per_class=60, name="s", source="ranked", canonical=True,
-                   ranked_params=SMALL, max_epochs=1, batch_size=32, seed=1, temperature=0.05)
+                   ranked_params=SMALL, max_epochs=1, batch_size=32, seed=1, temperature=0.05, decision="rule")
     assert meta["training"]["temperature"] == 0.05 and "softmax" in meta["training"]["loss"]
     assert 0.0 <= meta["test_accuracy"] <= 1.0 and meta["confusion_matrix"]
+    # the decision is recorded and the loaded model uses it (docs/design.md §4.51)
+    from polyrefine import classify
+
+    assert meta["decision"] == "rule" and classify.load(tmp_path / "s.json").decision == "rule"
+    with pytest.raises(ValueError, match="decision"):
+        T.train(tmp_path, labels=(3, 4, 5), per_class=20, name="z", decision="vote", max_epochs=1)
     with pytest.raises(ValueError, match="temperature"):
         T.train(tmp_path, labels=(3, 4, 5), per_class=20, name="x", temperature=0.05, max_epochs=1)
     with pytest.raises(ValueError, match="temperature"):

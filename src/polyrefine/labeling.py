@@ -385,8 +385,8 @@ DATASET_DEFAULTS = dict(
     quad_noise=(0.15, 0.3),
     skew=(0.0, 0.4, 0.8, 1.5, 2.5),
     aspects=(1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0),
-    # sheared and stretched grids: cells with angles of 9-27 degrees and sides 1:8 to 6:1 (thin parallelograms,
-    # which no other source has; docs/design.md §4.51)
+    # sheared and stretched grids: thin parallelograms with corners of 9.5-27 degrees and sides from 1:12 to
+    # 1.8:1, which the network labelled 3 before they were in the data (docs/design.md §4.51)
     sheared_aspects=(0.5, 1.0, 2.0, 4.0),
     sheared_skews=(2.0, 3.5, 6.0),
     distorted=(),  # opt-in, e.g. (4, 8, 16) with distortion (0.08, 0.12, 0.15): measured worse (docs/design.md §4.50)
