@@ -98,11 +98,18 @@ def test_fast_equals_onnx(pairs, name):
 
 
 def test_fast_path_is_deterministic_over_threads_and_batches(pairs):
+    # Bit for bit over threads and packing (the same batches reach the BLAS). Over batch sizes only to
+    # round-off: a BLAS may sum a row of a product in an order that depends on the matrix's shape and the
+    # row's place in it (OpenBLAS 0.3.31 on an AVX2 EPYC: rows 6-11 of every 12; docs/design.md §4.42).
     fast, _ = pairs["cnn4"]
     mesh = meshes.voronoi(1500, rng=9)
     p = fast.predict_proba(mesh)
-    for kw in (dict(threads=2), dict(batch_size=7), dict(threads=2, batch_size=100), dict(packed=True), dict(packed=True, threads=2)):
+    for kw in (dict(threads=2), dict(packed=True), dict(packed=True, threads=2)):
         np.testing.assert_array_equal(classify.load("cnn4", backend="fast", **kw).predict_proba(mesh), p)
+    for kw in (dict(batch_size=7), dict(threads=2, batch_size=100)):
+        clf = classify.load("cnn4", backend="fast", **kw)
+        np.testing.assert_allclose(clf.predict_proba(mesh), p, rtol=0, atol=1e-5)
+        np.testing.assert_array_equal(clf.predict(mesh), fast.predict(mesh))
     np.testing.assert_array_equal(fast.proba_images(raster.rasterize(mesh)), p)
 
 

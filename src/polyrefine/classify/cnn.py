@@ -123,7 +123,12 @@ class CNNClassifier:
     Notes
     -----
     Inference is deterministic: the same polygons give the same output,
-    whatever the threads and batches. The images come from
+    whatever the threads; with the native and ONNX backends also whatever
+    the batches. The fast backend's products go through the BLAS, which may
+    sum a row in an order that depends on the matrix's shape and the row's
+    place in it, so another ``batch_size`` can change its probabilities at
+    float32 round-off (measured up to 1.3e-6, no label changed; docs/design.md
+    §4.42). The images come from
     :func:`polyrefine.raster.rasterize`, the function the training used (or,
     with ``packed=True``, the same pixels bit-packed).
     """
