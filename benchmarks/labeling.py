@@ -62,7 +62,7 @@ def _sequence(mesh, strategy, clf, steps):
 
 
 def _classifier(spec):
-    """A configuration's oracle; a shipped name; ``NAME:label`` / ``NAME:rule``, that model with the given
+    """A configuration's oracle; a shipped name; ``NAME:label`` / ``NAME:rule`` / ``NAME:guarded``, that model with the given
     decision (docs/design.md §4.51)."""
     if isinstance(spec, dict):
         return labeling.RankedClassifier(**spec)
@@ -114,7 +114,7 @@ def main():
     ap.add_argument("--configs", nargs="*", default=["default", "quality-only"],
                     help=f"named ({', '.join(CONFIGS)}) or key=value[,key=value] arguments of rank_cells")
     ap.add_argument("--classifiers", nargs="*", default=["cnn4", "cnn4-ranked"],
-                    help="shipped classifiers beside (NAME:rule or NAME:label sets the decision)")
+                    help="shipped classifiers beside (NAME:label, NAME:rule or NAME:guarded sets the decision)")
     ap.add_argument("--steps", type=int, default=3)
     ap.add_argument("--grids", nargs="*", default=None, help="a subset of the seeded grids (default: all four)")
     ap.add_argument("--no-real", action="store_true", help="skip the real meshes")

@@ -312,8 +312,8 @@ def test_cnn_decision_rule_on_cells_with_hanging_nodes():
     and never gives a label above the vertex count's rule; the paper's models keep "label" by default."""
     from polyrefine.classify.base import merge_equivalent
 
-    m = classify.load("cnn4-ranked")
-    assert m.decision == "rule" and classify.load("cnn4").decision == "label"
+    assert classify.load("cnn4-ranked").decision == "guarded" and classify.load("cnn4").decision == "label"
+    m = classify.load("cnn4-ranked", decision="rule")
     with pytest.raises(ValueError, match="unknown decision"):
         classify.load("cnn4", decision="vote")
     rng = np.random.default_rng(4)

@@ -285,3 +285,58 @@ def test_shipped_ranked_model_labels_thin_parallelograms_four():
     assert np.all(lb.rank_cells(polys).labels == 4)
     got = pr.classify.load("cnn4-ranked").predict(polys)
     assert np.mean(got == 4) >= 0.85, np.mean(got == 4)
+
+
+def _hard_cells():
+    """Voronoi cells, their refinements (hanging nodes), thin parallelograms and long rectangles."""
+    m = pr.meshes.voronoi(40, rng=3)
+    fine = pr.refine(m, "cnn-rp", classifier=lb.ConstantLabel(3), order="sequential")
+    thin = [np.array([[0, 0], [r, 0], [r + np.cos(a), np.sin(a)], [np.cos(a), np.sin(a)]])
+            for a in np.radians([10, 25, 60]) for r in (1, 4, 8)]
+    rects = [np.array([[0, 0], [a, 0], [a, 1], [0, 1]], float) for a in (1, 3, 6)]
+    return m.polygons() + fine.polygons()[:80] + thin + rects
+
+
+def test_real_refinement_is_the_labelers_bound():
+    polys = _hard_cells()
+    r = lb.rank_cells(polys)
+    for j, L in enumerate(r.label_set):
+        got = lb.real_refinement(polys, np.full(len(polys), L))
+        np.testing.assert_array_equal(got, np.isfinite(r.score[:, j]))
+    # the check can fail: the 3-rule is no real refinement of some of these cells
+    assert not np.isfinite(r.score[:, 0]).all()
+    mixed = np.random.default_rng(0).choice(r.label_set, len(polys))
+    want = np.isfinite(r.score[np.arange(len(polys)), np.searchsorted(r.label_set, mixed)])
+    np.testing.assert_array_equal(lb.real_refinement(polys, mixed), want)
+    with pytest.raises(pr.InputError, match="one entry per polygon"):
+        lb.real_refinement(polys, [3])
+
+
+def test_guarded_choice_against_a_loop():
+    polys = _hard_cells()
+    r = lb.rank_cells(polys)
+    labels = np.asarray(r.label_set)
+    nv = np.array([len(p) for p in polys])
+    rng = np.random.default_rng(1)
+    p = pr.classify.base.merge_equivalent(rng.dirichlet(np.ones(4) * 0.5, len(polys)), labels, nv)
+    got = lb.guarded_choice(p, labels, polys)
+    for i in range(len(polys)):
+        tried = [j for j in np.argsort(-p[i], kind="stable") if p[i, j] > 0]
+        ok = [j for j in tried if np.isfinite(r.score[i, j])]
+        assert got[i] == labels[ok[0] if ok else tried[0]]
+    assert np.any(got != labels[p.argmax(1)])
+
+
+def test_shipped_ranked_model_never_picks_a_rule_that_does_not_refine():
+    """On the paper's Voronoi grid, cnn4-ranked's most probable rule for two cells is the 3-rule, whose largest
+    child keeps 0.79-0.80 of the cell's diameter (the labeler's bound: 0.75); the guarded decision (the model's
+    default) takes the next rule."""
+    m = pr.meshes.paper_meshes()["voronoi"]
+    net = pr.classify.load("cnn4-ranked")
+    assert net.decision == "guarded"
+    rule = pr.classify.load("cnn4-ranked", decision="rule").predict(m)
+    got = net.predict(m)
+    assert not lb.real_refinement(m, rule).all()
+    assert lb.real_refinement(m, got).all()
+    changed = np.flatnonzero(got != rule)
+    assert len(changed) and np.all(rule[changed] == 3)

@@ -72,6 +72,8 @@ __all__ = [
     "rank_cells",
     "interpolation_error",
     "RankedClassifier",
+    "real_refinement",
+    "guarded_choice",
     "real_cells",
     "dataset",
     "DATASET_DEFAULTS",
@@ -248,22 +250,28 @@ def _normalized_layout(xy, rag):
     return PolyMesh(pts, (conn, rag.offsets.copy())), unit
 
 
-def _outcomes(mesh, label, strategy):
-    """(Q, k, rho, summed interpolation error of the children, child mesh) of every cell of ``mesh`` refined
-    with one rule."""
+def _children(mesh, label, strategy):
+    """(child mesh, k, rho, largest child diameter) of every cell of ``mesh`` refined with one rule: ``k``
+    children, ``rho`` the largest child's diameter over the cell's."""
     from .refinement import refine
 
     res = refine(mesh, strategy, classifier=ConstantLabel(label), order="simultaneous", validate=False, result=True)
     child = res.mesh
+    n = mesh.n_cells
+    k = np.bincount(child.parent, minlength=n)
+    dmax = np.zeros(n)
+    np.maximum.at(dmax, child.parent, child.diameters)
+    return child, k, dmax / mesh.diameters, dmax
+
+
+def _outcomes(mesh, label, strategy):
+    """(Q, k, rho, summed interpolation error of the children, child mesh) of every cell of ``mesh`` refined
+    with one rule."""
+    child, k, rho, dmax = _children(mesh, label, strategy)
     parent = child.parent
     n = mesh.n_cells
-    k = np.bincount(parent, minlength=n)
     m = quality.metrics(child)
-    dchild = child.diameters
-    dmax = np.zeros(n)
-    np.maximum.at(dmax, parent, dchild)
-    rho = dmax / mesh.diameters
-    m["UF"] = dchild / dmax[parent]
+    m["UF"] = child.diameters / dmax[parent]
     q = np.zeros(n)
     for key in quality.METRICS:
         v = m[key]
@@ -354,6 +362,85 @@ def rank_cells(polygons, labels=(3, 4, 5, 6), *, beta=BETA, gamma=GAMMA, rho_max
                 "E_parent), rho <= rho_max; Q = mean over UF CR APR MA ER NPD of (worst + mean)/2 over the children; "
                 "E = VEM interpolation error of quadratics; label score = mean over strategies"},
     )
+
+
+def real_refinement(polygons, labels, *, rho_max=RHO_MAX, strategies=STRATEGIES, batch=20000):
+    """Whether each cell's rule is a real refinement under every strategy: the labeler's bound (:func:`rank_cells`).
+
+    Parameters
+    ----------
+    polygons : PolyMesh, sequence of (k, 2) arrays or (xy, offsets)
+    labels : array_like of shape (n,), int
+        The label of each cell (its rule: ``L' = min(L, n)``).
+    rho_max : float, default :data:`RHO_MAX`
+    strategies : sequence of str, default :data:`STRATEGIES`
+    batch : int
+        Cells per engine call (memory).
+
+    Returns
+    -------
+    ndarray of shape (n,), bool
+        True where, with every strategy, the cell refined alone by its rule has more than one child and the
+        largest child's diameter is at most ``rho_max`` times the cell's: the cells whose rule
+        :func:`rank_cells` scores finitely. One engine call per strategy and distinct label, on the cells of
+        that label only (normalized and laid out disjoint as in :func:`rank_cells`).
+    """
+    xy, rag = _polygons(polygons)
+    labels = np.asarray(labels, dtype=np.int64).reshape(-1)
+    if labels.shape != (rag.n,):
+        raise InputError(f"labels must have one entry per polygon ({rag.n}), got shape {labels.shape}")
+    ok = np.ones(rag.n, dtype=bool)
+    for L in np.unique(labels):
+        cells = np.flatnonzero(labels == L)
+        for b0 in range(0, len(cells), batch):
+            idx = cells[b0 : b0 + batch]
+            sub, rows = rag.take(idx)
+            mesh, _ = _normalized_layout(xy[rows], sub)
+            for s in strategies:
+                _, k, rho, _ = _children(mesh, int(L), s)
+                ok[idx] &= (k > 1) & (rho <= rho_max)
+    return ok
+
+
+def guarded_choice(proba, labels, polygons, *, rho_max=RHO_MAX, strategies=STRATEGIES):
+    """The most probable rule of each cell that is a real refinement (docs/design.md §4.53).
+
+    Parameters
+    ----------
+    proba : ndarray of shape (n, len(labels))
+        Probabilities of the distinct rules of each cell (:func:`polyrefine.classify.base.merge_equivalent`:
+        a label that repeats a smaller label's rule has probability 0 and is never tried).
+    labels : sequence of int
+    polygons : PolyMesh, sequence of (k, 2) arrays or (xy, offsets)
+        The cells, in the order of ``proba``'s rows.
+    rho_max, strategies
+        The bound of :func:`real_refinement` (the labeler's).
+
+    Returns
+    -------
+    ndarray of shape (n,), int64
+        Each cell's label: its rules tried from the most probable down (ties to the smaller label), the first
+        that :func:`real_refinement` accepts; the most probable rule where none is.
+    """
+    p = np.asarray(proba, dtype=np.float64)
+    L = np.asarray(labels, dtype=np.int64)
+    xy, rag = _polygons(polygons)
+    if p.shape != (rag.n, len(L)):
+        raise InputError(f"proba must have shape ({rag.n}, {len(L)}), got {p.shape}")
+    order = np.argsort(-p, axis=1, kind="stable")
+    out = L[order[:, 0]]
+    pending = np.arange(rag.n)
+    for r in range(len(L)):
+        cand = order[pending, r]
+        live = p[pending, cand] > 0
+        pending, cand = pending[live], cand[live]
+        if not len(pending):
+            break
+        sub, rows = rag.take(pending)
+        ok = real_refinement((xy[rows], sub.offsets), L[cand], rho_max=rho_max, strategies=strategies)
+        out[pending[ok]] = L[cand[ok]]
+        pending = pending[~ok]
+    return out
 
 
 class RankedClassifier:

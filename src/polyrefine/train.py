@@ -36,7 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from . import raster, shapes
-from .classify.base import DECISIONS, merge_equivalent
+from .classify.base import DECISIONS, decide
 from .classify.cnn import sha256_file
 from .shapes import split_indices
 
@@ -69,7 +69,7 @@ RECIPES = {
     # About 9 minutes on 2 idle cores.
     "cnn4-ranked": dict(labels=(3, 4, 5, 6), source="ranked", per_class=20000, seed=0, max_epochs=20, patience=5,
                         eval_every=120, canonical=True, temperature=0.05, ranked_params={"max_per_source": 8000},
-                        decision="rule"),
+                        decision="guarded"),
 }
 
 
@@ -308,11 +308,12 @@ def train(
         label alone, so that a near-tie costs little and a label whose rule refines the cell badly is
         pushed down in proportion to how badly (docs/design.md §4.50). None: cross-entropy on the best
         label.
-    decision : {"label", "rule"}, default "label"
+    decision : {"label", "rule", "guarded"}, default "label"
         Recorded in the metadata: how the shipped classifier picks a label
-        (:class:`polyrefine.classify.cnn.CNNClassifier`); ``"rule"`` sums the probabilities of the labels
-        that are one refinement rule for the polygon (labels >= its vertex count, docs/design.md §4.51).
-        The test accuracy and confusion matrix are measured with it.
+        (:func:`polyrefine.classify.base.decide`); ``"rule"`` sums the probabilities of the labels
+        that are one refinement rule for the polygon (labels >= its vertex count, docs/design.md §4.51);
+        ``"guarded"`` also skips rules that are not a real refinement (§4.53). The test accuracy and
+        confusion matrix are measured with it.
 
     Returns
     -------
@@ -458,8 +459,7 @@ def train(
     sess = ort.InferenceSession(str(onnx_path), providers=["CPUExecutionProvider"])
     x_te = images[te].numpy()
     proba = np.concatenate([sess.run(None, {"images": x_te[b0 : b0 + 4096]})[0] for b0 in range(0, len(x_te), 4096)])
-    chosen = merge_equivalent(proba, labels, np.diff(data.offsets)[te.numpy()]) if decision == "rule" else proba
-    pred = np.asarray(labels)[chosen.argmax(1)]
+    pred = decide(proba, labels, data.subset(te.numpy()).ragged(), decision)
     true = data.labels[te.numpy()]
     cm = confusion_matrix(true, pred, labels)
     acc = float(np.trace(cm) / cm.sum())

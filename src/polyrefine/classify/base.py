@@ -10,10 +10,10 @@ from ..errors import InputError
 from ..raster import as_ragged
 
 __all__ = ["Classifier", "check_labels", "check_cell_labels", "MAX_LABEL", "ragged_input", "d4_transforms",
-           "orientation_invariant", "merge_equivalent", "DECISIONS"]
+           "orientation_invariant", "merge_equivalent", "decide", "DECISIONS"]
 
-#: How a CNN turns its label probabilities into a label (:func:`merge_equivalent`, docs/design.md §4.51).
-DECISIONS = ("label", "rule")
+#: How a CNN turns its label probabilities into a label (:func:`decide`; docs/design.md §4.51, §4.53).
+DECISIONS = ("label", "rule", "guarded")
 
 #: The largest label :func:`check_cell_labels` accepts (labels are numbers of sides).
 MAX_LABEL = 2**31 - 1
@@ -172,3 +172,37 @@ def orientation_invariant(classifier, polygons):
     xy, offsets = ragged_input(polygons)
     labels = np.stack([np.asarray(classifier.predict((p, offsets))) for _, p in d4_transforms(xy)])
     return (labels == labels[0]).all(axis=0)
+
+
+def decide(proba, labels, polygons, decision):
+    """Each polygon's label from the classifier's probabilities, by ``decision`` (:data:`DECISIONS`).
+
+    ``"label"``: the most probable label (the paper's argmax). ``"rule"``: the most probable refinement rule
+    (:func:`merge_equivalent`). ``"guarded"``: the most probable rule that is a real refinement of the polygon
+    under both CNN strategies, the labeler's bound (:func:`polyrefine.labeling.guarded_choice`,
+    docs/design.md §4.53); it refines every polygon alone with its rules, so it costs engine calls.
+
+    Parameters
+    ----------
+    proba : ndarray of shape (n, len(labels))
+    labels : sequence of int, increasing
+    polygons : (xy, offsets)
+        The polygons, in the order of ``proba``'s rows.
+    decision : str
+
+    Returns
+    -------
+    ndarray of shape (n,), int64
+    """
+    xy, offsets = polygons
+    L = np.asarray(labels, dtype=np.int64)
+    if decision == "label":
+        return L[np.asarray(proba).argmax(axis=1)]
+    if decision not in DECISIONS:
+        raise ValueError(f"decision must be one of {', '.join(DECISIONS)}, got {decision!r}")
+    p = merge_equivalent(proba, labels, np.diff(offsets))
+    if decision == "rule":
+        return L[p.argmax(axis=1)]
+    from ..labeling import guarded_choice
+
+    return guarded_choice(p, labels, (xy, offsets))

@@ -21,7 +21,7 @@ from scipy.special import softmax
 from .. import raster
 from ..errors import InputError, ModelError
 from . import trust
-from .base import DECISIONS, check_labels, merge_equivalent, ragged_input
+from .base import DECISIONS, check_labels, decide, ragged_input
 from . import native
 from .kernel import CNNKernel, pack_rows
 from .trust import FORMAT, sha256_file  # noqa: F401 (train.py imports sha256_file from here)
@@ -88,12 +88,15 @@ class CNNClassifier:
         read the codes from the bits, never making uint8 images (end to end
         1.47x against 1.32x the ONNX path unpacked, 2e4 Voronoi cells, load 3.5).
         ``False`` rasterizes with :func:`~polyrefine.raster.rasterize`.
-    decision : {"label", "rule"}, optional
-        How :meth:`predict` picks a label from the probabilities: ``"label"``, the most probable label (the
-        paper's argmax); ``"rule"``, the most probable refinement rule: for an n-gon the labels >= n are
-        one rule and their probabilities are summed (:func:`polyrefine.classify.base.merge_equivalent`,
-        docs/design.md §4.51). Default: the model's metadata ``"decision"``, else ``"label"`` (cnn4-ranked
-        records ``"rule"``; the paper's models ``"label"``).
+    decision : {"label", "rule", "guarded"}, optional
+        How :meth:`predict` picks a label from the probabilities (:func:`polyrefine.classify.base.decide`):
+        ``"label"``, the most probable label (the paper's argmax); ``"rule"``, the most probable refinement
+        rule: for an n-gon the labels >= n are one rule and their probabilities are summed
+        (:func:`polyrefine.classify.base.merge_equivalent`, docs/design.md §4.51); ``"guarded"``, the most
+        probable rule that is a real refinement of the polygon, the labeler's bound
+        (:func:`polyrefine.labeling.guarded_choice`, §4.53; it refines each polygon alone with its rules,
+        which costs engine time). Default: the model's metadata ``"decision"``, else ``"label"``
+        (cnn4-ranked records ``"guarded"``; the paper's models ``"label"``).
     backend : {"auto", "native", "fast", "onnx"}, default "auto"
         ``"native"``: :class:`polyrefine.classify.native.NativeCNN`, the
         compiled kernel (64x64 images of the paper's architecture);
@@ -277,7 +280,4 @@ class CNNClassifier:
         """Labels (numbers of sides), ndarray of shape (n,), int64: the argmax of :meth:`predict_proba`, over
         the labels or over the distinct rules of each polygon (``decision``)."""
         xy, offsets = ragged_input(polygons)
-        p = self.predict_proba((xy, offsets))
-        if self.decision == "rule":
-            p = merge_equivalent(p, self.labels, np.diff(offsets))
-        return np.asarray(self.labels, dtype=np.int64)[p.argmax(axis=1)]
+        return decide(self.predict_proba((xy, offsets)), self.labels, (xy, offsets), self.decision)
