@@ -3,6 +3,14 @@
 Usage::
 
     python benchmarks/conflict.py [--strategy cnn-mp] [--steps 3]
+    python benchmarks/conflict.py --search-voronoi
+
+``--search-voronoi`` is the contrast: on the paper's Voronoi grid (CNN-RP, sequential order, as the
+reproduction) it looks for a labelling that meets both targets (MP / CNN-RP >= 3 and 5 of 6 metrics at
+least ``cnn4``'s). Every cell there has its own shape, so any per-cell labelling is a classifier's. Greedy
+coordinate search: the labels of the first two steps, cell by cell, start from the labeler's and change
+where the target tuple (count met, metrics at least ``cnn4``'s, summed shortfall) improves; the third step
+takes ``cnn4``'s labels. Two sweeps.
 
 Enumerates every labelling of the paper's triangle grid that gives one label to each class of cells at
 each step, a class being the cells equal up to translation, scaling and the eight symmetries of the square
@@ -95,11 +103,87 @@ def enumerate_labellings(m0, strategy, steps):
     return out
 
 
+class ByCentroid:
+    """A classifier answering ``table[key]`` for a polygon (key: its vertex mean, rounded), else ``default``'s."""
+
+    def __init__(self, table, default):
+        self.table, self.default = table, default
+
+    @staticmethod
+    def key(p):
+        return tuple(np.round(np.asarray(p, dtype=float).mean(axis=0), 9))
+
+    def predict(self, polygons):
+        polys = list(polygons)
+        out = np.asarray(self.default.predict(polys), dtype=np.int64)
+        for i, p in enumerate(polys):
+            out[i] = self.table.get(self.key(p), out[i])
+        return out
+
+
+def search_voronoi(sweeps=2, order="sequential"):
+    """The greedy search of ``--search-voronoi``; prints each improvement and the result."""
+    from polyrefine import classify, labeling
+
+    strategy = "cnn-rp"
+    m0 = seed_grids(1)["voronoi"][0][1]
+    mp = m0
+    for _ in range(3):
+        mp = pr.refine(mp, "mp")
+    budget = mp.n_cells / TARGET[strategy]
+    cnn4 = classify.load("cnn4")
+    ref = m0
+    for _ in range(3):
+        ref = pr.refine(ref, strategy, classifier=cnn4, order=order)
+    ref_q = {k: float(np.mean(v)) for k, v in quality.metrics(ref).items()}
+    oracle = labeling.RankedClassifier()
+    tables = [{}, {}]
+
+    def run():
+        m = m0
+        meshes = [m0]
+        for step in range(3):
+            clf = ByCentroid(tables[step], oracle) if step < 2 else cnn4
+            m = pr.refine(m, strategy, classifier=clf, order=order)
+            meshes.append(m)
+        q = {k: float(np.mean(v)) for k, v in quality.metrics(m).items()}
+        return meshes, (m.n_cells <= budget, sum(q[k] >= ref_q[k] for k in q),
+                        sum(min(0.0, q[k] - ref_q[k]) for k in q)), q
+
+    meshes, best, q = run()
+    print(f"Voronoi, CNN-RP {order}: MP {mp.n_cells} cells, budget {budget:.0f} (MP / CNN-RP >= 3); cnn4 "
+          f"{ref.n_cells} cells; start (labeler, labeler, cnn4): {meshes[-1].n_cells} cells, {best[1]} of 6")
+    t0 = time.perf_counter()
+    for sweep in range(sweeps):
+        for step in (0, 1):
+            for p in meshes[step].polygons():
+                key = ByCentroid.key(p)
+                for L in range(3, len(p) + 1):
+                    old = tables[step].get(key)
+                    tables[step][key] = L
+                    new_meshes, score, new_q = run()
+                    if score > best:
+                        best, meshes, q = score, new_meshes, new_q
+                        print(f"  sweep {sweep} step {step + 1}: a cell -> {L}: {meshes[-1].n_cells} cells, "
+                              f"{score[1]} of 6 ({time.perf_counter() - t0:.0f} s)", flush=True)
+                    elif old is None:
+                        del tables[step][key]
+                    else:
+                        tables[step][key] = old
+    n = meshes[-1].n_cells
+    print(f"found: {n} cells (MP / CNN-RP {mp.n_cells / n:.2f}), {best[1]} of 6 metrics at least cnn4's; "
+          "differences: " + " ".join(f"{k} {q[k] - ref_q[k]:+.4f}" for k in q))
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--strategy", default="cnn-mp", choices=sorted(TARGET))
     ap.add_argument("--steps", type=int, default=3)
+    ap.add_argument("--search-voronoi", action="store_true", help="the contrast on the Voronoi grid (CNN-RP)")
     args = ap.parse_args(argv)
+    if args.search_voronoi:
+        search_voronoi()
+        return
     m0 = seed_grids(1)["triangles"][0][1]
     mp = m0
     for _ in range(args.steps):
