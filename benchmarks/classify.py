@@ -41,6 +41,7 @@ import time
 
 import numpy as np
 
+import polyrefine as pr
 from polyrefine import classify, meshes, raster, shapes
 
 
@@ -173,8 +174,6 @@ def refined_cells(n_voronoi, rng):
     - children of two CNN-RP refinements of a triangle mesh: triangles, many
       with hanging nodes.
     """
-    from polyrefine import refine
-
     vor = meshes.voronoi(n_voronoi, rng=rng)
     mp = pr.refine(vor, strategy="mp").polygons()
     clear = classify.CornerClassifier(threshold=45).count(mp) == 4
@@ -194,8 +193,6 @@ def refined_cells(n_voronoi, rng):
 def compare_decisions(n):
     """cnn4-ranked's decisions "rule" and "guarded" (docs/design.md §4.53) on ``n`` Voronoi cells: labels alone
     and one CNN-RP step, best of 3, same process; the ratio is the guard's cost."""
-    import polyrefine as pr
-
     mesh = meshes.voronoi(n, rng=5)
     rows = {}
     for d in ("rule", "guarded"):
