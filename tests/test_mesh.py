@@ -290,6 +290,62 @@ def test_gap_detected():
     assert holed.is_valid(allow_holes=True)
 
 
+def test_declared_hole_is_valid_and_an_undeclared_one_is_a_gap():
+    m = grid(5)
+
+    def without(*removed, n_holes=1):
+        return PolyMesh(m.points, [c for i, c in enumerate(m.cells()) if i not in removed], n_holes=n_holes)
+
+    holed = without(6)  # square (1, 1) removed
+    assert holed.n_holes == 1 and holed.is_valid(raise_=True) and holed.validate() is holed
+    assert without(6, 22).is_valid()  # square (2, 4) is on the boundary: a notch, not a hole
+    punched = without(6, 18)  # and square (3, 3) inside: a second hole
+    invalid(punched, r"forms 3 loops \(the mesh declares 1 hole, so 2 loops\).*gap")
+    assert punched.with_holes(2).is_valid() and punched.is_valid(allow_holes=True)
+    invalid(without(18, n_holes=0), r"forms 2 loops \(the mesh declares 0 holes, so 1 loop\).*gap")
+    # a declared hole that the cells fill
+    invalid(m.with_holes(1), r"forms 1 loop \(the mesh declares 1 hole, so 2 loops\).*cover a declared hole")
+    invalid(holed.with_holes(2), r"declares 2 holes")
+
+
+@pytest.mark.parametrize("bad", [-1, 1.5, True, "1", None])
+def test_n_holes_must_be_a_non_negative_integer(bad):
+    with pytest.raises(MeshError, match="n_holes must be a non-negative integer"):
+        PolyMesh(SQUARE, [[0, 1, 2, 3]], n_holes=bad)
+    with pytest.raises(MeshError, match="n_holes"):
+        grid(1).with_holes(bad)
+
+
+def test_n_holes_is_kept_by_every_transform():
+    import pickle
+
+    holed = PolyMesh(grid(3).points, [c for i, c in enumerate(grid(3).cells()) if i != 4], n_holes=np.int64(1))
+    assert type(holed.n_holes) is int and holed.n_holes == 1
+    assert grid(3).n_holes == 0 and repr(grid(3)) == "PolyMesh(n_points=16, n_cells=9)"
+    assert repr(holed) == "PolyMesh(n_points=16, n_cells=8, n_holes=1)"
+    d = holed.with_data(cell_data={"q": np.arange(8)}, point_data={"u": np.zeros(16)})
+    p = d.with_parent(np.arange(8))
+    for m in (d, p, p.with_data(cell_data={"q": None}), p.with_parent(None), pickle.loads(pickle.dumps(p))):
+        assert m.n_holes == 1 and m.is_valid(), m
+    back = pickle.loads(pickle.dumps(p))
+    assert back.cell_data["q"].tolist() == list(range(8)) and back.parent.tolist() == list(range(8))
+    assert holed.with_holes(0).n_holes == 0 and holed.n_holes == 1  # a new mesh; this one is unchanged
+    with pytest.raises(AttributeError, match="immutable"):
+        holed.n_holes = 0
+    sq = np.array(SQUARE, float)
+    polys = [sq, sq + [1, 0], sq + [2, 0], sq + [0, 1], sq + [2, 1], sq + [0, 2], sq + [1, 2], sq + [2, 2]]
+    fp = PolyMesh.from_polygons(polys, n_holes=1)
+    assert fp.n_holes == 1 and fp.is_valid() and not PolyMesh.from_polygons(polys).is_valid()
+
+
+def test_a_mesh_pickled_without_n_holes_declares_none():
+    state = grid(2).__getstate__()
+    del state["n_holes"]
+    m = object.__new__(PolyMesh)
+    m.__setstate__(state)
+    assert m.n_holes == 0 and m.is_valid()
+
+
 def test_disconnected_cells_detected():
     pts = SQUARE + [[3, 0], [4, 0], [4, 1], [3, 1]]
     invalid(PolyMesh(pts, [[0, 1, 2, 3], [4, 5, 6, 7]]), r"2 loops")

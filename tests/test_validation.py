@@ -75,6 +75,7 @@ CASES = {
     "boundary-overlap": (lambda: _fan(7, 2, False), {}, "boundary-overlap", 0, 0),
     "pinch": (lambda: PolyMesh(SQUARE + [[2, 1], [2, 2], [1, 2]], [[0, 1, 2, 3], [2, 4, 5, 6]]), {}, "pinch", 0, 2),
     "gap": (_holed, {}, "gap", None, None),
+    "missing-hole": (lambda: grid(3).with_holes(1), {}, "missing-hole", None, None),
     "area-overlap": (
         lambda: PolyMesh(SQUARE + [[0.25, 0.25], [0.75, 0.25], [0.5, 0.75]], [[0, 1, 2, 3], [4, 5, 6]]),
         {"allow_holes": True}, "area-overlap", None, None,
@@ -109,6 +110,65 @@ def test_valid_mesh_has_no_defects():
     m = grid(3)
     assert defects(m) == [] and check(m) is m and m.is_valid(raise_=True)
     assert defects(_holed(), allow_holes=True) == []
+    assert defects(_holed().with_holes(1)) == [] and check(_holed().with_holes(1)).n_holes == 1
+
+
+def _grid_without(n, removed, n_holes=0):
+    """``grid(n)`` without the cells ``removed``, declaring ``n_holes``."""
+    m = grid(n)
+    return PolyMesh(m.points, [c for i, c in enumerate(m.cells()) if i not in removed], n_holes=n_holes)
+
+
+def test_declared_holes_are_exactly_the_boundary_loops():
+    # grid(5) without cells 6 and 18 (the squares (1, 1) and (3, 3)): two separate holes
+    for declared in range(4):
+        m = _grid_without(5, {6, 18}, declared)
+        found = defects(m)
+        if declared == 2:
+            assert found == [] and m.is_valid()
+        else:
+            assert [d.kind for d in found] == ["gap" if declared < 2 else "missing-hole"], declared
+            assert f"declares {declared} hole" in found[0].message and "forms 3 loops" in found[0].message
+        assert defects(m, allow_holes=True) == []
+        assert validation.count_holes(m) == 2
+
+
+def test_a_hole_punched_into_a_mesh_that_declares_none_or_fewer_is_a_gap():
+    m = _grid_without(5, {6}, 1)
+    assert m.is_valid() and validation.count_holes(m) == 1
+    punched = _grid_without(5, {6, 18}, 1)  # an interior cell removed besides the declared hole
+    assert [d.kind for d in defects(punched)] == ["gap"]
+    assert [d.kind for d in defects(_grid_without(5, {12}))] == ["gap"]
+
+
+def test_two_holes_that_touch_at_a_corner_are_a_pinch_not_holes():
+    # squares (1, 1) and (2, 2) of grid(4) share a corner: the boundary passes twice through it
+    m = _grid_without(4, {5, 10}, 2)
+    assert [d.kind for d in defects(m)] == ["pinch"] and validation.count_holes(m) == 0
+
+
+def test_two_pieces_are_not_one_piece_with_a_hole():
+    # two separate squares: 2 loops like a square with a hole, but both counter-clockwise
+    pts = SQUARE + [[3, 0], [4, 0], [4, 1], [3, 1]]
+    apart = PolyMesh(pts, [[0, 1, 2, 3], [4, 5, 6, 7]], n_holes=1)
+    found = defects(apart)
+    assert [d.kind for d in found] == ["gap"] and "2 separate pieces with 0 holes" in found[0].message
+    assert validation.count_holes(apart) == 0 and defects(apart, allow_holes=True) == []
+    # a piece inside the hole of another: 3 loops, of which one is a hole
+    ring = _grid_without(3, {4}, 1)
+    island = PolyMesh(np.concatenate([ring.points, [[1.25, 1.25], [1.75, 1.25], [1.75, 1.75], [1.25, 1.75]]]),
+                      [*ring.cells(), [16, 17, 18, 19]])
+    assert validation.count_holes(island) == 1
+    assert [d.kind for d in defects(island.with_holes(1))] == ["gap"]
+    assert [d.kind for d in defects(island.with_holes(2))] == ["gap"]  # 3 loops, but two pieces and one hole
+    assert defects(island, allow_holes=True) == []
+
+
+def test_count_holes_of_broken_boundaries_is_zero():
+    assert validation.count_holes(PolyMesh(SQUARE, [])) == 0
+    assert validation.count_holes(PolyMesh(SQUARE, [[0, 1, 2], [0, 2, 7]])) == 0
+    assert validation.count_holes(grid(2)) == 0
+    assert validation.count_holes(_holed()) == 1
 
 
 def test_all_defects_of_the_failing_check_are_listed_and_limit_cuts():

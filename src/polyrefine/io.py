@@ -6,7 +6,7 @@ extension  format                                          cell/point data
 ``.vtu``   VTK XML unstructured grid (via meshio)          yes
 ``.vtk``   legacy VTK (via meshio)                         yes (*)
 ``.off``   Object File Format, general polygons            no
-``.npz``   numpy archive: points, connectivity, offsets    yes (+ parent)
+``.npz``   numpy archive: points, connectivity, offsets    yes (+ parent, n_holes)
 =========  ==============================================  ===============
 
 (*) legacy VTK has no 2-vectors: a field of shape (n, 2) is stored, and read
@@ -14,7 +14,12 @@ back, with a third component 0.
 
 :func:`read` returns a :class:`~polyrefine.mesh.PolyMesh` whose fields
 ``cell_data`` and ``point_data`` (read-only mappings of arrays whose first
-axis runs over the cells (points) in mesh order) hold the file's data.
+axis runs over the cells (points) in mesh order) hold the file's data, and
+whose ``n_holes`` (the holes of its domain) is what the file declares: the
+number of clockwise loops of the cells' boundary
+(:func:`polyrefine.validation.count_holes`), or for ``.npz`` the count that
+:func:`write` stored, so a mesh with holes reads back valid without
+arguments and a ``.npz`` file whose cells do not match its count is refused.
 :func:`write` writes the mesh's own fields plus the ones it is given (a
 given field replaces the mesh's field of the same name); OFF stores no data,
 so the mesh's own fields are left out there and given ones are refused. Cell order survives a round trip in every format: meshio stores
@@ -186,15 +191,18 @@ def read(path, validate: bool = True, *, allow_holes: bool = False) -> PolyMesh:
         Check the mesh with :meth:`PolyMesh.is_valid` (orientation,
         self-intersection, conformity, overlaps) and raise if it fails.
     allow_holes : bool
-        With ``validate``: accept a mesh whose boundary has several loops (a domain with holes,
-        docs/design.md §4.30) instead of reporting a gap.
+        With ``validate``: accept any number of boundary loops (several
+        pieces, or a ``.npz`` file whose cells do not have the holes it
+        declares) instead of reporting a gap. Holes need no option: the
+        mesh declares the ones of the file (docs/design.md §4.30).
 
     Returns
     -------
     PolyMesh
         With ``cell_data`` (str to ndarray of shape (n_cells, ...)) and
         ``point_data`` (str to ndarray of shape (n_points, ...)) from the
-        file; for ``.npz`` files ``parent`` is restored too.
+        file and ``n_holes`` the file's holes; for ``.npz`` files ``parent``
+        is restored too.
 
     Raises
     ------
@@ -212,8 +220,9 @@ def read(path, validate: bool = True, *, allow_holes: bool = False) -> PolyMesh:
         raise FileNotFoundError(f"{path}: no such file")
     if path.is_dir():
         raise IsADirectoryError(f"{path}: is a folder, not a mesh file")
+    n_holes = None  # counted from the cells' boundary unless the file stores it
     if fmt == "npz":
-        points, conn, offsets, cell_data, point_data, parent = _read_npz(path)
+        points, conn, offsets, cell_data, point_data, parent, n_holes = _read_npz(path)
     elif fmt == "off":
         points, conn, offsets = _read_off(path)
         cell_data, point_data, parent = {}, {}, None
@@ -221,8 +230,11 @@ def read(path, validate: bool = True, *, allow_holes: bool = False) -> PolyMesh:
         points, conn, offsets, cell_data, point_data = _read_meshio(path, fmt)
         parent = None
     points = _planar(points, path)
+    from .validation import count_holes
+
     try:
         mesh = PolyMesh(points, (conn, offsets), parent=parent, cell_data=cell_data, point_data=point_data)
+        mesh = mesh.with_holes(count_holes(mesh) if n_holes is None else n_holes)
         if validate:
             mesh.is_valid(raise_=True, allow_holes=allow_holes)
     except MeshError as exc:
@@ -295,7 +307,12 @@ def _read_npz(path):
         raise InputError(f"{path}: 'connectivity' and 'offsets' must be 1D integer arrays")
     cell_data = {k[len("cell_data:") :]: v for k, v in arrays.items() if k.startswith("cell_data:")}
     point_data = {k[len("point_data:") :]: v for k, v in arrays.items() if k.startswith("point_data:")}
-    return arrays["points"], conn, offsets, cell_data, point_data, arrays.get("parent")
+    n_holes = arrays.get("n_holes")  # absent from archives written before holes were declared: counted then
+    if n_holes is not None:
+        if n_holes.ndim != 0 or not _is_int(n_holes) or int(n_holes) < 0:
+            raise InputError(f"{path}: 'n_holes' must be a non-negative integer, got {n_holes!r}")
+        n_holes = int(n_holes)
+    return arrays["points"], conn, offsets, cell_data, point_data, arrays.get("parent"), n_holes
 
 
 def _is_int(a):
@@ -353,7 +370,9 @@ def write(path, mesh: PolyMesh, cell_data=None, point_data=None) -> Path:
         Destination; the extension picks the format (see :data:`FORMATS`).
     mesh : PolyMesh
         Its ``cell_data`` and ``point_data`` are written (except to OFF,
-        which stores geometry only).
+        which stores geometry only); ``.npz`` also stores its ``parent``
+        and ``n_holes`` (the other formats need not: :func:`read` counts
+        the holes of the cells' boundary).
     cell_data : dict of str to array_like of shape (n_cells, ...), optional
         Numeric per-cell fields written too, e.g. labels or quality metrics;
         a name the mesh has replaces its field. Not supported by OFF.
@@ -413,6 +432,7 @@ def _write_npz(tmp, mesh, cell_data, point_data):
         "points": mesh.points,
         "connectivity": mesh.connectivity,
         "offsets": mesh.offsets,
+        "n_holes": np.array(mesh.n_holes, dtype=np.int64),
     }
     if mesh.parent is not None:
         arrays["parent"] = mesh.parent

@@ -24,6 +24,10 @@ Conventions (shared by every module of polyrefine):
 - ``cell_data`` / ``point_data``: read-only mappings of field name to an
   array whose first axis runs over the cells / points (checked at
   construction, as meshio does).
+- ``n_holes``: the declared boundary topology, the number of holes of the
+  domain the mesh covers (0 by default). A mesh is one connected piece, so
+  its boundary is one counter-clockwise loop plus ``n_holes`` clockwise ones;
+  :meth:`PolyMesh.is_valid` holds the mesh to that count.
 
 A mesh is immutable (docs/design.md §2.2): the constructor copies its arrays
 and marks them, and every cached array, read-only; transforms build new
@@ -34,11 +38,14 @@ check (:mod:`polyrefine.validation`, docs/design.md §2.4).
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+import numbers
+from collections.abc import Mapping, Sequence
 from functools import cached_property
 from types import MappingProxyType
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from . import geometry
 from .errors import InputError, MeshError
@@ -68,19 +75,33 @@ class PolyMesh:
     point_data : mapping of str to array_like of shape (n_points, ...), optional
         Fields carried with the mesh; the first axis runs over the cells
         (points) in mesh order.
+    n_holes : int, optional
+        The number of holes of the domain the mesh covers (default 0): the
+        mesh's declared boundary topology. A mesh is one connected piece,
+        so a valid mesh's boundary is one counter-clockwise loop around it
+        and ``n_holes`` clockwise loops, one around each hole (so ``n_holes``
+        is also the number of boundary loops minus one). :meth:`is_valid`
+        accepts exactly that: a hole the mesh does not declare is a ``gap``
+        and a declared hole that its cells fill is a ``missing-hole``
+        (:mod:`polyrefine.validation`). The generators of
+        :mod:`polyrefine.meshes` set it from their domain,
+        :func:`polyrefine.io.read` from the file's boundary, and refinement
+        and every transform keep it (:meth:`with_data`, :meth:`with_parent`,
+        pickling); :meth:`with_holes` declares another count.
 
     Every array is copied and marked read-only, so a mesh never changes
     after construction (``mesh.points *= 2`` raises, and changing the
     caller's array leaves the mesh and its cached geometry intact); setting
     an attribute raises too. Transforms build new meshes: :meth:`with_data`,
-    :meth:`with_parent`. The constructor checks shapes and lengths only;
-    :meth:`is_valid` runs the full check (:mod:`polyrefine.validation`).
+    :meth:`with_parent`, :meth:`with_holes`. The constructor checks shapes
+    and lengths only; :meth:`is_valid` runs the full check
+    (:mod:`polyrefine.validation`).
 
     Raises
     ------
     MeshError
         ``points`` not of shape (n, 2), inconsistent offsets, a ``parent`` of
-        the wrong length.
+        the wrong length, an ``n_holes`` that is not a non-negative integer.
     InputError
         A data field whose first axis does not match the cells (points).
 
@@ -91,9 +112,25 @@ class PolyMesh:
     (2, True)
     >>> m.with_data(cell_data={"label": [3, 3]}).cell_data["label"].tolist()
     [3, 3]
+
+    A square with a square hole, as four trapezoids:
+
+    >>> pts = [[0, 0], [3, 0], [3, 3], [0, 3], [1, 1], [2, 1], [2, 2], [1, 2]]
+    >>> ring = [[0, 1, 5, 4], [1, 2, 6, 5], [2, 3, 7, 6], [3, 0, 4, 7]]
+    >>> PolyMesh(pts, ring).is_valid(), PolyMesh(pts, ring, n_holes=1).is_valid()
+    (False, True)
     """
 
-    def __init__(self, points, cells, parent=None, *, cell_data=None, point_data=None):
+    def __init__(
+        self,
+        points: npt.ArrayLike,
+        cells: Sequence[Sequence[int]] | tuple[np.ndarray, np.ndarray | Ragged],
+        parent: npt.ArrayLike | None = None,
+        *,
+        cell_data: Mapping[str, npt.ArrayLike] | None = None,
+        point_data: Mapping[str, npt.ArrayLike] | None = None,
+        n_holes: int = 0,
+    ) -> None:
         pts = _coordinates(points)  # a copy: the mesh owns its arrays
         if pts.ndim != 2 or pts.shape[1] != 2:
             raise MeshError(f"points must have shape (n_points, 2), got {pts.shape}")
@@ -130,22 +167,23 @@ class PolyMesh:
         d["parent"] = parent
         d["cell_data"] = _fields(cell_data, n_cells, "cell")
         d["point_data"] = _fields(point_data, len(pts), "point")
+        d["n_holes"] = _hole_count(n_holes)
 
-    def __setattr__(self, name, value):
+    def __setattr__(self, name: str, value: Any) -> None:
         raise AttributeError(
             f"PolyMesh is immutable: cannot set {name!r} (build a new mesh, e.g. with with_data() or with_parent())"
         )
 
-    def __delattr__(self, name):
+    def __delattr__(self, name: str) -> None:
         raise AttributeError(f"PolyMesh is immutable: cannot delete {name!r}")
 
-    def __getstate__(self):
+    def __getstate__(self) -> dict:
         state = dict(self.__dict__)
         state["cell_data"] = dict(self.cell_data)
         state["point_data"] = dict(self.point_data)
         return state
 
-    def __setstate__(self, state):
+    def __setstate__(self, state: dict) -> None:
         # unpickled arrays are writeable again: re-mark every array (cached ones included)
         for value in state.values():
             for a in value if isinstance(value, tuple) else (value,):
@@ -155,16 +193,21 @@ class PolyMesh:
         state["offsets"] = state["ragged"].offsets
         state["cell_data"] = MappingProxyType({k: readonly(v) for k, v in state["cell_data"].items()})
         state["point_data"] = MappingProxyType({k: readonly(v) for k, v in state["point_data"].items()})
+        state.setdefault("n_holes", 0)  # a mesh pickled before the field existed declared no hole
         self.__dict__.update(state)
 
-    def _replace(self, **fields):
-        """A new mesh sharing this one's (read-only) arrays and cached geometry, with ``fields`` replaced."""
+    def _replace(self, **fields: Any) -> "PolyMesh":
+        """A new mesh sharing this one's (read-only) arrays, cached geometry and ``n_holes``, with ``fields`` replaced."""
         new = object.__new__(type(self))
         new.__dict__.update(self.__dict__)
         new.__dict__.update(fields)
         return new
 
-    def with_data(self, cell_data=None, point_data=None) -> "PolyMesh":
+    def with_data(
+        self,
+        cell_data: Mapping[str, npt.ArrayLike | None] | None = None,
+        point_data: Mapping[str, npt.ArrayLike | None] | None = None,
+    ) -> "PolyMesh":
         """The same mesh with the given data fields added or replaced (a value ``None`` removes a field).
 
         Parameters
@@ -175,14 +218,14 @@ class PolyMesh:
         Returns
         -------
         PolyMesh
-            Same geometry and parent (shared, read-only); this mesh is unchanged.
+            Same geometry, parent and ``n_holes`` (shared, read-only); this mesh is unchanged.
         """
         return self._replace(
             cell_data=_fields(_merged(self.cell_data, cell_data), self.n_cells, "cell"),
             point_data=_fields(_merged(self.point_data, point_data), self.n_points, "point"),
         )
 
-    def with_parent(self, parent) -> "PolyMesh":
+    def with_parent(self, parent: npt.ArrayLike | None) -> "PolyMesh":
         """The same mesh with ``parent`` (shape (n_cells,), or None) set; this mesh is unchanged."""
         if parent is not None:
             parent = _indices(parent, "parent")
@@ -191,9 +234,28 @@ class PolyMesh:
             readonly(parent)
         return self._replace(parent=parent)
 
+    def with_holes(self, n_holes: int) -> "PolyMesh":
+        """The same mesh declaring ``n_holes`` holes (see the class docstring); this mesh is unchanged.
+
+        Examples
+        --------
+        >>> pts = [[0, 0], [3, 0], [3, 3], [0, 3], [1, 1], [2, 1], [2, 2], [1, 2]]
+        >>> m = PolyMesh(pts, [[0, 1, 5, 4], [1, 2, 6, 5], [2, 3, 7, 6], [3, 0, 4, 7]])
+        >>> m.n_holes, m.with_holes(1).n_holes, m.with_holes(1).is_valid()
+        (0, 1, True)
+        """
+        return self._replace(n_holes=_hole_count(n_holes))
+
     # ------------------------------------------------------------------ basics
     @classmethod
-    def from_polygons(cls, polygons, tol=1e-12, parent=None):
+    def from_polygons(
+        cls,
+        polygons: Any,
+        tol: float = 1e-12,
+        parent: npt.ArrayLike | None = None,
+        *,
+        n_holes: int = 0,
+    ) -> "PolyMesh":
         """Build a mesh from polygon coordinates, merging coincident vertices.
 
         Parameters
@@ -201,10 +263,13 @@ class PolyMesh:
         polygons : sequence of ndarray of shape (k, 2), or anything :func:`polyrefine.ragged.polygons` accepts
         tol : float
             Vertices closer than ``tol`` times the size of the bounding box are merged.
+        parent : array_like of shape (n_cells,), optional
+        n_holes : int
+            The holes of the domain the polygons tile (see the class docstring).
         """
         xy, rag = _ragged.polygons(polygons)
         points, inverse = geometry.merge_points(xy, tol)
-        return cls(points, (inverse, rag), parent=parent)
+        return cls(points, (inverse, rag), parent=parent, n_holes=n_holes)
 
     @property
     def n_cells(self) -> int:
@@ -218,7 +283,7 @@ class PolyMesh:
     def n_edges(self) -> int:
         return len(self.edges)
 
-    def cell(self, i) -> np.ndarray:
+    def cell(self, i: int) -> np.ndarray:
         """Vertex indices of cell ``i`` (counter-clockwise)."""
         i = int(i)
         if not -self.n_cells <= i < self.n_cells:
@@ -252,7 +317,8 @@ class PolyMesh:
         return self.n_cells
 
     def __repr__(self) -> str:
-        return f"PolyMesh(n_points={self.n_points}, n_cells={self.n_cells})"
+        holes = f", n_holes={self.n_holes}" if self.n_holes else ""
+        return f"PolyMesh(n_points={self.n_points}, n_cells={self.n_cells}{holes})"
 
     @property
     def cell_sizes(self) -> np.ndarray:
@@ -302,7 +368,7 @@ class PolyMesh:
 
     # ---------------------------------------------------------------- topology
     @cached_property
-    def _topology(self):
+    def _topology(self) -> tuple[np.ndarray, ...]:
         conn = self.connectivity
         a = conn
         b = conn[self.next_index]
@@ -401,10 +467,12 @@ class PolyMesh:
         T-junction (a point lying inside an edge without being one of its
         cell's vertices, up to rounding relative to the edge); no overlaps
         and no gaps: the boundary edges form simple, pairwise disjoint loops
-        with the cells on their left and nothing on their right (one loop
-        unless ``allow_holes``), which is exactly a tiling of the domain the
-        loops enclose (no polygon union is computed, at any size). The
-        checks live in :mod:`polyrefine.validation` (docs/design.md §2.4);
+        with the cells on their left and nothing on their right, which is
+        exactly a tiling of the domain the loops enclose (no polygon union
+        is computed, at any size); and the boundary topology the mesh
+        declares: one counter-clockwise loop (one piece) and
+        :attr:`n_holes` clockwise loops (its holes). The checks live in
+        :mod:`polyrefine.validation` (docs/design.md §2.4);
         :func:`polyrefine.validation.defects` lists the defects as typed
         records.
 
@@ -414,7 +482,9 @@ class PolyMesh:
             Raise :class:`MeshError` (an :class:`~polyrefine.errors.InputError`)
             naming the first problem instead of returning False.
         allow_holes : bool
-            Accept several boundary loops (holes, or several pieces).
+            Accept any number of boundary loops, whatever :attr:`n_holes`
+            declares: holes, and several pieces. Every other check still
+            applies.
 
         Returns
         -------
@@ -427,10 +497,17 @@ class PolyMesh:
             raise MeshError(found[0].message)
         return not found
 
-    def validate(self, **kwargs) -> "PolyMesh":
-        """Raise :class:`MeshError` if the mesh is not valid; return the mesh otherwise."""
+    def validate(self, **kwargs: Any) -> "PolyMesh":
+        """Raise :class:`MeshError` if the mesh is not valid; return the mesh otherwise (takes ``allow_holes``)."""
         self.is_valid(raise_=True, **kwargs)
         return self
+
+
+def _hole_count(n_holes):
+    """``n_holes`` as a non-negative int; a bool, a fraction or a negative number is refused."""
+    if isinstance(n_holes, (bool, np.bool_)) or not isinstance(n_holes, numbers.Integral) or n_holes < 0:
+        raise MeshError(f"n_holes must be a non-negative integer (the number of holes), got {n_holes!r}")
+    return int(n_holes)
 
 
 def _fields(data, n, kind):

@@ -13,14 +13,18 @@ Every generator is deterministic for a given ``rng`` (passed to
 10^6 cells in about 35 s of CPU time, most of it in qhull (see
 ``benchmarks/meshes.py``).
 
-Domains (issue #13): :func:`triangles`, :func:`voronoi` and
+Domains: :func:`triangles`, :func:`voronoi` and
 :func:`smoothed_voronoi` take ``domain=``, a shapely Polygon (holes
 allowed) or a built-in name of :data:`DOMAINS` (:func:`domain` returns the
-polygon): ``"square"`` (0, 1)^2, the default, whose meshes are exactly
-today's; ``"lshape"`` (-1, 1)^2 minus [0, 1] x [-1, 0]; ``"square-with-hole"``
+polygon): ``"square"`` (0, 1)^2, the default, meshed by the square's own
+constructions (mirrored seeds, the plain grid); ``"lshape"`` (-1, 1)^2 minus [0, 1] x [-1, 0]; ``"square-with-hole"``
 (0, 1)^2 minus the centred square [1/4, 3/4]^2. The boundary is exact:
 every domain vertex is a mesh vertex and every boundary vertex lies on an
-edge of the domain (to round-off).
+edge of the domain (to round-off). A mesh of a domain with holes declares
+them (:attr:`PolyMesh.n_holes <polyrefine.mesh.PolyMesh.n_holes>` is the
+domain's number of interior rings), so :meth:`PolyMesh.is_valid` holds
+without arguments there too, and a hole the mesh does not declare stays a
+defect.
 
 The registry :data:`GENERATORS` maps a name to a callable
 ``f(n=None, rng=None, domain=None) -> PolyMesh`` (``n=None`` gives the paper's size);
@@ -181,6 +185,11 @@ def _as_domain(dom):
     return poly, bool(square)
 
 
+def _n_holes(poly):
+    """The number of holes of the domain ``poly`` (None: the unit square, none)."""
+    return 0 if poly is None else len(poly.interiors)
+
+
 def _domain_corners(poly):
     """The vertices of the domain's rings (closing repeats dropped), shape (m, 2)."""
     rings = [poly.exterior, *poly.interiors]
@@ -253,7 +262,7 @@ def _grid_triangles(nx, ny, bounds, diagonal, poly):
     (those whose centre is inside ``poly``) do not tile it exactly.
     """
     x0, y0, x1, y1 = bounds
-    if poly is None:  # the unit square: today's arithmetic, bit for bit
+    if poly is None:  # the unit square: the arithmetic of the domain-free grid, bit for bit
         t = np.arange(nx + 1) / nx
         gx, gy = np.meshgrid(t, t, indexing="xy")
     else:  # x0 + w * (i / nx): grid lines through the domain's corners land exactly on them
@@ -290,7 +299,7 @@ def _grid_triangles(nx, ny, bounds, diagonal, poly):
         renumber = np.full(len(points), -1, dtype=np.int64)
         renumber[used] = np.arange(len(used))
         points, conn = points[used], renumber[conn]
-    return PolyMesh(points, (conn, offsets))
+    return PolyMesh(points, (conn, offsets), n_holes=_n_holes(poly))
 
 
 def _boundary_samples(poly, h):
@@ -337,7 +346,7 @@ def _delaunay_triangles(poly, h):
     renumber = np.full(len(pts), -1, dtype=np.int64)
     renumber[used] = np.arange(len(used))
     conn = renumber[tri].reshape(-1)
-    return PolyMesh(pts[used], (conn, np.arange(0, len(conn) + 1, 3, dtype=np.int64)))
+    return PolyMesh(pts[used], (conn, np.arange(0, len(conn) + 1, 3, dtype=np.int64)), n_holes=_n_holes(poly))
 
 
 def nonconvex(n=3, rows=None, amplitude=0.5):
@@ -789,8 +798,8 @@ def voronoi(n_cells, rng=None, *, collapse=0.0, domain=None):
         of the smaller adjacent cell area, where the cells stay valid
         (see :func:`collapse_short_edges`); 0 keeps the plain Voronoi grid.
     domain : str or shapely.Polygon, optional
-        See :func:`domain`; default the unit square (today's meshes, bit
-        for bit).
+        See :func:`domain`; default the unit square, built by mirroring the
+        seeds rather than by clipping.
 
     Returns
     -------
@@ -814,12 +823,12 @@ def voronoi(n_cells, rng=None, *, collapse=0.0, domain=None):
         return _voronoi_mesh(seeds, collapse)
     seeds, _, _, _ = _corner_seeds(_domain_seeds(n_cells, rng, poly), poly)
     raw = _domain_cells(_domain_voronoi(seeds, poly), poly, n_cells)
-    return _voronoi_mesh(seeds, collapse, raw=raw, area=poly.area)
+    return _voronoi_mesh(seeds, collapse, raw=raw, area=poly.area, n_holes=_n_holes(poly))
 
 
-def _voronoi_mesh(seeds, collapse, raw=None, area=1.0):
+def _voronoi_mesh(seeds, collapse, raw=None, area=1.0, n_holes=0):
     pts, conn, offsets = _clipped_voronoi(seeds) if raw is None else raw
-    mesh = PolyMesh(pts, (conn, offsets))
+    mesh = PolyMesh(pts, (conn, offsets), n_holes=n_holes)
     tiny = _TINY_EDGE / np.sqrt(len(seeds))
     if area != 1.0:  # the mean cell size sqrt(area / n)
         tiny *= np.sqrt(area)
@@ -856,7 +865,7 @@ def smoothed_voronoi(n_cells, rng=None, iterations=100, tol=5e-6, *, collapse=0.
         Small-edge threshold relative to the square root of the smaller
         adjacent cell area (see :func:`collapse_short_edges`).
     domain : str or shapely.Polygon, optional
-        See :func:`domain`; default the unit square (today's meshes).
+        See :func:`domain`; default the unit square, built by mirroring the seeds.
     return_info : bool
         Also return a dict with ``"iterations"`` (updates done),
         ``"errors"`` (Lloyd error of every diagram built, list of float) and
@@ -913,7 +922,7 @@ def smoothed_voronoi(n_cells, rng=None, iterations=100, tol=5e-6, *, collapse=0.
         done += 1
     if not unit:
         raw = _domain_cells(raw, poly, n_cells)
-    mesh = _voronoi_mesh(seeds, collapse, raw=raw, area=1.0 if unit else poly.area)
+    mesh = _voronoi_mesh(seeds, collapse, raw=raw, area=1.0 if unit else poly.area, n_holes=_n_holes(poly))
     if return_info:
         return mesh, {"iterations": done, "errors": errors, "converged": converged}
     return mesh
@@ -952,8 +961,8 @@ def collapse_short_edges(mesh, fraction=0.1, min_length=0.0, max_rounds=20):
     Returns
     -------
     PolyMesh
-        A new mesh with unused points removed (or ``mesh`` itself when no
-        edge is short).
+        A new mesh with unused points removed and the ``n_holes`` of
+        ``mesh`` (or ``mesh`` itself when no edge is short).
     """
     from scipy import sparse
 
@@ -1066,7 +1075,7 @@ def collapse_short_edges(mesh, fraction=0.1, min_length=0.0, max_rounds=20):
     used = geometry.unique_sorted(conn)
     renumber = np.full(n_pts, -1, dtype=np.int64)
     renumber[used] = np.arange(len(used))
-    return PolyMesh(pts[used], (renumber[conn], offsets))
+    return PolyMesh(pts[used], (renumber[conn], offsets), n_holes=mesh.n_holes)
 
 
 def _apply_collapses(pts, conn, offsets, keep, drop, target):

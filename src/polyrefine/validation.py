@@ -28,10 +28,22 @@ kind                   meaning
 ``overlap``            the angles of the cells around an interior point do not sum to 2 pi
 ``boundary-overlap``   the angles at a boundary point exceed 2 pi
 ``pinch``              the boundary passes twice through a point
-``gap``                the boundary has several loops (a hole, or several pieces)
+``gap``                the boundary has more loops than the mesh declares (an undeclared hole, or several pieces)
+``missing-hole``       the boundary has fewer loops than the mesh declares (cells fill a declared hole)
 ``boundary-crossing``  a boundary loop crosses itself or another loop
 ``area-overlap``       a boundary loop lies inside the cells (their sum of areas exceeds the area they cover)
 =====================  =========================================================
+
+The boundary topology a mesh declares is :attr:`PolyMesh.n_holes
+<polyrefine.mesh.PolyMesh.n_holes>` (``h``): one piece with ``h`` holes, so
+``1 + h`` boundary loops, one counter-clockwise and ``h`` clockwise. The
+number of loops is compared with ``1 + h`` at ``gap`` / ``missing-hole``;
+whether they are one piece and ``h`` holes rather than several pieces (for
+``h > 0`` the count alone cannot tell two pieces from one piece with a hole)
+is known only once the loops are simple, disjoint and have the cells on
+their left, so that last ``gap`` (several counter-clockwise loops) is
+reported after ``area-overlap``. With ``allow_holes`` any number of loops
+is accepted and neither kind is reported.
 
 How overlaps and gaps are decided without a polygon union
 ---------------------------------------------------------
@@ -56,8 +68,12 @@ and only if
 
 Every region of the plane borders some loop, so 1-3 give ``w`` in {0, 1}
 everywhere; they are also necessary. With a single loop, 3 holds exactly when
-the loop is counter-clockwise. Without ``allow_holes`` a valid mesh has one
-loop (several mean a hole or several pieces: ``gap``).
+the loop is counter-clockwise. Once 1-3 hold, the region the mesh tiles has
+one connected piece per counter-clockwise loop and one hole per clockwise
+loop (each loop is the outer boundary of a piece or the boundary of a hole,
+as the cells lie on its left); without ``allow_holes`` a valid mesh has one
+counter-clockwise loop and ``n_holes`` clockwise ones (:func:`count_holes`
+counts the clockwise loops of a mesh's boundary).
 
 The same argument shows that in exact arithmetic a mesh passing 1-3 has no
 T-junction at all: a point strictly inside an edge of a cell that does not
@@ -96,7 +112,7 @@ from . import geometry
 from .errors import MeshError
 from .ragged import Ragged
 
-__all__ = ["Defect", "KINDS", "defects", "check"]
+__all__ = ["Defect", "KINDS", "defects", "check", "count_holes"]
 
 #: Every defect kind, in the order the checks run.
 KINDS = (
@@ -116,6 +132,7 @@ KINDS = (
     "boundary-overlap",
     "pinch",
     "gap",
+    "missing-hole",
     "boundary-crossing",
     "area-overlap",
 )
@@ -157,14 +174,16 @@ def check(mesh, **kwargs):
     return mesh
 
 
-def defects(mesh, *, allow_holes=False, limit=None) -> list[Defect]:
+def defects(mesh, *, allow_holes: bool = False, limit: int | None = None) -> list[Defect]:
     """The defects of a mesh; an empty list for a valid mesh.
 
     Parameters
     ----------
     mesh : PolyMesh
+        Held to the boundary topology it declares, ``mesh.n_holes``.
     allow_holes : bool
-        Accept a boundary of several loops (holes, several components).
+        Accept a boundary of any number of loops (holes, several pieces),
+        whatever ``mesh.n_holes`` says.
     limit : int, optional
         Report at most that many defects (``limit=1`` is what
         :meth:`PolyMesh.is_valid` asks; the checks stop early then).
@@ -190,6 +209,7 @@ class _State:
     def __init__(self, mesh, allow_holes, limit):
         self.mesh = mesh
         self.allow_holes = allow_holes
+        self.n_holes = int(getattr(mesh, "n_holes", 0))
         self.limit = limit
 
     def first(self, bad):
@@ -343,12 +363,14 @@ def _tiling(s):
     if np.any(out_deg[be[:, 1]] != 1):  # every boundary point is the end of some boundary edge
         return False
     s.loops = loops = _loops(be, m.points)
-    if loops.rag.n > 1 and not s.allow_holes:
+    if loops.rag.n != 1 + s.n_holes and not s.allow_holes:
         return False
     if not _loops_simple(s, loops).all() or not _loops_disjoint(s, loops):
         return False
     if np.any(_right_winding(loops)[0] != 0):
         return False
+    if s.n_holes and not s.allow_holes and np.count_nonzero(loops.signed() > 0) != 1:
+        return False  # as many loops as declared, but several pieces rather than holes
     # near-incidences (within the tolerance, not exact) between boundary points and edges
     bpts = geometry.unique_sorted(be.ravel())
     return len(_t_hits(s, be, np.flatnonzero(m.edge_counts == 1), bpts)) == 0
@@ -452,9 +474,16 @@ def _diagnose_loops(s):
         return [Defect("area-overlap", None, None, "cells overlap: they have no boundary edge, so they cover the plane twice")]
     loops = s.loops if hasattr(s, "loops") else _loops(be, m.points)
     n_loops = loops.rag.n
-    if not s.allow_holes and n_loops > 1:
+    holes = s.n_holes
+    declared = f"the mesh declares {holes} hole{'s' if holes != 1 else ''}, so {1 + holes} loop{'s' if holes else ''}"
+    if not s.allow_holes and n_loops > 1 + holes:
         return [Defect("gap", None, None,
-                       f"the boundary of the cells forms {n_loops} loops: the cells leave a gap (or the mesh is disconnected)")]
+                       f"the boundary of the cells forms {n_loops} loops ({declared}): "
+                       "the cells leave a gap (or the mesh is disconnected)")]
+    if not s.allow_holes and n_loops < 1 + holes:
+        return [Defect("missing-hole", None, None,
+                       f"the boundary of the cells forms {n_loops} loop{'s' if n_loops != 1 else ''} ({declared}): "
+                       "the cells cover a declared hole")]
     first = loops.points[loops.rag.starts]
     for k in s.first(np.flatnonzero(~_loops_simple(s, loops))):
         out.append(Defect("boundary-crossing", None, int(first[k]),
@@ -472,7 +501,54 @@ def _diagnose_loops(s):
     if np.any(right != 0):
         return [Defect("area-overlap", None, None,
                        f"cells overlap: the sum of cell areas {total:.12g} exceeds the area of their union {union:.12g}")]
+    pieces = int(np.count_nonzero(loops.signed() > 0))
+    if holes and not s.allow_holes and pieces != 1:
+        return [Defect("gap", None, None,
+                       f"the cells form {pieces} separate pieces with {n_loops - pieces} holes ({declared}, "
+                       "one piece with its holes): the mesh is disconnected")]
     return []
+
+
+def count_holes(mesh) -> int:
+    """The number of holes the boundary of ``mesh`` shows: its clockwise boundary loops.
+
+    This is the boundary topology a file's cells declare
+    (:func:`polyrefine.io.read` gives the mesh it reads this ``n_holes``):
+    for a valid mesh of one piece, the number of boundary loops minus one.
+    The count is read off the boundary edges (those used once); a boundary
+    that does not split into loops (an edge used three times, a pinch) has
+    no well-defined holes and gives 0, which :func:`defects` then reports
+    under its own kind. Vectorized: O(n log n) in the number of edges.
+
+    Parameters
+    ----------
+    mesh : PolyMesh
+
+    Returns
+    -------
+    int
+
+    Examples
+    --------
+    >>> from polyrefine.mesh import PolyMesh
+    >>> pts = [[0, 0], [3, 0], [3, 3], [0, 3], [1, 1], [2, 1], [2, 2], [1, 2]]
+    >>> count_holes(PolyMesh(pts, [[0, 1, 5, 4], [1, 2, 6, 5], [2, 3, 7, 6], [3, 0, 4, 7]]))
+    1
+    """
+    m = mesh
+    if m.n_cells == 0 or np.any(m.connectivity < 0) or np.any(m.connectivity >= m.n_points):
+        return 0
+    be = m.edges[m.edge_counts == 1]
+    if len(be) == 0:
+        return 0
+    out_deg = np.bincount(be[:, 0], minlength=m.n_points)
+    in_deg = np.bincount(be[:, 1], minlength=m.n_points)
+    ends = be.ravel()
+    if np.any(out_deg[ends] != 1) or np.any(in_deg[ends] != 1):
+        return 0
+    if not np.isfinite(m.points[ends]).all():
+        return 0
+    return int(np.count_nonzero(_loops(be, m.points).signed() < 0))
 
 
 # ----------------------------------------------------------------------------- boundary loops
@@ -484,6 +560,13 @@ class _Loops:
     def __init__(self, points, rag, xy):
         self.points, self.rag, self.xy = points, rag, xy
         self._rings = None
+        self._signed = None
+
+    def signed(self):
+        """Signed area of each loop (positive: counter-clockwise), shape (n_loops,)."""
+        if self._signed is None:
+            self._signed = geometry.signed_area(self.xy, self.rag)
+        return self._signed
 
     def rings(self):
         import shapely
@@ -564,7 +647,7 @@ def _right_winding(loops, areas=False):
     """
     import shapely
 
-    signed = geometry.signed_area(loops.xy, loops.rag)
+    signed = loops.signed()
     orient = np.where(signed > 0, 1, -1)
     n = len(signed)
     if n == 1:
