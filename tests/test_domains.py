@@ -1,4 +1,4 @@
-"""Meshes of polygonal domains (issue #13): exact boundaries, validity, and the solvers on them."""
+"""Meshes of polygonal domains: exact boundaries, validity with their declared holes, and the solvers on them."""
 
 import numpy as np
 import pytest
@@ -24,9 +24,9 @@ GENS = {
 
 
 def _check_exact_boundary(mesh, poly):
-    """Valid tiling of ``poly``; corners are vertices; boundary vertices on its edges; loops = rings."""
-    holes = len(poly.interiors) > 0
-    assert mesh.is_valid(raise_=True, allow_holes=holes)
+    """Valid tiling of ``poly``, declaring its holes; corners are vertices; boundary vertices on its edges; loops = rings."""
+    assert mesh.n_holes == len(poly.interiors) == pr.validation.count_holes(mesh)
+    assert mesh.is_valid(raise_=True)
     assert abs(mesh.areas.sum() - poly.area) < 1e-12 * poly.area
     b = mesh.points[mesh.boundary_points]
     scale = max(poly.bounds[2] - poly.bounds[0], poly.bounds[3] - poly.bounds[1])
@@ -139,7 +139,50 @@ def test_mesh_cli_domain(tmp_path):
     assert mesh.n_cells >= 300 and abs(mesh.areas.sum() - 3.0) < 1e-12
     out2 = tmp_path / "h.vtu"
     assert main(["mesh", "triangles", "-n", "8", "--domain", "square-with-hole", "-o", str(out2)]) == 0
-    assert pr.io.read(out2, validate=False).n_cells == 96
+    holed = pr.io.read(out2)  # the file's boundary declares its hole
+    assert holed.n_cells == 96 and holed.n_holes == 1 and holed.is_valid()
+
+
+TWO_HOLES = shapely.Polygon(
+    [(0.0, 0.0), (3.0, 0.0), (3.0, 1.0), (0.0, 1.0)],
+    [[(0.4, 0.3), (0.6, 0.7), (0.8, 0.3)], [(2.0, 0.2), (2.0, 0.8), (2.6, 0.8), (2.6, 0.2)]],
+)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 6, 17, 123])
+def test_meshes_with_holes_are_valid_without_arguments(seed):
+    m = meshes.voronoi(200, rng=seed, domain="square-with-hole")
+    assert m.n_holes == 1 and m.is_valid(raise_=True)
+    s = meshes.smoothed_voronoi(80, rng=seed, iterations=5, domain="square-with-hole")
+    assert s.n_holes == 1 and s.is_valid(raise_=True)
+    g = meshes.generate("voronoi", 150, rng=seed, domain=TWO_HOLES)
+    assert g.n_holes == 2 and g.is_valid(raise_=True)
+    assert meshes.voronoi(60, rng=seed, domain="lshape").n_holes == 0
+
+
+def test_generators_declare_the_holes_of_their_domain():
+    for gen in GENS.values():
+        for dom, holes in (("square", 0), ("lshape", 0), ("square-with-hole", 1), (ARROW, 1), (TWO_HOLES, 2)):
+            m = gen(dom)
+            assert m.n_holes == holes and m.is_valid(raise_=True), (gen, dom)
+    assert meshes.generate("triangles", 8, domain=TWO_HOLES).n_holes == 2
+    assert meshes.nonconvex(3).n_holes == 0 and meshes.triangles(4).n_holes == 0
+
+
+def test_a_hole_punched_into_a_domain_mesh_is_a_gap():
+    """Removing an interior cell far from the domain's boundary makes a hole the mesh does not declare."""
+    m = meshes.voronoi(200, rng=6, domain="square-with-hole")
+    # a cell with no vertex on the boundary: removing it leaves a new boundary loop, disjoint from the others
+    bnd = np.zeros(m.n_points, dtype=bool)
+    bnd[m.boundary_points] = True
+    on_bnd = np.bincount(m.cell_index, weights=bnd[m.connectivity], minlength=m.n_cells) > 0
+    c = int(np.flatnonzero(~on_bnd)[0])
+    punched = pr.PolyMesh(m.points, [x for i, x in enumerate(m.cells()) if i != c], n_holes=m.n_holes)
+    found = pr.validation.defects(punched)
+    assert [d.kind for d in found] == ["gap"] and "forms 3 loops" in found[0].message
+    assert punched.with_holes(2).is_valid() and pr.validation.count_holes(punched) == 2
+    # the hole declared but filled: the domain meshed without it
+    assert [d.kind for d in pr.validation.defects(meshes.voronoi(200, rng=6).with_holes(1))] == ["missing-hole"]
 
 
 # ----------------------------------------------------------------- solvers on the domains

@@ -270,3 +270,82 @@ def test_read_checks_data_lengths_at_construction(tmp_path):
              offsets=mesh.offsets, **{"cell_data:k": np.zeros(3)})
     with pytest.raises(InputError, match=r"bad.npz: cell data 'k' has 3 entries for 4 cells"):
         io.read(path)
+
+
+# ------------------------------------------------------------------ the holes a file declares
+
+
+def _holed_mesh(holes=((1, 1),), n=5):
+    """n x n unit squares without the squares ``holes`` (column, row), declaring them."""
+    x = np.arange(n + 1.0)
+    pts = np.array([[a, b] for b in x for a in x])
+    cells = [[j * (n + 1) + i, j * (n + 1) + i + 1, (j + 1) * (n + 1) + i + 1, (j + 1) * (n + 1) + i]
+             for j in range(n) for i in range(n) if (i, j) not in holes]
+    return PolyMesh(pts, cells, n_holes=len(holes))
+
+
+@pytest.mark.parametrize("ext", FORMATS)
+@pytest.mark.parametrize("holes", [(), ((1, 1),), ((1, 1), (3, 3)), ((1, 1), (3, 1), (1, 3), (3, 3))])
+def test_read_declares_the_holes_of_the_file(tmp_path, ext, holes):
+    mesh = _holed_mesh(holes)
+    assert mesh.is_valid(raise_=True)
+    back = io.read(io.write(tmp_path / f"h{ext}", mesh))  # validated without arguments
+    assert_same_mesh(back, mesh)
+    assert back.n_holes == len(holes) and back.is_valid() and back.validate() is back
+    assert io.read(tmp_path / f"h{ext}", validate=False).n_holes == len(holes)
+
+
+@pytest.mark.parametrize("ext", [".vtu", ".off"])
+def test_a_file_counts_the_holes_of_its_cells_whatever_the_mesh_declared(tmp_path, ext):
+    # formats without a place for the count: the cells' boundary is the declaration
+    mesh = _holed_mesh(((1, 1), (3, 3))).with_holes(0)
+    assert not mesh.is_valid()
+    back = io.read(io.write(tmp_path / f"h{ext}", mesh))
+    assert back.n_holes == 2 and back.is_valid()
+
+
+def test_npz_stores_the_declared_holes_and_refuses_cells_that_do_not_match(tmp_path):
+    mesh = _holed_mesh(((1, 1), (3, 3)))
+    path = io.write(tmp_path / "h.npz", mesh)
+    with np.load(path) as z:
+        assert int(z["n_holes"]) == 2
+    # a declaration the cells do not have: refused on read, unless holes are allowed
+    bad = io.write(tmp_path / "bad.npz", mesh.with_holes(1))
+    with pytest.raises(InputError, match=r"bad\.npz: invalid mesh: .*forms 3 loops \(the mesh declares 1 hole"):
+        io.read(bad)
+    loose = io.read(bad, allow_holes=True)
+    assert loose.n_holes == 1 and not loose.is_valid() and loose.is_valid(allow_holes=True)
+    filled = io.write(tmp_path / "filled.npz", _holed_mesh(()).with_holes(1))
+    with pytest.raises(InputError, match="cover a declared hole"):
+        io.read(filled)
+    # an archive without the entry (written before holes were declared): counted from the cells
+    with np.load(path) as z:
+        arrays = {k: z[k] for k in z.files if k != "n_holes"}
+    np.savez(tmp_path / "old.npz", **arrays)
+    assert io.read(tmp_path / "old.npz").n_holes == 2
+    arrays["n_holes"] = np.array(-1)
+    np.savez(tmp_path / "neg.npz", **arrays)
+    with pytest.raises(InputError, match="neg.npz: 'n_holes' must be a non-negative integer"):
+        io.read(tmp_path / "neg.npz")
+    arrays["n_holes"] = np.array([1, 2])
+    np.savez(tmp_path / "vec.npz", **arrays)
+    with pytest.raises(InputError, match="'n_holes' must be a non-negative integer"):
+        io.read(tmp_path / "vec.npz")
+
+
+def test_a_disconnected_file_is_still_refused_without_allow_holes(tmp_path):
+    pts = [[0, 0], [1, 0], [1, 1], [0, 1], [3, 0], [4, 0], [4, 1], [3, 1]]
+    path = io.write(tmp_path / "two.vtu", PolyMesh(pts, [[0, 1, 2, 3], [4, 5, 6, 7]]))
+    with pytest.raises(InputError, match="invalid mesh: the boundary of the cells forms 2 loops"):
+        io.read(path)
+    m = io.read(path, allow_holes=True)
+    assert m.n_holes == 0 and m.n_cells == 2
+
+
+def test_generated_mesh_with_a_hole_round_trips(tmp_path):
+    from polyrefine import meshes
+
+    m = meshes.voronoi(200, rng=6, domain="square-with-hole")
+    for ext in FORMATS:
+        back = io.read(io.write(tmp_path / f"v{ext}", m))
+        assert back.n_holes == 1 and back.is_valid(), ext

@@ -395,3 +395,11 @@ def test_cli_mesh_unknown_kind(tmp_path, capsys):
     assert main(["mesh", "hexagons", "-o", str(tmp_path / "m.vtu")]) == 2
     assert "invalid choice" in capsys.readouterr().err
     assert list(tmp_path.iterdir()) == []
+
+
+def test_collapse_keeps_the_declared_holes():
+    m = meshes.voronoi(150, rng=4, domain="square-with-hole")
+    c = meshes.collapse_short_edges(m, fraction=0.3)
+    assert c is not m and c.n_edges < m.n_edges  # something was collapsed
+    assert c.n_holes == 1 and c.is_valid(raise_=True)
+    assert abs(c.areas.sum() - 0.75) < 1e-12

@@ -48,8 +48,8 @@ import numpy as np
 import numpy.typing as npt
 
 from . import geometry
-from .errors import InputError, MeshError
 from . import ragged as _ragged
+from .errors import InputError, MeshError
 from .ragged import Ragged, readonly
 
 __all__ = ["PolyMesh", "MeshError"]
@@ -196,7 +196,7 @@ class PolyMesh:
         state.setdefault("n_holes", 0)  # a mesh pickled before the field existed declared no hole
         self.__dict__.update(state)
 
-    def _replace(self, **fields: Any) -> "PolyMesh":
+    def _replace(self, **fields: Any) -> PolyMesh:
         """A new mesh sharing this one's (read-only) arrays, cached geometry and ``n_holes``, with ``fields`` replaced."""
         new = object.__new__(type(self))
         new.__dict__.update(self.__dict__)
@@ -207,7 +207,7 @@ class PolyMesh:
         self,
         cell_data: Mapping[str, npt.ArrayLike | None] | None = None,
         point_data: Mapping[str, npt.ArrayLike | None] | None = None,
-    ) -> "PolyMesh":
+    ) -> PolyMesh:
         """The same mesh with the given data fields added or replaced (a value ``None`` removes a field).
 
         Parameters
@@ -225,7 +225,7 @@ class PolyMesh:
             point_data=_fields(_merged(self.point_data, point_data), self.n_points, "point"),
         )
 
-    def with_parent(self, parent: npt.ArrayLike | None) -> "PolyMesh":
+    def with_parent(self, parent: npt.ArrayLike | None) -> PolyMesh:
         """The same mesh with ``parent`` (shape (n_cells,), or None) set; this mesh is unchanged."""
         if parent is not None:
             parent = _indices(parent, "parent")
@@ -234,7 +234,7 @@ class PolyMesh:
             readonly(parent)
         return self._replace(parent=parent)
 
-    def with_holes(self, n_holes: int) -> "PolyMesh":
+    def with_holes(self, n_holes: int) -> PolyMesh:
         """The same mesh declaring ``n_holes`` holes (see the class docstring); this mesh is unchanged.
 
         Examples
@@ -255,7 +255,7 @@ class PolyMesh:
         parent: npt.ArrayLike | None = None,
         *,
         n_holes: int = 0,
-    ) -> "PolyMesh":
+    ) -> PolyMesh:
         """Build a mesh from polygon coordinates, merging coincident vertices.
 
         Parameters
@@ -497,7 +497,7 @@ class PolyMesh:
             raise MeshError(found[0].message)
         return not found
 
-    def validate(self, **kwargs: Any) -> "PolyMesh":
+    def validate(self, **kwargs: Any) -> PolyMesh:
         """Raise :class:`MeshError` if the mesh is not valid; return the mesh otherwise (takes ``allow_holes``)."""
         self.is_valid(raise_=True, **kwargs)
         return self
