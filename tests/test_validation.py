@@ -317,7 +317,7 @@ def _oracle(m, allow_holes=False, area_rtol=1e-9):
     areas of every intersecting pair); no used point on the (closed) edge of a cell that does not
     list it (exact GEOS point-segment test, all points against all edges); the union's
     boundary rings simple and pairwise disjoint (no pinch); without ``allow_holes`` the
-    union one polygon without holes.
+    union one polygon with exactly ``m.n_holes`` holes.
     """
     import shapely
 
@@ -333,7 +333,7 @@ def _oracle(m, allow_holes=False, area_rtol=1e-9):
     union = shapely.union_all(polys)
     if not shapely.is_simple(union.boundary):
         return False, "pinch"
-    if not allow_holes and (union.geom_type != "Polygon" or len(union.interiors)):
+    if not allow_holes and (union.geom_type != "Polygon" or len(union.interiors) != m.n_holes):
         return False, "gap"
     return True, ""
 
@@ -482,10 +482,40 @@ def test_verdicts_agree_with_the_brute_force_oracle(how):
             got = defects(m, allow_holes=holes)
             assert (got == []) == expect, f"trial {trial} holes={holes}: oracle {expect} {reason}, got {got[:1]}"
             outcomes.add(expect)
+        for declared in (1, 2):  # the same cells declaring holes: valid exactly with that many
+            expect_h, reason = _oracle(m.with_holes(declared))
+            got_h = defects(m.with_holes(declared))
+            assert (got_h == []) == expect_h, f"trial {trial} n_holes={declared}: oracle {expect_h} {reason}, got {got_h[:1]}"
         if how == "hanging node":
             # the new point (the last) lies on the edge of the cell that does not list it
             assert got[0].kind == "t-junction" and got[0].point == m.n_points - 1
     assert outcomes == ({False} if how in ("overlapping cell", "hanging node") else {True, False})
+
+
+def test_holed_domain_meshes_broken_agree_with_the_oracle():
+    """Meshes of the square with a hole, broken (a vertex moved, a cell removed, inside or at the boundary):
+    each declared hole count judged as the shapely oracle judges it."""
+    from polyrefine import meshes
+
+    rng = np.random.default_rng(7)
+    base = [meshes.voronoi(100, rng=r, domain="square-with-hole") for r in range(3)]
+    verdicts = set()
+    for trial in range(24):
+        m = base[trial % 3]
+        if trial % 3 == 0:
+            m = _broken(m, rng, "moved vertex")
+        else:
+            on_bnd = np.bincount(m.cell_index, weights=np.isin(m.connectivity, m.boundary_points), minlength=m.n_cells)
+            pool = np.flatnonzero((on_bnd > 0) == (trial % 3 == 1))  # a cell at the boundary, or one inside
+            c = rng.choice(pool)
+            m = PolyMesh(m.points, [x for i, x in enumerate(m.cells()) if i != c])
+        for declared in (0, 1, 2):
+            d = m.with_holes(declared)
+            expect, reason = _oracle(d)
+            got = defects(d)
+            assert (got == []) == expect, f"trial {trial} n_holes={declared}: oracle {expect} {reason}, got {got[:1]}"
+            verdicts.add((declared, expect))
+    assert {(1, True), (2, True), (0, False), (1, False), (2, False)} <= verdicts
 
 
 def test_valid_random_meshes_pass_the_certificate_and_the_oracle():
