@@ -121,6 +121,15 @@ class PolyMesh:
     (False, True)
     """
 
+    points: np.ndarray  #: (n_points, 2) float64, read-only
+    connectivity: np.ndarray  #: (n_idx,) int64, read-only
+    offsets: np.ndarray  #: (n_cells + 1,) int64, read-only
+    ragged: Ragged
+    parent: np.ndarray | None  #: (n_cells,) int64 or None
+    cell_data: Mapping[str, np.ndarray]
+    point_data: Mapping[str, np.ndarray]
+    n_holes: int  #: the declared number of holes (see above)
+
     def __init__(
         self,
         points: npt.ArrayLike,
