@@ -75,6 +75,7 @@ CASES = {
     "boundary-overlap": (lambda: _fan(7, 2, False), {}, "boundary-overlap", 0, 0),
     "pinch": (lambda: PolyMesh(SQUARE + [[2, 1], [2, 2], [1, 2]], [[0, 1, 2, 3], [2, 4, 5, 6]]), {}, "pinch", 0, 2),
     "gap": (_holed, {}, "gap", None, None),
+    "missing-hole": (lambda: grid(3).with_holes(1), {}, "missing-hole", None, None),
     "area-overlap": (
         lambda: PolyMesh(SQUARE + [[0.25, 0.25], [0.75, 0.25], [0.5, 0.75]], [[0, 1, 2, 3], [4, 5, 6]]),
         {"allow_holes": True}, "area-overlap", None, None,
@@ -109,6 +110,65 @@ def test_valid_mesh_has_no_defects():
     m = grid(3)
     assert defects(m) == [] and check(m) is m and m.is_valid(raise_=True)
     assert defects(_holed(), allow_holes=True) == []
+    assert defects(_holed().with_holes(1)) == [] and check(_holed().with_holes(1)).n_holes == 1
+
+
+def _grid_without(n, removed, n_holes=0):
+    """``grid(n)`` without the cells ``removed``, declaring ``n_holes``."""
+    m = grid(n)
+    return PolyMesh(m.points, [c for i, c in enumerate(m.cells()) if i not in removed], n_holes=n_holes)
+
+
+def test_declared_holes_are_exactly_the_boundary_loops():
+    # grid(5) without cells 6 and 18 (the squares (1, 1) and (3, 3)): two separate holes
+    for declared in range(4):
+        m = _grid_without(5, {6, 18}, declared)
+        found = defects(m)
+        if declared == 2:
+            assert found == [] and m.is_valid()
+        else:
+            assert [d.kind for d in found] == ["gap" if declared < 2 else "missing-hole"], declared
+            assert f"declares {declared} hole" in found[0].message and "forms 3 loops" in found[0].message
+        assert defects(m, allow_holes=True) == []
+        assert validation.count_holes(m) == 2
+
+
+def test_a_hole_punched_into_a_mesh_that_declares_none_or_fewer_is_a_gap():
+    m = _grid_without(5, {6}, 1)
+    assert m.is_valid() and validation.count_holes(m) == 1
+    punched = _grid_without(5, {6, 18}, 1)  # an interior cell removed besides the declared hole
+    assert [d.kind for d in defects(punched)] == ["gap"]
+    assert [d.kind for d in defects(_grid_without(5, {12}))] == ["gap"]
+
+
+def test_two_holes_that_touch_at_a_corner_are_a_pinch_not_holes():
+    # squares (1, 1) and (2, 2) of grid(4) share a corner: the boundary passes twice through it
+    m = _grid_without(4, {5, 10}, 2)
+    assert [d.kind for d in defects(m)] == ["pinch"] and validation.count_holes(m) == 0
+
+
+def test_two_pieces_are_not_one_piece_with_a_hole():
+    # two separate squares: 2 loops like a square with a hole, but both counter-clockwise
+    pts = SQUARE + [[3, 0], [4, 0], [4, 1], [3, 1]]
+    apart = PolyMesh(pts, [[0, 1, 2, 3], [4, 5, 6, 7]], n_holes=1)
+    found = defects(apart)
+    assert [d.kind for d in found] == ["gap"] and "2 separate pieces with 0 holes" in found[0].message
+    assert validation.count_holes(apart) == 0 and defects(apart, allow_holes=True) == []
+    # a piece inside the hole of another: 3 loops, of which one is a hole
+    ring = _grid_without(3, {4}, 1)
+    island = PolyMesh(np.concatenate([ring.points, [[1.25, 1.25], [1.75, 1.25], [1.75, 1.75], [1.25, 1.75]]]),
+                      [*ring.cells(), [16, 17, 18, 19]])
+    assert validation.count_holes(island) == 1
+    assert [d.kind for d in defects(island.with_holes(1))] == ["gap"]
+    assert [d.kind for d in defects(island.with_holes(2))] == ["gap"]  # 3 loops, but two pieces and one hole
+    assert defects(island, allow_holes=True) == []
+
+
+def test_count_holes_of_broken_boundaries_is_zero():
+    assert validation.count_holes(PolyMesh(SQUARE, [])) == 0
+    assert validation.count_holes(PolyMesh(SQUARE, [[0, 1, 2], [0, 2, 7]])) == 0
+    assert validation.count_holes(grid(2)) == 0
+    assert validation.count_holes(_holed()) == 1
 
 
 def test_all_defects_of_the_failing_check_are_listed_and_limit_cuts():
@@ -257,7 +317,7 @@ def _oracle(m, allow_holes=False, area_rtol=1e-9):
     areas of every intersecting pair); no used point on the (closed) edge of a cell that does not
     list it (exact GEOS point-segment test, all points against all edges); the union's
     boundary rings simple and pairwise disjoint (no pinch); without ``allow_holes`` the
-    union one polygon without holes.
+    union one polygon with exactly ``m.n_holes`` holes.
     """
     import shapely
 
@@ -273,7 +333,7 @@ def _oracle(m, allow_holes=False, area_rtol=1e-9):
     union = shapely.union_all(polys)
     if not shapely.is_simple(union.boundary):
         return False, "pinch"
-    if not allow_holes and (union.geom_type != "Polygon" or len(union.interiors)):
+    if not allow_holes and (union.geom_type != "Polygon" or len(union.interiors) != m.n_holes):
         return False, "gap"
     return True, ""
 
@@ -422,10 +482,40 @@ def test_verdicts_agree_with_the_brute_force_oracle(how):
             got = defects(m, allow_holes=holes)
             assert (got == []) == expect, f"trial {trial} holes={holes}: oracle {expect} {reason}, got {got[:1]}"
             outcomes.add(expect)
+        for declared in (1, 2):  # the same cells declaring holes: valid exactly with that many
+            expect_h, reason = _oracle(m.with_holes(declared))
+            got_h = defects(m.with_holes(declared))
+            assert (got_h == []) == expect_h, f"trial {trial} n_holes={declared}: oracle {expect_h} {reason}, got {got_h[:1]}"
         if how == "hanging node":
             # the new point (the last) lies on the edge of the cell that does not list it
             assert got[0].kind == "t-junction" and got[0].point == m.n_points - 1
     assert outcomes == ({False} if how in ("overlapping cell", "hanging node") else {True, False})
+
+
+def test_holed_domain_meshes_broken_agree_with_the_oracle():
+    """Meshes of the square with a hole, broken (a vertex moved, a cell removed, inside or at the boundary):
+    each declared hole count judged as the shapely oracle judges it."""
+    from polyrefine import meshes
+
+    rng = np.random.default_rng(7)
+    base = [meshes.voronoi(100, rng=r, domain="square-with-hole") for r in range(3)]
+    verdicts = set()
+    for trial in range(24):
+        m = base[trial % 3]
+        if trial % 3 == 0:
+            m = _broken(m, rng, "moved vertex")
+        else:
+            on_bnd = np.bincount(m.cell_index, weights=np.isin(m.connectivity, m.boundary_points), minlength=m.n_cells)
+            pool = np.flatnonzero((on_bnd > 0) == (trial % 3 == 1))  # a cell at the boundary, or one inside
+            c = rng.choice(pool)
+            m = PolyMesh(m.points, [x for i, x in enumerate(m.cells()) if i != c])
+        for declared in (0, 1, 2):
+            d = m.with_holes(declared)
+            expect, reason = _oracle(d)
+            got = defects(d)
+            assert (got == []) == expect, f"trial {trial} n_holes={declared}: oracle {expect} {reason}, got {got[:1]}"
+            verdicts.add((declared, expect))
+    assert {(1, True), (2, True), (0, False), (1, False), (2, False)} <= verdicts
 
 
 def test_valid_random_meshes_pass_the_certificate_and_the_oracle():
