@@ -40,7 +40,7 @@ import numpy as np
 import polyrefine as pr
 from polyrefine import quality
 from polyrefine.refinement.points import straight_vertices
-from polyrefine.reproduce.study import seed_grids
+from polyrefine.reproduce.sections.seeds import seed_grids
 
 TARGET = {"cnn-mp": 4.5, "cnn-rp": 3.0}
 

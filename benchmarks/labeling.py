@@ -34,7 +34,7 @@ import numpy as np
 import polyrefine as pr
 from polyrefine import classify, io, labeling, quality
 from polyrefine.problems import get
-from polyrefine.reproduce.study import real_meshes_folder, seed_grids
+from polyrefine.reproduce.sections.seeds import real_meshes_folder, seed_grids
 from polyrefine.reproduce.verdicts import compare_at_equal_ndofs
 
 PROBLEM = get("sine")

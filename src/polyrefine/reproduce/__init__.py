@@ -1,8 +1,9 @@
 """The paper's whole study end to end: ``polyrefine reproduce --out DIR [--quick]``.
 
 :func:`run` computes every table and figure of the paper's sections 5-6
-(:mod:`.study`), decides each claim (:mod:`.verdicts`), draws the figures
-(:mod:`.figures`) and writes into ``DIR``:
+(:func:`compute`: the shared runs of :mod:`.study`, then each report section
+of :mod:`.sections`), decides each claim (:mod:`.verdicts`), draws the
+figures (:mod:`.figures`) and writes into ``DIR``:
 
 - ``report.md``: a verdict summary, then one section per table / figure with
   a short text and the numbers that decide each claim;
@@ -20,9 +21,11 @@ that ``run`` wrote (it holds the marker file :data:`MARKER`) or an empty one
 is ever replaced; concurrent runs into one folder all succeed, the last to
 finish wins, and the folder is complete at every instant.
 
-The numbers travel as typed records (:mod:`.records`: curves, convergence
-studies, claims) and are written to JSON through them; the runs are jobs
-(:mod:`.jobs`); :mod:`.report` has one render function per section.
+Each section of the report is one module of :mod:`.sections` (``compute``,
+``draw``, ``render``; their list is :data:`.sections.SECTIONS`). The numbers
+travel as typed records (:mod:`.records`: curves, convergence studies,
+claims, section records) and are written to JSON through them; the runs are
+jobs (:mod:`.jobs`); :mod:`.report` puts the sections' Markdown together.
 
 Examples
 --------
@@ -43,15 +46,16 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import io
 from ..errors import InputError
-from . import figures, jobs, lshape, records, report, study, verdicts
-from .constants import CNN_STRATEGIES, STRATEGIES, STRATEGY_LABEL
-from .jobs import FigureJob, Task, on_cluster
+from . import figures, jobs, records, report, sections, study, verdicts
+from .jobs import execute, on_cluster
 from .progress import NullProgress
-from .study import FULL, QUICK, Config, compute
+from .sections.timing import classification_shares
+from .study import FULL, QUICK, Config, Study
 
-__all__ = ["run", "publish", "MARKER", "default_jobs", "classification_shares", "Config", "FULL", "QUICK", "compute", "study",
-           "verdicts", "figures", "report", "records", "jobs"]
+__all__ = ["run", "publish", "MARKER", "default_jobs", "classification_shares", "Config", "FULL", "QUICK", "Study",
+           "compute", "study", "sections", "verdicts", "figures", "report", "records", "jobs"]
 
 log = logging.getLogger(__name__)
 
@@ -66,8 +70,6 @@ def publish(out, build):
 
     ``out`` is refused (InputError, before any work) unless it is missing, empty, or holds :data:`MARKER`.
     """
-    from .. import io
-
     return io.publish_folder(out, build, kind="reproduce", option="--out")
 
 
@@ -81,142 +83,33 @@ def _json_default(x):
     raise TypeError(f"not JSON serializable: {type(x).__name__}")
 
 
-def classification_shares(timings: dict) -> dict:
-    """classify / (assemble + solve) per refinement step of the uniform Poisson study.
+def compute(config: Config = FULL, progress=None, n_jobs: int = 1) -> Study:
+    """Every number of a run: the shared runs (:func:`.study.prepare`), each section's record, the claims.
+
+    Parameters
+    ----------
+    config : Config
+    progress : object, optional
+        The progress protocol of :mod:`.progress`.
+    n_jobs : int
+        Worker processes for the runs (1: all in this process).
 
     Returns
     -------
-    dict
-        ``"per_step"[method][mesh][strategy]``: list over steps 1.. (step 0,
-        the initial mesh, has no refinement); ``"total"[method]``: summed
-        classification and solve seconds over all CNN runs and steps, and
-        their ratio.
+    Study
+        Its ``results`` (every key of ``results.json`` but ``figures`` and ``timings``), ``timings``
+        (the machine-dependent numbers) and ``records`` (each section's
+        :class:`~.records.SectionRecord`, by name, for :func:`run` to draw).
     """
-    per_step, total = {}, {}
-    for meth, by_mesh in timings["convergence"]["poisson_uniform"].items():
-        tc = ts = 0.0
-        npoly = 0
-        for mesh, by_s in by_mesh.items():
-            for s, steps in by_s.items():
-                if s == "mp":
-                    continue
-                solve = [(t.get("assemble") or 0.0) + t["solve"] for t in steps[1:]]
-                per_step.setdefault(meth, {}).setdefault(mesh, {})[s] = [
-                    t["classify"] / max(x, 1e-12) for t, x in zip(steps[1:], solve)]
-                tc += sum(t["classify"] for t in steps[1:])
-                ts += sum(solve)
-                npoly += sum(t["n_classified"] for t in steps[1:])
-        total[meth] = {"classify": tc, "solve": ts, "share": tc / max(ts, 1e-12), "n_classified": npoly,
-                       "polygons_per_s": npoly / max(tc, 1e-12)}
-    return {"per_step": per_step, "total": total}
-
-
-def _write_meshes(st, folder: Path) -> dict:
-    """The meshes of the mesh figures as VTU files (quality metrics of the Table 1 meshes as cell data)."""
-    from .. import io
-
-    folder.mkdir()
-    files = {}
-    k = st.results["table1"]["steps"]
-    for m in st.coarse:
-        for s in STRATEGIES:
-            name = f"uniform_{m}_{s}.vtu"
-            io.write(folder / name, st.uniform[("cnn4", m, s)][k], cell_data=st.quality_values[m][s])
-            files[f"uniform/{m}/{s}"] = f"meshes/{name}"
-            key = ("poisson_adaptive", "dg", m, s)
-            if key in st.adaptive:
-                name = f"adaptive_{m}_{s}.vtu"
-                io.write(folder / name, st.adaptive[key][-1])
-                files[f"adaptive/{m}/{s}"] = f"meshes/{name}"
-    return files
-
-
-def _write_lshape_meshes(meshes: dict, folder: Path) -> dict:
-    """The final adaptive meshes of the L-shape study as VTU files, ``{"method/strategy": path}``."""
-    from .. import io
-
-    files = {}
-    for m, by_strategy in meshes.items():
-        for s, mesh in by_strategy.items():
-            name = f"lshape_adaptive_{m}_{s}.vtu"
-            io.write(folder / name, mesh)
-            files[f"{m}/{s}"] = f"meshes/{name}"
-    return files
-
-
-def _draw(st, R, fig_dir: Path, prog, n_jobs: int = 1) -> dict:
-    """All figures (drawn in worker processes when ``n_jobs > 1``); key -> path relative to the report."""
-    names = list(st.coarse)
-    k = R["table1"]["steps"]
-    S = STRATEGIES
-    tasks = []
-
-    def add(key, cost, draw, *args, **kwargs):
-        tasks.append(Task(key, cost, FigureJob(draw, args, fig_dir / f"{key}.png", kwargs)))
-
-    cols = ["initial grid"] + [STRATEGY_LABEL[s] for s in S]
-    add("refined_uniform", 8, figures.mesh_grid,
-        {m: [st.coarse[m]] + [st.uniform[("cnn4", m, s)][k] for s in S] for m in names}, cols,
-        title=f"{k} uniform refinements")
-    ad = st.convergence["poisson_adaptive"]
-    add("refined_adaptive", 6, figures.mesh_grid,
-        {m: [st.fine[m]] + [st.adaptive[("poisson_adaptive", "dg", m, s)][-1] for s in S] for m in names}, cols,
-        title=f"{ad.steps} adaptive steps, r = {ad.fraction}, PolyDG, \"boundary_layer\"")
-    add("sample_cells", 1, figures.sample_cells, st.samples)
-    for m in names:
-        add(f"quality_{m}", 2, figures.quality, st.quality_values[m], m)
-    for n, c in R["confusion"].items():
-        add(f"confusion_{n}", 0.5, figures.confusion, c, n)
-
-    conv = st.convergence
-
-    def series(study_, method, mesh, norm, strategies=S, suffix="", dashed=False):
-        res = {}
-        for s in strategies:
-            style = dict(figures.STRATEGY_STYLE[s])
-            if dashed:
-                style["linestyle"] = "--"
-                style["markerfacecolor"] = "none"
-            c = study_.curve(method, mesh, s)
-            res[STRATEGY_LABEL[s] + suffix] = (c.ndofs, c.errors[norm], style)
-        return res
-
-    def nt(norm):
-        return figures.NORM_TITLE.get(norm, norm)
-
-    for key, fk in (("poisson_uniform", "conv_poisson_uniform"), ("poisson_adaptive", "conv_poisson_adaptive")):
-        c = conv[key]
-        panels = {m: [(nt("h1"), series(c, "vem", m, "h1")), (nt("dg"), series(c, "dg", m, "dg"))] for m in names}
-        add(fk, 2, figures.convergence_grid, panels, ["VEM", "PolyDG"], title=c.title)
-    strong, weak = conv["poisson_uniform"], conv["weak_network"]
-    panels = {}
-    for m in names:
-        row = []
-        for meth, norm in (("vem", "h1"), ("dg", "dg")):
-            sr = series(strong, meth, m, norm, CNN_STRATEGIES, " (cnn4)")
-            sr.update(series(weak, meth, m, norm, CNN_STRATEGIES, " (cnn4-weak)", dashed=True))
-            row.append((nt(norm), sr))
-        panels[m] = row
-    add("conv_weak_network", 2, figures.convergence_grid, panels, ["VEM", "PolyDG"], title=weak.title)
-    au, aa = conv["advection_uniform"], conv["advection_adaptive"]
-    panels = {m: [(nt("dg"), series(au, "dg", m, "dg")), (nt("dg"), series(aa, "dg", m, "dg"))] for m in names}
-    add("conv_advection", 2, figures.convergence_grid, panels, ["uniform", f"adaptive r = {aa.fraction}"],
-        title="Advection-diffusion, PolyDG")
-    su, sa = conv["stokes_uniform"], conv["stokes_adaptive"]
-    panels = {m: [(nt("velocity_h1"), series(su, "dg", m, "velocity_h1")),
-                  (nt("pressure_l2"), series(su, "dg", m, "pressure_l2")),
-                  (nt("velocity_h1"), series(sa, "dg", m, "velocity_h1")),
-                  (nt("pressure_l2"), series(sa, "dg", m, "pressure_l2"))]
-              for m in names}
-    fr = sa.fraction
-    add("conv_stokes", 4, figures.convergence_grid, panels,
-        ["uniform: velocity", "uniform: pressure", f"adaptive r = {fr}: velocity", f"adaptive r = {fr}: pressure"],
-        title="Stokes, PolyDG")
-
-    bar = prog.add("figures", len(tasks))
-    # figures are files of this machine: drawn here even when the study runs on a cluster
-    jobs.execute(tasks, n_jobs, lambda key: prog.advance(bar), local=True)
-    return {t.key: f"figures/{t.key}.png" for t in tasks}
+    st = study.prepare(config, progress, n_jobs)
+    for section in sections.compute_order():
+        st.records[section.NAME] = section.compute(st, progress, n_jobs)
+    for section in sections.SECTIONS:
+        rec = st.records[section.NAME]
+        st.results.update(rec.results)
+        st.timings.update(rec.timings)
+    st.results["verdicts"] = {key: c.to_json() for key, c in verdicts.decide_all(st.results).items()}
+    return st
 
 
 def default_jobs() -> int:
@@ -269,28 +162,16 @@ def run(out, quick: bool = False, progress: bool = True, config: Config | None =
         with _cluster(scheduler, n_jobs) as client, on_cluster(client), ctx as prog:
             st = compute(config, prog, n_jobs=n_jobs)
             R, T = st.results, st.timings
-            R["verdicts"] = {key: c.to_json() for key, c in verdicts.decide_all(R).items()}
-            R["ranked_targets"] = verdicts.ranked_targets(R)
-            T["classification_share"] = classification_shares(T)
-            T["solve_includes_assembly"] = sorted({
-                meth for c in st.convergence.values() for (meth, _, _), cur in c.curves.items()
-                if cur.solve_includes_assembly})
-            timing_verdicts = verdicts.classification_share_claims(T["classification_share"]["per_step"],
-                                                                   T["classification_share"]["total"])
-            R["mesh_files"] = _write_meshes(st, tmp / "meshes")
-            fig_dir = tmp / "figures"
-            fig_dir.mkdir()
-            R["figures"] = _draw(st, R, fig_dir, prog, n_jobs)
-            # beyond the paper: the estimator-driven loop on the L-shape (docs/design.md §4.31)
-            t1 = time.perf_counter()
-            R[lshape.KEY], lmeshes = lshape.compute(config.mode == "quick")
-            R["figures"].update(lshape.draw(R[lshape.KEY], lmeshes, fig_dir))
-            R["lshape_mesh_files"] = _write_lshape_meshes(lmeshes, tmp / "meshes")
-            T["lshape_adaptivity_seconds"] = time.perf_counter() - t1
+            (tmp / "figures").mkdir()
+            tasks = [t for section in sections.SECTIONS for t in section.draw(st.records[section.NAME], tmp)]
+            bar = prog.add("figures", len(tasks))
+            # figures are files of this machine: drawn here even when the study runs on a cluster
+            execute(tasks, n_jobs, lambda key: prog.advance(bar), local=True)
+            R["figures"] = {t.key: f"figures/{t.key}.png" for t in tasks}
         T["total_seconds"] = time.perf_counter() - t0
         T["jobs"] = n_jobs
         # the machine-dependent part lives under "timings" only
-        R_out = {**R, "timings": {**T, "verdicts": {key: c.to_json() for key, c in timing_verdicts.items()}}}
+        R_out = {**R, "timings": T}
         (tmp / "results.json").write_text(json.dumps(R_out, indent=1, default=_json_default, allow_nan=False) + "\n")
         (tmp / "report.md").write_text(report.render(R_out))
         return R_out

@@ -8,14 +8,16 @@ read back into them (``from_json``); the JSON layout is the one documented in
 - :class:`ConvergenceStudy`: one convergence study of the paper, its settings
   and every curve, keyed by ``(method, mesh, strategy)``;
 - :class:`Claim`: one of the paper's claims, decided: the rule, the verdict
-  and the items (per mesh, or per mesh and strategy) the verdict counts.
+  and the items (per mesh, or per mesh and strategy) the verdict counts;
+- :class:`SectionRecord`: what one report section computes (its keys of
+  ``results.json``, its timings, and the meshes its figures draw).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 
-__all__ = ["Curve", "ConvergenceStudy", "Claim", "CLAIM_KINDS"]
+__all__ = ["Curve", "ConvergenceStudy", "Claim", "CLAIM_KINDS", "SectionRecord"]
 
 
 @dataclass(frozen=True)
@@ -202,3 +204,24 @@ class Claim:
         return cls(kind=kind, claim=d["claim"], rule=d["rule"], verdict=d["verdict"], items=d.get("per_mesh"),
                    n_reproduced=d.get("n_reproduced"), n_items=d.get("n_items"), norm=d.get("norm"),
                    numbers={k: v for k, v in d.items() if k not in fixed}, detail=d.get("ratios"))
+
+
+@dataclass
+class SectionRecord:
+    """What a report section's ``compute`` returns (see :mod:`polyrefine.reproduce.sections`).
+
+    Attributes
+    ----------
+    results : dict
+        The section's top-level keys of ``results.json`` (JSON-ready; every
+        number its ``render`` prints comes from ``results.json``).
+    timings : dict
+        Its machine-dependent numbers, written under ``results.json["timings"]``.
+    data : dict
+        What its ``draw`` needs beyond the numbers (meshes, per-cell arrays);
+        not written to JSON.
+    """
+
+    results: dict = field(default_factory=dict)
+    timings: dict = field(default_factory=dict)
+    data: dict = field(default_factory=dict)

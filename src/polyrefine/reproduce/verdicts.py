@@ -22,7 +22,7 @@ __all__ = [
     "VERDICTS", "TOL", "CLAIMS", "TIMING_CLAIMS", "claims_from_json", "Claim", "decide_all",
     "compare_at_equal_ndofs", "ratio_verdict", "overall", "count_ratio_claim",
     "quality_claim", "lower_error_claim", "more_for_vem_claim", "weak_network_claims", "accuracy_claims",
-    "classification_share_claims", "seed_verdicts", "ranked_targets", "MESH4_1",
+    "classification_share_claims", "seed_verdicts",
 ]
 
 REPRODUCED, NOT_REPRODUCED, INCONCLUSIVE, PARTLY = "reproduced", "not reproduced", "inconclusive", "partly reproduced"
@@ -449,7 +449,7 @@ def decide_all(results: dict) -> dict:
     return out
 
 
-# ------------------------------------------------------------------ over seeds (issue 12)
+# ------------------------------------------------------------------ over seeded initial grids
 def _spread(values) -> dict:
     v = np.asarray(values, dtype=float)
     return {"values": [float(x) for x in v], "mean": float(v.mean()), "std": float(v.std(ddof=1)) if v.size > 1 else 0.0,
@@ -459,12 +459,11 @@ def _spread(values) -> dict:
 def seed_verdicts(seeds: dict) -> dict:
     """Count-ratio and error-ratio verdicts over the seeded initial grids, per classifier.
 
-    ``seeds`` is ``results["seeds"]`` (:func:`polyrefine.reproduce.study._seed_study`). Every ratio is
+    ``seeds`` is ``results["seeds"]`` (:mod:`polyrefine.reproduce.sections.seeds`). Every ratio is
     reported per grid as its values over the seeds, mean, standard deviation (ddof 1), min and max; the
     rule of the one-seed verdict is applied to the mean: the count ratio in its band (MP / CNN-MP in
     [4, 6], MP / CNN-RP in [2.5, 4.5]); the geometric-mean error ratio CNN / MP at equal ndofs below
-    1 - TOL (within TOL of 1: inconclusive). ``quality_vs_cnn4``: per grid and strategy, the metrics
-    (today's grid) whose mean is at least as close to 1 as with ``cnn4``.
+    1 - TOL (within TOL of 1: inconclusive).
     """
     out = {}
     counts = seeds["counts"]
@@ -492,100 +491,5 @@ def seed_verdicts(seeds: dict) -> dict:
                     items.append(sp["verdict"])
             v[key] = {"rule": f"mean over the seeds of the geometric-mean error ratio CNN / MP at equal ndofs < "
                               f"{1 - TOL:g}", "per_mesh": per, **overall(items)}
-        if c != "cnn4" and "cnn4" in seeds["quality"]:
-            per = {}
-            for g, by in seeds["quality"][c].items():
-                per[g] = {}
-                for s, q in by.items():
-                    ref = seeds["quality"]["cnn4"][g][s]
-                    ok = [m for m in q if q[m] >= ref[m]]
-                    per[g][s] = {"at_least_as_close": ok, "n": len(ok), "mean": q, "mean_cnn4": ref,
-                                 "verdict": REPRODUCED if len(ok) >= 5 else NOT_REPRODUCED}
-            v["quality_vs_cnn4"] = {"rule": "mean of at least 5 of the 6 metrics >= cnn4's (today's grid)",
-                                    "per_mesh": per, **overall([x for d in per.values() for x in d.values()])}
         out[c] = v
     return out
-
-
-#: The FVCA5 mesh of issue 12's strictest real-mesh target (skewed quadrilaterals).
-MESH4_1 = "fvca5_mesh4_1_1"
-
-
-def ranked_targets(results: dict, clf: str = "cnn4-ranked") -> dict:
-    """Issue 12's "Done when" for ``clf``, each target with its numbers and whether it holds.
-
-    A pure function of ``results`` (``seeds`` with its verdicts, ``ranked_studies``, ``real_meshes``,
-    ``orientation``): count ratios over the seeds (means) >= 3 (MP / CNN-RP) and >= 4.5 (MP / CNN-MP) on
-    the four grids; quality at least ``cnn4``'s on >= 5 of 6 metrics for every (grid, strategy); error at
-    equal ndofs no higher than MP's (<= 1 + TOL) for VEM and PolyDG on every grid, uniform (the mean over
-    the seeds) and adaptive (today's grids, the Poisson adaptive study); one CNN-RP step lowers the VEM H1
-    error on every real mesh, on FVCA5 mesh4_1 at least as much as MP; one label under the eight
-    symmetries for >= 99% of the synthetic and of the Voronoi cells. A target whose inputs are absent
-    from this run is listed with ``holds = None``.
-    """
-    rows = []
-
-    def add(target, value, holds):
-        rows.append({"target": target, "value": value, "holds": None if holds is None else bool(holds)})
-
-    seeds = results.get("seeds") or {}
-    v = (seeds.get("verdicts") or {}).get(clf)
-    for key, name, bound in (("count_ratio_mp_cnn_rp", "MP / CNN-RP", 3.0), ("count_ratio_mp_cnn_mp", "MP / CNN-MP", 4.5)):
-        if v is None:
-            add(f"{name} >= {bound:g} on all four grids (means over the seeds)", "not computed", None)
-            continue
-        per = v[key]["per_mesh"]
-        miss = [g for g, d in per.items() if d["mean"] < bound]
-        add(f"{name} >= {bound:g} on all four grids (means over the seeds)",
-            ", ".join(f"{g} {d['mean']:.2f}" for g, d in per.items()), not miss)
-    q = (v or {}).get("quality_vs_cnn4")
-    if q is None:
-        add("quality at least cnn4's on >= 5 of 6 metrics, every grid and strategy", "not computed", None)
-    else:
-        pairs = [(g, s, d["n"]) for g, by in q["per_mesh"].items() for s, d in by.items()]
-        bad = [f"{g} {s} {n}/6" for g, s, n in pairs if n < 5]
-        add("quality at least cnn4's on >= 5 of 6 metrics, every grid and strategy",
-            f"{len(pairs) - len(bad)} of {len(pairs)} pairs" + (f" (misses: {', '.join(bad)})" if bad else ""), not bad)
-    for meth, key, label in (("vem", "poisson_uniform_vem_lower_error", "VEM"), ("dg", "poisson_uniform_dg_lower_error", "PolyDG")):
-        if v is None:
-            add(f"{label} error at equal ndofs <= MP's, uniform, every grid (means over the seeds)", "not computed", None)
-            continue
-        items = [(g, s, d["mean"]) for g, by in v[key]["per_mesh"].items() for s, d in by.items()]
-        bad = [f"{g} {s} {m:.3f}" for g, s, m in items if m > 1.0 + TOL]
-        add(f"{label} error at equal ndofs <= MP's, uniform, every grid (means over the seeds)",
-            f"{len(items) - len(bad)} of {len(items)}" + (f" (above: {', '.join(bad)})" if bad else ""), not bad)
-    rs = results.get("ranked_studies") or {}
-    study = (rs.get("studies") or {}).get("poisson_adaptive") if rs.get("present") else None
-    for meth, label in (("vem", "VEM"), ("dg", "PolyDG")):
-        if not study or meth not in study["ratios"]:
-            add(f"{label} error at equal ndofs <= MP's, adaptive, every grid (today's grids)", "not computed", None)
-            continue
-        items = [(m, s, pair[clf]) for norm in study["ratios"][meth].values() for m, by in norm.items()
-                 for s, pair in by.items()]
-        bad = [f"{m} {s} {r:.3f}" for m, s, r in items if r is None or r > 1.0 + TOL]
-        add(f"{label} error at equal ndofs <= MP's, adaptive, every grid (today's grids)",
-            f"{len(items) - len(bad)} of {len(items)}" + (f" (above: {', '.join(bad)})" if bad else ""), not bad)
-    real = results.get("real_meshes") or {}
-    col = f"CNN-RP {clf}"
-    if not real.get("meshes") or col not in real.get("columns", []):
-        add("one CNN-RP step lowers the VEM H1 error on every real mesh", "not computed", None)
-        add("FVCA5 mesh4_1: lowered at least as much as by MP", "not computed", None)
-    else:
-        low = real["lowers_vem_error"][col]
-        add("one CNN-RP step lowers the VEM H1 error on every real mesh", f"{len(low)} of {len(real['meshes'])}",
-            len(low) == len(real["meshes"]))
-        d = real["meshes"].get(MESH4_1)
-        if d is None:
-            add("FVCA5 mesh4_1: lowered at least as much as by MP", "mesh absent", None)
-        else:
-            e0, e_mp, e = d["errors"]["initial"]["vem"], d["errors"]["MP"]["vem"], d["errors"][col]["vem"]
-            add("FVCA5 mesh4_1: lowered at least as much as by MP", f"{e0:.4f} -> {e:.4f} (MP {e_mp:.4f})", e <= e_mp)
-    share = ((results.get("orientation") or {}).get("share") or {}).get(clf)
-    if share is None:
-        add("one label under the 8 symmetries for >= 99% of synthetic and Voronoi cells", "not computed", None)
-    else:
-        add("one label under the 8 symmetries for >= 99% of synthetic and Voronoi cells",
-            ", ".join(f"{k} {100 * x:.1f}%" for k, x in share.items()), min(share.values()) >= 0.99)
-    known = [r for r in rows if r["holds"] is not None]
-    return {"classifier": clf, "targets": rows, "n_hold": sum(r["holds"] for r in known), "n_known": len(known),
-            "n": len(rows)}
