@@ -7,7 +7,8 @@ Usage::
 Prints every path where the two ``results.json`` differ (values outside ``timings``; inside ``timings``
 only the key structure is compared, since its values are wall times), the keys only one of them has, and
 a unified diff of the two ``report.md`` with the "Wall time" line, the timing section and the summary's
-machine-dependent rows left out. ``--expect`` names differences made on purpose: a key path pattern (:mod:`fnmatch`, e.g.
+machine-dependent rows left out. ``--expect`` names differences made on purpose: a key path pattern
+(:mod:`fnmatch`, e.g.
 ``ranked_targets`` or ``ranked_studies.*.no_higher_than_mp``); the differences it matches are counted
 per pattern, not listed. Exit status 0 when no other difference is left.
 """
@@ -39,7 +40,7 @@ def diff(a, b, path="", keys_only=False):
         if len(a) != len(b):
             yield path, f"length {len(a)} != {len(b)}"
         else:
-            for i, (x, y) in enumerate(zip(a, b)):
+            for i, (x, y) in enumerate(zip(a, b, strict=True)):
                 yield from diff(x, y, f"{path}[{i}]")
     elif keys_only:
         if isinstance(a, dict) != isinstance(b, dict):

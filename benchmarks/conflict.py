@@ -1,4 +1,5 @@
-"""Issue 12's count and quality targets exclude each other on the paper's triangle grid (docs/design.md §4.52).
+"""The label study's count and quality targets (``benchmarks/labeling.py`` TARGETS) exclude each other on the paper's
+triangle grid (docs/design.md §4.52).
 
 Usage::
 
@@ -14,7 +15,8 @@ takes ``cnn4``'s labels. Two sweeps.
 
 Enumerates every labelling of the paper's triangle grid that gives one label to each class of cells at
 each step, a class being the cells equal up to translation, scaling and the eight symmetries of the square
-(hanging nodes included), and tries every distinct rule for it (labels 3 to the cell's vertex count: ``L' = min(L, n)``, so larger labels
+(hanging nodes included), and tries every distinct rule for it (labels 3 to the cell's vertex count:
+``L' = min(L, n)``, so larger labels
 repeat a rule). A choice exists only for cells with more than three vertices, so the first step (triangles)
 has none. Each labelling is refined by the engine (:func:`polyrefine.refine`, the strategy given, with a
 classifier that answers the class's label) and scored as ``polyrefine reproduce`` scores ``cnn4-ranked``:
@@ -96,8 +98,8 @@ def enumerate_labellings(m0, strategy, steps):
             return
         cls = sorted(classes(mesh))
         for labels in itertools.product(*[range(3, c[0] + 1) for c in cls]):
-            walk(pr.refine(mesh, strategy, classifier=ByClass(dict(zip(cls, labels)))), step + 1,
-                 chosen + (tuple(zip(cls, labels)),))
+            walk(pr.refine(mesh, strategy, classifier=ByClass(dict(zip(cls, labels, strict=True)))), step + 1,
+                 chosen + (tuple(zip(cls, labels, strict=True)),))
 
     walk(m0, 0, ())
     return out

@@ -1,4 +1,4 @@
-"""Orientation invariance of every shipped classifier (issue 12).
+"""Orientation invariance of every shipped classifier (a target of the outcome-ranked labels: benchmarks/labeling.py).
 
 For each model and each set of cells: the fraction of cells whose label is the same for the cell and its
 seven images under rotations by 90, 180, 270 degrees and the mirrors (the eight symmetries of the square,
@@ -25,9 +25,11 @@ import numpy as np
 import polyrefine as pr
 from polyrefine import classify, raster, shapes
 from polyrefine.classify.base import d4_transforms
-from polyrefine.ragged import Ragged, polygons as as_polygons
+from polyrefine.ragged import Ragged
+from polyrefine.ragged import polygons as as_polygons
 
-REAL = Path(os.environ.get("POLYREFINE_REAL_MESHES", Path(__file__).resolve().parents[2] / "shared" / "meshes" / "real"))
+REAL = Path(os.environ.get("POLYREFINE_REAL_MESHES",
+                           Path(__file__).resolve().parents[2] / "shared" / "meshes" / "real"))
 
 
 transforms = d4_transforms
@@ -50,7 +52,7 @@ def invariance(clf, xy, offsets):
     """Fraction of cells with one label under the eight symmetries, and the seconds of one classification."""
     labels = []
     t = np.inf
-    for (k, mirror), p in transforms(xy):
+    for _, p in transforms(xy):
         t0 = time.perf_counter()
         labels.append(np.asarray(clf.predict((p, offsets))))
         t = min(t, time.perf_counter() - t0)
@@ -71,7 +73,8 @@ def cell_sets():
             parts.append((xy, rag.sizes))
         if parts:
             xy = np.concatenate([a for a, _ in parts])
-            sets[f"real meshes ({sum(len(s) for _, s in parts)})"] = (xy, Ragged.from_sizes(np.concatenate([s for _, s in parts])).offsets)
+            sizes = np.concatenate([s for _, s in parts])
+            sets[f"real meshes ({sizes.size})"] = (xy, Ragged.from_sizes(sizes).offsets)
     else:
         print(f"{REAL} is absent: no real-mesh cells")
     return sets

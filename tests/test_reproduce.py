@@ -1,19 +1,27 @@
-"""``polyrefine reproduce --quick`` end to end, and the rules that decide the verdicts."""
+"""``polyrefine reproduce --quick`` end to end (marked slow), the report's sections, and the rules that decide
+the verdicts."""
 
+import importlib.util
 import json
 import math
 import re
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from polyrefine import PolyMesh, io
 from polyrefine.cli import main
-from polyrefine.reproduce import report, verdicts
+from polyrefine.reproduce import constants, report, sections, verdicts
 from polyrefine.reproduce.jobs import SequenceJob, Task, execute
 from polyrefine.reproduce.records import Claim, ConvergenceStudy, Curve
 from polyrefine.reproduce.report import SECTIONS
-from polyrefine.reproduce.study import PAPER_TABLE1, STRATEGIES, STUDIES
+from polyrefine.reproduce.sections import seeds as seeds_section
+from polyrefine.reproduce.sections.table1 import PAPER_TABLE1
+from polyrefine.reproduce.study import STUDIES
+
+STRATEGIES = constants.STRATEGIES
+REPO = Path(__file__).resolve().parents[1]
 
 PNG = b"\x89PNG\r\n\x1a\n"
 
@@ -59,7 +67,7 @@ def test_paper_table1_reproduces_the_paper_count_claims():
 
 
 def test_quality_rule_counts_metrics():
-    mk = lambda v: {k: {"mean": x} for k, x in zip(("UF", "CR", "APR", "MA", "ER", "NPD"), v)}  # noqa: E731
+    mk = lambda v: {k: {"mean": x} for k, x in zip(("UF", "CR", "APR", "MA", "ER", "NPD"), v, strict=True)}  # noqa: E731
     summary = {"m": {"mp": mk([0.5] * 6), "cnn-rp": mk([0.6] * 4 + [0.4] * 2), "cnn-mp": mk([0.6] * 3 + [0.4] * 3)}}
     q = verdicts.quality_claim(summary)
     assert q.items["m"]["cnn-rp"]["n_better"] == 4 and q.items["m"]["cnn-rp"]["verdict"] == "reproduced"
@@ -105,6 +113,41 @@ def test_jobs_give_the_same_results_in_workers():
         np.testing.assert_array_equal(meshes[-1].points, there[key][0][-1].points)
 
 
+def test_sections_are_listed_once_with_one_interface():
+    mods = sections.SECTIONS
+    assert SECTIONS == tuple(m.TITLE for m in mods) and len(set(SECTIONS)) == len(SECTIONS)
+    assert len({m.NAME for m in mods}) == len(mods)
+    for m in mods:
+        assert callable(m.compute) and callable(m.draw) and callable(m.render), m.NAME
+        assert sections.by_name(m.NAME) is m
+    order = sections.compute_order()
+    # the sections with worker pools first (ONNX Runtime opens in this process only after they fork), the rest in
+    # report order
+    pools = [m for m in mods if getattr(m, "USES_POOL", False)]
+    assert pools and order[:len(pools)] == pools and order[len(pools):] == [m for m in mods if m not in pools]
+    with pytest.raises(KeyError, match="no report section"):
+        sections.by_name("nope")
+
+
+def test_display_orders_come_from_the_registries():
+    from polyrefine import quality
+    from polyrefine.refinement.strategy import STRATEGIES as REGISTRY
+
+    assert set(STRATEGIES) <= set(REGISTRY) and STRATEGIES[0] == "mp"
+    assert constants.CNN_STRATEGIES == tuple(s for s in STRATEGIES if REGISTRY[s].needs_classifier)
+    assert sorted(constants.SAMPLE_STRATEGIES) == sorted(STRATEGIES)
+    assert constants.METRICS is quality.METRICS and constants.METRIC_TITLES is quality.NAMES
+
+
+def test_the_product_does_not_speak_of_its_development_history():
+    src = REPO / "src" / "polyrefine"
+    files = sorted((src / "reproduce").rglob("*.py")) + [src / "cli" / "reproduce.py"]
+    assert len(files) > 10
+    for f in files:
+        hits = [m.group(0) for m in re.finditer(r"issue\s*#?\d*|today", f.read_text(), flags=re.I)]
+        assert not hits, (f.name, hits)
+
+
 def test_importing_reproduce_leaves_the_matplotlib_backend_alone():
     import os
     import subprocess
@@ -140,7 +183,7 @@ def test_failure_leaves_nothing_behind(tmp_path, monkeypatch):
     assert list(tmp_path.iterdir()) == []
 
 
-# ---------------------------------------------------------------- the quick run
+# ---------------------------------------------------------------- the quick run (end to end: slow)
 @pytest.fixture(scope="module")
 def quick(tmp_path_factory):
     from polyrefine import classify
@@ -152,10 +195,13 @@ def quick(tmp_path_factory):
     return out, json.loads((out / "results.json").read_text()), (out / "report.md").read_text()
 
 
+@pytest.mark.slow
 def test_report_has_every_section_and_figure(quick):
     out, res, md = quick
     headings = re.findall(r"^## (.+)$", md, flags=re.M)
     assert headings == list(SECTIONS)
+    # the report speaks of the paper, the library and the user, not of how the library was developed
+    assert not re.search(r"\bissue\b|today", md, flags=re.I)
     links = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", md)
     assert set(links) == set(res["figures"].values())
     expected = {"refined_uniform", "refined_adaptive", "sample_cells", "conv_poisson_uniform",
@@ -176,11 +222,16 @@ def test_report_has_every_section_and_figure(quick):
     assert [p.name for p in out.parent.iterdir()] == ["results"]
 
 
+@pytest.mark.slow
 def test_results_keys(quick):
     _, res, _ = quick
-    for key in ("config", "meshes", "mesh_files", "table1", "quality", "sample_cells", "confusion", "convergence", "verdicts",
-                "figures", "timings"):
-        assert key in res
+    # the shared runs, each section's record, the claims and the figures: nothing else
+    assert set(res) == {"config", "meshes", "convergence", "table1", "mesh_files", "sample_cells", "quality",
+                        "confusion", "seeds", "real_meshes", "ranked_studies", "orientation", "lshape_adaptivity",
+                        "lshape_mesh_files", "verdicts", "figures", "timings"}
+    assert set(res["timings"]) == {"uniform_refinement", "convergence", "classification_share",
+                                   "solve_includes_assembly", "verdicts", "lshape_adaptivity_seconds", "total_seconds",
+                                   "jobs"}
     assert res["config"]["mode"] == "quick"
     assert set(res["convergence"]) == {s.key for s in STUDIES}
     assert set(res["confusion"]) >= {"cnn4", "cnn6", "cnn4-weak"}
@@ -195,6 +246,7 @@ def test_results_keys(quick):
     assert set(res["timings"]["verdicts"]) == {"share_small", "share_falls"}
 
 
+@pytest.mark.slow
 def test_table1_is_consistent_with_the_meshes(quick):
     _, res, md = quick
     t1 = res["table1"]
@@ -205,7 +257,7 @@ def test_table1_is_consistent_with_the_meshes(quick):
         for m in names:
             seq = t1["per_step"][s][m]
             assert len(seq) == t1["steps"] + 1 and seq[0] == t1["initial"][m] and seq[-1] == t1["ours"][s][m]
-            assert all(b > a for a, b in zip(seq, seq[1:]))
+            assert all(b > a for a, b in zip(seq[:-1], seq[1:], strict=True))
             assert t1["valid"][s][m] is True
     for key, den in (("mp/cnn-mp", "cnn-mp"), ("mp/cnn-rp", "cnn-rp")):
         for m in names:
@@ -216,16 +268,18 @@ def test_table1_is_consistent_with_the_meshes(quick):
     assert f"| MP | {t1['ours']['mp'][names[0]]} ({PAPER_TABLE1['mp'][names[0]]})" in md
 
 
+@pytest.mark.slow
 def test_quality_summaries_are_per_cell_of_the_table_meshes(quick):
     _, res, _ = quick
     for m, by_s in res["quality"].items():
         for s, by_metric in by_s.items():
-            for key, q in by_metric.items():
+            for q in by_metric.values():
                 assert q["n"] == res["table1"]["ours"][s][m]
                 assert 0.0 <= q["min"] <= q["q1"] <= q["median"] <= q["q3"] <= q["max"] <= 1.0 + 1e-12
                 assert sum(q["histogram_bins_0_1_by_0.05"]) == q["n"]
 
 
+@pytest.mark.slow
 def test_convergence_curves_are_consistent(quick):
     _, res, _ = quick
     t1 = res["table1"]
@@ -237,17 +291,18 @@ def test_convergence_curves_are_consistent(quick):
                 assert len(set(first.values())) == 1            # all strategies start from the same mesh
                 for s, cur in by_s.items():
                     assert len(cur["ndofs"]) == c["steps"] + 1
-                    assert all(b > a for a, b in zip(cur["ndofs"], cur["ndofs"][1:]))
+                    assert all(b > a for a, b in zip(cur["ndofs"][:-1], cur["ndofs"][1:], strict=True))
                     for norm in spec.norms[meth]:
                         assert all(np.isfinite(cur["errors"][norm])) and min(cur["errors"][norm]) > 0
                     if spec.fraction == 1.0 and spec.classifier == "cnn4":
                         assert cur["n_cells"] == t1["per_step"][s][m][: c["steps"] + 1]
                     if spec.fraction < 1.0:
-                        for n_c, n_mk in zip(cur["n_cells"][:-1], cur["n_marked"][:-1]):
+                        for n_c, n_mk in zip(cur["n_cells"][:-1], cur["n_marked"][:-1], strict=True):
                             assert n_mk == math.ceil(round(spec.fraction * n_c, 9))
                         assert cur["n_marked"][-1] == 0
 
 
+@pytest.mark.slow
 def test_verdicts_follow_from_the_numbers(quick):
     _, res, _ = quick
     claims = verdicts.decide_all(res)
@@ -268,6 +323,7 @@ def test_verdicts_follow_from_the_numbers(quick):
             assert c["verdict"] == verdicts.ratio_verdict(c["mean_ratio"], n_points=c["n_points"])
 
 
+@pytest.mark.slow
 def test_report_renders_from_results_json_alone(quick):
     out, res, md = quick
     # report.md is a function of results.json: rendering the file's numbers again gives the same text
@@ -276,6 +332,7 @@ def test_report_renders_from_results_json_alone(quick):
         assert ConvergenceStudy.from_json(key, d).to_json() == d
 
 
+@pytest.mark.slow
 def test_timings_are_recorded_for_every_step(quick):
     _, res, _ = quick
     t = res["timings"]["convergence"]["poisson_uniform"]
@@ -297,32 +354,30 @@ def test_timings_are_recorded_for_every_step(quick):
         assert res["timings"]["verdicts"]["share_small"]["share"][meth] == pytest.approx(tc / ts)
 
 
-# ---------------------------------------------------------------- beyond the paper (issue 12)
+# ---------------------------------------------------------------- beyond the paper: seeds, cnn4-ranked, real meshes
 def test_seeded_nonconvex_grids_are_valid_and_keep_the_cells():
     import polyrefine as pr
-    from polyrefine.reproduce import study
 
     base = pr.meshes.nonconvex(3)
-    grids = [study.jittered_nonconvex(s) for s in (1, 2)]
+    grids = [seeds_section.jittered_nonconvex(s) for s in (1, 2)]
     for m in grids:
         assert m.is_valid() and m.n_cells == base.n_cells
         np.testing.assert_array_equal(m.connectivity, base.connectivity)
         np.testing.assert_array_equal(m.points[base.boundary_points], base.points[base.boundary_points])
     assert not np.allclose(grids[0].points, base.points) and not np.allclose(grids[0].points, grids[1].points)
-    np.testing.assert_array_equal(study.jittered_nonconvex(1).points, grids[0].points)
+    np.testing.assert_array_equal(seeds_section.jittered_nonconvex(1).points, grids[0].points)
 
 
-def test_seeds_section_keeps_todays_grid_and_follows_from_the_numbers(quick):
-    from polyrefine.reproduce import study
-
+@pytest.mark.slow
+def test_seeds_section_starts_from_the_paper_grid_and_follows_from_the_numbers(quick):
     _, res, md = quick
     S = res["seeds"]
-    assert S["n_seeds"] == study.N_SEEDS["quick"]
+    assert S["n_seeds"] == seeds_section.N_SEEDS["quick"]
     t1 = res["table1"]
     for g, cells in S["initial_cells"].items():
         assert len(cells) == (1 if g == "triangles" else S["n_seeds"])
         assert set(cells) == {t1["initial"][g]}  # same cell counts on every seed
-        # the first seed is today's grid: Table 1's numbers
+        # the first seed is the paper's grid: Table 1's numbers
         assert S["counts"]["mp"][g]["mp"][0] == t1["ours"]["mp"][g]
         for s in ("cnn-rp", "cnn-mp"):
             assert S["counts"]["cnn4"][g][s][0] == t1["ours"][s][g]
@@ -336,18 +391,20 @@ def test_seeds_section_keeps_todays_grid_and_follows_from_the_numbers(quick):
     assert "## Beyond the paper: seeds and outcome-ranked labels" in md
 
 
+@pytest.mark.slow
 def test_real_meshes_section(quick):
     _, res, md = quick
     real = res["real_meshes"]
     if not real["present"]:
         assert "absent" in real["note"] and real["note"] in md
         return
-    for name, d in real["meshes"].items():
+    for d in real["meshes"].values():
         assert set(d["errors"]) == set(real["columns"])
         assert all(v > 0 for e in d["errors"].values() for v in e.values())
         assert d["cells_after"]["MP"] > d["n_cells"]
 
 
+@pytest.mark.slow
 def test_ranked_studies_follow_from_the_curves(quick):
     """Every convergence study with cnn4-ranked: the cnn4 column is the main study's ratio, the marks and the
     count follow from the ranked ratios, and the report shows the section."""
@@ -358,7 +415,7 @@ def test_ranked_studies_follow_from_the_curves(quick):
         return
     specs = [s for s in STUDIES if s.classifier == "cnn4"]
     assert set(R["studies"]) == {s.key for s in specs}
-    n = ok = ok4 = 0
+    n = lower = lower4 = 0
     for spec in specs:
         conv = res["convergence"][spec.key]["curves"]
         for meth in spec.methods:
@@ -371,41 +428,58 @@ def test_ranked_studies_follow_from_the_curves(quick):
                         ref = verdicts.compare_at_equal_ndofs(c4["ndofs"], c4["errors"][norm], mp["ndofs"],
                                                               mp["errors"][norm])["mean_ratio"]
                         assert pair["cnn4"] == pytest.approx(ref, rel=1e-12)
-                        assert pair["cnn4-ranked"] > 0
-                        assert pair["no_higher_than_mp"] == (pair["cnn4-ranked"] <= 1 + R["tol"])
+                        assert set(pair) == {"cnn4", "cnn4-ranked"} and pair["cnn4-ranked"] > 0
                         n += 1
-                        ok += pair["no_higher_than_mp"]
-                        ok4 += pair["cnn4"] <= 1 + R["tol"]
-    assert (R["n_items"], R["n_no_higher"], R["n_no_higher_cnn4"]) == (n, ok, ok4)
-    assert R["verdict"] == ("holds" if ok == n else f"missed on {n - ok} of {n}")
-    assert f"Holds on {ok} of {n} (study, norm, grid, strategy) items (`cnn4`: {ok4})" in md
+                        lower += pair["cnn4-ranked"] < 1 - R["tol"]
+                        lower4 += pair["cnn4"] < 1 - R["tol"]
+    assert R["n_items"] == n and R["tol"] == verdicts.TOL
+    # the report counts the items by the rule of the paper's claims
+    assert f"Lower on {lower} of {n} (study, norm, grid, strategy) items (`cnn4`: {lower4})" in md
 
 
-def test_ranked_targets_follow_from_the_results(quick):
-    """Issue 12's targets: each row recomputed from the keys it summarizes; the report shows the table."""
+def _labeling_benchmark():
+    spec = importlib.util.spec_from_file_location("labeling_benchmark", REPO / "benchmarks" / "labeling.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.mark.slow
+def test_label_study_targets_follow_from_the_results(quick):
+    """The targets of the outcome-ranked labels (benchmarks/labeling.py, not the product): each row recomputed
+    from the keys of results.json it summarizes; the report does not show them."""
     _, res, md = quick
-    T = res["ranked_targets"]
+    bench = _labeling_benchmark()
+    T = bench.targets(res)
+    assert [t["target"] for t in T["targets"]] == list(bench.TARGETS)
     rows = {t["target"].split(" ")[0] + " " + t["target"].split(" ")[2]: t for t in T["targets"]}
     assert T["n"] == len(T["targets"]) == 10 and T["n_hold"] == sum(t["holds"] is True for t in T["targets"])
     v = res["seeds"]["verdicts"]["cnn4-ranked"]
     rp = min(d["mean"] for d in v["count_ratio_mp_cnn_rp"]["per_mesh"].values())
     mp = min(d["mean"] for d in v["count_ratio_mp_cnn_mp"]["per_mesh"].values())
     assert rows["MP CNN-RP"]["holds"] == (rp >= 3.0) and rows["MP CNN-MP"]["holds"] == (mp >= 4.5)
-    q = [d["n"] for by in v["quality_vs_cnn4"]["per_mesh"].values() for d in by.values()]
+    qs = res["seeds"]["quality"]
+    q = [sum(qs["cnn4-ranked"][g][s][k] >= qs["cnn4"][g][s][k] for k in constants.METRICS)
+         for g in qs["cnn4"] for s in ("cnn-rp", "cnn-mp")]
     assert T["targets"][2]["holds"] == (min(q) >= 5)
     dg = [d["mean"] for by in v["poisson_uniform_dg_lower_error"]["per_mesh"].values() for d in by.values()]
     assert T["targets"][4]["holds"] == (max(dg) <= 1 + verdicts.TOL)
     real = res["real_meshes"]
     if real["present"]:
-        e = real["meshes"][verdicts.MESH4_1]["errors"]
+        e = real["meshes"][bench.MESH4_1]["errors"]
         assert T["targets"][8]["holds"] == (e["CNN-RP cnn4-ranked"]["vem"] <= e["MP"]["vem"])
     sh = res["orientation"]["share"]["cnn4-ranked"]
     assert T["targets"][9]["holds"] == (min(sh.values()) >= 0.99) and sh["voronoi"] == 1.0  # exact by construction
-    assert f"{T['n_hold']} of {T['n_known']} hold" in md and "**Targets of the outcome-ranked labels**" in md
+    assert "target" not in md.lower()
+    n = bench.no_higher_than_mp(res["ranked_studies"])
+    pairs = [p for d in res["ranked_studies"]["studies"].values() for bn in d["ratios"].values() for bg in bn.values()
+             for bs in bg.values() for p in bs.values()]
+    assert n == {"n_items": len(pairs), "cnn4-ranked": sum(p["cnn4-ranked"] <= 1 + verdicts.TOL for p in pairs),
+                 "cnn4": sum(p["cnn4"] <= 1 + verdicts.TOL for p in pairs)}
 
 
-def test_ranked_targets_without_inputs():
-    T = verdicts.ranked_targets({})
+def test_label_study_targets_without_inputs():
+    T = _labeling_benchmark().targets({})
     assert T["n_known"] == 0 and all(t["holds"] is None and t["value"] == "not computed" for t in T["targets"])
 
 
@@ -413,7 +487,7 @@ def test_distinct_grids_sees_through_symmetry_and_seeds():
     """A mesh, its mirror image and a rotated, scaled copy are one grid; a different Voronoi draw is another;
     the seeded smoothed Voronoi grids of the reproduction collapse to fewer grids than seeds."""
     from polyrefine import meshes
-    from polyrefine.reproduce.study import distinct_grids, seed_grids
+    from polyrefine.reproduce.sections.seeds import distinct_grids, seed_grids
 
     m = meshes.voronoi(12, rng=3)
     mirrored = PolyMesh.from_polygons([p * [-1.0, 1.0] for p in m.polygons()])

@@ -12,12 +12,14 @@ def register(subparsers) -> None:
         description="Reproduce Antonietti & Manuzzi (2022), sections 5-6, on the shipped models: Table 1, refined "
                     "meshes, quality metrics, confusion matrices, convergence of VEM and PolyDG (uniform and "
                     "adaptive; Poisson, advection-diffusion, Stokes), the 93% vs 80% network comparison and the "
-                    "classification-time share. Writes DIR/report.md, DIR/figures/*.png, DIR/meshes/*.vtu and DIR/results.json. "
+                    "classification-time share. Writes DIR/report.md, DIR/figures/*.png, DIR/meshes/*.vtu and "
+                    "DIR/results.json. "
                     "The folder is swapped into place complete at the end: an interrupted (Ctrl-C, SIGTERM) or "
                     "failed run leaves the previous report as it was; concurrent runs into one folder all succeed "
                     "(the last to finish wins).",
     )
-    p.add_argument("--out", required=True, metavar="DIR", help="report folder: created, or replaced if it is empty or was written by polyrefine reproduce "
+    p.add_argument("--out", required=True, metavar="DIR",
+                   help="report folder: created, or replaced if it is empty or was written by polyrefine reproduce "
                         "(it holds the marker .polyrefine-reproduce); any other folder is refused")
     p.add_argument("--quick", action="store_true",
                    help="smaller run (fewer steps, coarse initial meshes for the adaptive studies), every section")
@@ -33,7 +35,8 @@ def register(subparsers) -> None:
 def _run(args) -> int:
     import matplotlib
 
-    # the report's figures are files: the CLI, not the library, picks the non-interactive backend
+    # the report's figures are files: the CLI, not the library, picks the non-interactive backend, before
+    # polyrefine.reproduce imports pyplot (and every other subcommand starts without matplotlib: import cost)
     matplotlib.use("Agg")
     from ..reproduce import run
 

@@ -46,11 +46,11 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import io
+from .. import distributed, io
 from ..errors import InputError
 from . import figures, jobs, records, report, sections, study, verdicts
 from .jobs import execute, on_cluster
-from .progress import NullProgress
+from .progress import NullProgress, RichProgress
 from .sections.timing import classification_shares
 from .study import FULL, QUICK, Config, Study
 
@@ -188,8 +188,7 @@ def _cluster(scheduler, n_jobs: int):
     if scheduler is None:
         yield None
         return
-    try:
-        from .. import distributed
+    try:  # Dask is an optional dependency (extra "distributed"): imported for --scheduler only
         from distributed import Client
     except ImportError as exc:
         raise InputError(f"--scheduler needs Dask: pip install 'polyrefine[distributed]' ({exc})") from None
@@ -206,7 +205,5 @@ def _cluster(scheduler, n_jobs: int):
 
 def _progress_context(progress: bool):
     if progress:
-        from .progress import RichProgress
-
         return RichProgress()
     return NullProgress()

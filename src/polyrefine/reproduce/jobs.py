@@ -10,11 +10,19 @@ from __future__ import annotations
 
 import contextlib
 import contextvars
+import ctypes
+import multiprocessing
 import os
+import signal
+import sys
+import threading
+import time
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any
 
-from .. import adapt
+from .. import adapt, distributed
 from ..io import DEFERRED_SIGNALS, deferred_signals
 from ..mesh import PolyMesh
 from .records import Curve
@@ -130,12 +138,7 @@ def _die_with_parent(parent: int) -> None:
 
     Elsewhere a daemon thread polls the parent's pid once a second instead.
     """
-    import signal
-    import sys
-
     if sys.platform.startswith("linux"):
-        import ctypes
-
         try:
             libc = ctypes.CDLL(None, use_errno=True)
             if libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0) == 0:
@@ -144,8 +147,6 @@ def _die_with_parent(parent: int) -> None:
                 return
         except (OSError, AttributeError):  # pragma: no cover (no prctl)
             pass
-    import threading
-    import time
 
     def watch():  # pragma: no cover (Linux uses prctl)
         while os.getppid() == parent:
@@ -156,8 +157,6 @@ def _die_with_parent(parent: int) -> None:
 
 
 def _worker_init(threads: int, parent: int) -> None:
-    import signal
-
     # a worker dies with its parent (SIGKILL of the run, a crash): no orphan keeps computing for minutes
     _die_with_parent(parent)
     # Ctrl-C reaches the whole process group: the parent alone handles it (and ends the workers); SIGTERM
@@ -210,9 +209,7 @@ def execute(tasks, n_jobs: int, done_callback=None, *, local: bool = False) -> d
     """
     client = None if local else CLIENT.get()
     if client is not None and tasks:
-        from ..distributed import run_tasks
-
-        return run_tasks(tasks, client, done_callback)
+        return distributed.run_tasks(tasks, client, done_callback)
     out = {}
     order = sorted(range(len(tasks)), key=lambda i: -tasks[i].cost)
     if n_jobs <= 1 or len(tasks) <= 1:
@@ -221,9 +218,6 @@ def execute(tasks, n_jobs: int, done_callback=None, *, local: bool = False) -> d
             if done_callback:
                 done_callback(tasks[i].key)
         return out
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor, as_completed
-
     # fork where available: workers need no re-import of the caller's __main__ (spawn would re-run a script
     # without a main guard); they build their own ONNX Runtime sessions, never use the parent's
     methods = multiprocessing.get_all_start_methods()

@@ -8,6 +8,9 @@ bars on stderr; :class:`NullProgress` shows nothing.
 
 from __future__ import annotations
 
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
 __all__ = ["RichProgress", "NullProgress"]
 
 
@@ -34,9 +37,6 @@ class RichProgress:
     """One bar per section; use as a context manager."""
 
     def __init__(self, console=None):
-        from rich.console import Console
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-
         self._progress = Progress(
             TextColumn("[progress.description]{task.description}"), BarColumn(), MofNCompleteColumn(),
             TimeElapsedColumn(), console=console or Console(stderr=True),

@@ -452,8 +452,9 @@ def decide_all(results: dict) -> dict:
 # ------------------------------------------------------------------ over seeded initial grids
 def _spread(values) -> dict:
     v = np.asarray(values, dtype=float)
-    return {"values": [float(x) for x in v], "mean": float(v.mean()), "std": float(v.std(ddof=1)) if v.size > 1 else 0.0,
-            "min": float(v.min()), "max": float(v.max()), "n": int(v.size)}
+    return {"values": [float(x) for x in v], "mean": float(v.mean()),
+            "std": float(v.std(ddof=1)) if v.size > 1 else 0.0, "min": float(v.min()), "max": float(v.max()),
+            "n": int(v.size)}
 
 
 def seed_verdicts(seeds: dict) -> dict:

@@ -22,8 +22,23 @@ The claims are decided from the numbers of every section together
 
 from __future__ import annotations
 
-from . import (advection, confusion, differences, lshape, poisson_adaptive, poisson_uniform, quality, refined,
-               samples, seeds, stokes, summary, table1, timing, weak_network)
+from . import (
+    advection,
+    confusion,
+    differences,
+    lshape,
+    poisson_adaptive,
+    poisson_uniform,
+    quality,
+    refined,
+    samples,
+    seeds,
+    stokes,
+    summary,
+    table1,
+    timing,
+    weak_network,
+)
 
 __all__ = ["SECTIONS", "compute_order", "by_name"]
 

@@ -21,8 +21,8 @@ def compute(study, progress=None, n_jobs=1):
 
 def draw(record, folder) -> list:
     au, aa = record.data["studies"]["advection_uniform"], record.data["studies"]["advection_adaptive"]
-    panels = {m: [(cv.norm_title("dg"), cv.series(au, "dg", m, "dg")), (cv.norm_title("dg"), cv.series(aa, "dg", m, "dg"))]
-              for m in record.data["names"]}
+    dg = cv.norm_title("dg")
+    panels = {m: [(dg, cv.series(au, "dg", m, "dg")), (dg, cv.series(aa, "dg", m, "dg"))] for m in record.data["names"]}
     return [cv.figure(folder, "conv_advection", 2, panels, ["uniform", f"adaptive r = {aa.fraction}"],
                       "Advection-diffusion, PolyDG")]
 

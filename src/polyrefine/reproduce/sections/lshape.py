@@ -63,7 +63,7 @@ def draw(record, folder: Path) -> list:
     full = {**record.results[KEY], "meshes": meshes}
     return [Task(key, 3, FigureJob(fn, (full,), folder / "figures" / f"{key}.png"))
             for key, fn in zip(FIGURES, (studies.figure_convergence, studies.figure_effectivity,
-                                         studies.figure_meshes))]
+                                         studies.figure_meshes), strict=True)]
 
 
 def _f(x, nd=2):
@@ -87,8 +87,8 @@ def render(results: dict) -> list:
         f"adaptive runs up to {s['max_ndofs']} dofs, PolyDG at degree {s['dg_degree']}. Rates are slopes of "
         "-log(error) against log(ndofs) (H1 seminorm of the projection for VEM, DG norm for PolyDG); optimal is "
         f"1/2, uniform refinement gives about 1/3. Expected of an optimal loop: adaptive rate ≥ {RATE_GOAL} and an "
-        f"effectivity band (max / min of estimator / error over the steps) ≤ {BAND_GOAL:g}, on the L-shape and on the smooth "
-        f"problem `{s['smooth']}`.\n",
+        f"effectivity band (max / min of estimator / error over the steps) ≤ {BAND_GOAL:g}, on the L-shape and on "
+        f"the smooth problem `{s['smooth']}`.\n",
     ]
     rows = []
     for t in res["table"]:
@@ -107,7 +107,7 @@ def render(results: dict) -> list:
     L.append("")
     figs = results.get("figures", {})
     for key, alt in zip(FIGURES, ("Error and estimator against ndofs", "Effectivity index per step",
-                                  "Final adaptive meshes")):
+                                  "Final adaptive meshes"), strict=True):
         if key in figs:
             L.append(f"![{alt}]({figs[key]})\n")
     return L

@@ -9,8 +9,8 @@ from __future__ import annotations
 import numpy as np
 
 from ... import classify
-from ...refinement import refine as refine_mesh
 from ...mesh import PolyMesh
+from ...refinement import refine as refine_mesh
 from .. import figures
 from ..constants import SAMPLE_STRATEGIES
 from ..jobs import FigureJob, Task

@@ -42,7 +42,8 @@ TITLE = "Beyond the paper: seeds and outcome-ranked labels"
 #: Its runs go to worker processes: computed before the sections that open ONNX Runtime in this process.
 USES_POOL = True
 
-#: Initial grids drawn from several seeds: the paper's grid of the sections above (that of Table 1) first, then ``SEED_BASE + 1, ...``; the triangles grid has no randomness and is drawn once.
+#: Initial grids drawn from several seeds: the paper's grid of the sections above (that of Table 1) first,
+#: then ``SEED_BASE + 1, ...``; the triangles grid has no randomness and is drawn once.
 SEED_GRIDS = ("triangles", "voronoi", "smoothed_voronoi", "nonconvex")
 #: Number of seeds of the random grids per mode.
 N_SEEDS = {"full": 10, "quick": 3}
@@ -140,7 +141,8 @@ def _seed_study(config, prog, n_jobs):
                     vals = []
                     for i in range(len(lst)):
                         a, b = solved[((g, i, c, s), meth)].curve, solved[((g, i, "mp", "mp"), meth)].curve
-                        vals.append(compare_at_equal_ndofs(a.ndofs, a.errors[norm], b.ndofs, b.errors[norm])["mean_ratio"])
+                        cmp = compare_at_equal_ndofs(a.ndofs, a.errors[norm], b.ndofs, b.errors[norm])
+                        vals.append(cmp["mean_ratio"])
                     out["error_ratio"][c][meth][g][s] = vals
     return out
 
@@ -184,7 +186,8 @@ def _ranked_studies(config, st, prog, n_jobs):
                     mp = study.curves[(meth, m, "mp")]
                     for s in CNN_STRATEGIES:
                         pair = {}
-                        for who, curve in (("cnn4", study.curves[(meth, m, s)]), (clf, runs[(spec.key, meth, m, s)].curve)):
+                        for who, curve in (("cnn4", study.curves[(meth, m, s)]),
+                                           (clf, runs[(spec.key, meth, m, s)].curve)):
                             pair[who] = compare_at_equal_ndofs(curve.ndofs, curve.errors[norm], mp.ndofs,
                                                                mp.errors[norm])["mean_ratio"]
                         n_all += 1

@@ -44,7 +44,7 @@ def classification_shares(timings: dict) -> dict:
                     continue
                 solve = [solve_total(t) for t in steps[1:]]
                 per_step.setdefault(meth, {}).setdefault(m, {})[s] = [
-                    t["classify"] / max(x, 1e-12) for t, x in zip(steps[1:], solve)]
+                    t["classify"] / max(x, 1e-12) for t, x in zip(steps[1:], solve, strict=True)]
                 tc += sum(t["classify"] for t in steps[1:])
                 ts += sum(solve)
                 npoly += sum(t["n_classified"] for t in steps[1:])
