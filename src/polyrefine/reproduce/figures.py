@@ -1,7 +1,8 @@
 """Figures of the reproduction report, one PNG each (matplotlib).
 
 Every function draws one figure of the paper from the numbers and meshes of
-a :class:`~polyrefine.reproduce.study.Study`, saves it and closes it. The
+a report section's record (the sections' ``draw`` plan them as jobs), saves
+it and closes it. The
 backend is the caller's choice: ``polyrefine reproduce`` selects Agg; a
 library user without a display gets matplotlib's own headless fallback.
 """

@@ -1,6 +1,6 @@
 """Progress display for the reproduction run.
 
-The protocol :func:`~polyrefine.reproduce.study.compute` expects:
+The protocol :func:`polyrefine.reproduce.compute` and the sections expect:
 ``add(description, total) -> task``, ``advance(task, n=1)``,
 ``describe(task, description)``. :class:`RichProgress` shows rich progress
 bars on stderr; :class:`NullProgress` shows nothing.

@@ -90,7 +90,7 @@ def render(results: dict) -> list:
     L.append("Summed over all CNN runs and refinement steps: " + "; ".join(
         f"{METHOD[m]} classification {t['classify']:.2f} s / solve {t['solve']:.2f} s = {t['share']:.1%}"
         for m, t in tot.items()) + f". The classifier ran at {next(iter(tot.values()))['polygons_per_s']:,.0f} "
-        "polygons/s in this run (rasterization + ONNX Runtime, on a machine shared with other work); on the "
+        "polygons/s in this run (rasterization + ONNX Runtime; wall times depend on the machine and its load); on the "
         "small meshes of the first steps the fixed cost of a classifier call dominates, so the per-step shares of "
         "those steps are large. The paper's 3% compares with its MATLAB solvers; polyrefine's vectorized VEM and "
         "PolyDG solve these small problems in milliseconds.\n")
