@@ -19,7 +19,7 @@ each step, a class being the cells equal up to translation, scaling and the eigh
 ``L' = min(L, n)``, so larger labels
 repeat a rule). A choice exists only for cells with more than three vertices, so the first step (triangles)
 has none. Each labelling is refined by the engine (:func:`polyrefine.refine`, the strategy given, with a
-classifier that answers the class's label) and scored as ``polyrefine reproduce`` scores ``cnn4-ranked``:
+classifier that answers the class's label) and scored as ``benchmarks/labeling.py --targets`` scores ``cnn4-ranked``:
 
 - the count target, MP cells / CNN cells after the steps >= 4.5 (CNN-MP; 3 for CNN-RP);
 - the quality target, the mean of each of the six metrics at least as close to 1 as with ``cnn4`` on at
