@@ -1,12 +1,15 @@
 """Progress display for the reproduction run.
 
-The protocol :func:`~polyrefine.reproduce.study.compute` expects:
+The protocol :func:`polyrefine.reproduce.compute` and the sections expect:
 ``add(description, total) -> task``, ``advance(task, n=1)``,
 ``describe(task, description)``. :class:`RichProgress` shows rich progress
 bars on stderr; :class:`NullProgress` shows nothing.
 """
 
 from __future__ import annotations
+
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 __all__ = ["RichProgress", "NullProgress"]
 
@@ -34,9 +37,6 @@ class RichProgress:
     """One bar per section; use as a context manager."""
 
     def __init__(self, console=None):
-        from rich.console import Console
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-
         self._progress = Progress(
             TextColumn("[progress.description]{task.description}"), BarColumn(), MofNCompleteColumn(),
             TimeElapsedColumn(), console=console or Console(stderr=True),
