@@ -87,7 +87,7 @@ def test_dg_laplacian_of_the_basis_matches_finite_differences():
     space = pr.dg.DGSpace(m, 3)
     cells = np.arange(m.n_cells)
     pts = m.centroids + 1e-3
-    lap = estimators._laplacians(space, pts, cells)
+    lap = pr.dg.residual.laplacians(space, pts, cells)
     d = 1e-4
     fd = sum(space.eval(pts + s, cells, gradient=False) for s in ([d, 0], [-d, 0], [0, d], [0, -d]))
     fd = (fd - 4 * space.eval(pts, cells, gradient=False)) / d**2

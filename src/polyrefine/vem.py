@@ -48,12 +48,12 @@ from functools import cached_property
 import numpy as np
 import scipy.sparse as sp
 
-from . import geometry, linalg
+from . import estimators, geometry, linalg
 from .errors import InputError
 from .quadrature import cell_quadrature
 from .solution import SolutionBase, field_values, pair_values, require_exact
 
-__all__ = ["solve_poisson", "assemble", "check_mesh", "inv3", "VEMSystem", "VEMSolution", "SOLVERS"]
+__all__ = ["solve_poisson", "assemble", "check_mesh", "inv3", "VEMSystem", "VEMSolution", "SOLVERS", "residual_estimate"]
 
 log = logging.getLogger(__name__)
 
@@ -483,6 +483,67 @@ class VEMSolution(SolutionBase):
         ``sqrt(sum eta_E**2)`` is the global estimate. Uses ``problem.f`` only.
         See :func:`polyrefine.estimators.residual` for the terms and the data oscillation.
         """
-        from .estimators import residual
+        return estimators.residual(self, problem, size=size).indicators
 
-        return residual(self, problem, size=size).indicators
+
+# ------------------------------------------------------------------ residual estimator
+def residual_estimate(
+    sol: VEMSolution, f, g=0.0, beta=None, nu: float = 1.0, *, size: str = "area", quad_degree: int = 4
+) -> estimators.Estimate:
+    """Residual estimator of a k = 1 VEM solution of ``-Lap u = f`` (:mod:`polyrefine.estimators` states the terms).
+
+    Registered for :class:`VEMSolution`, so ``estimators.residual(sol, problem)`` and ``sol.estimate(problem)``
+    call it.
+
+    Parameters
+    ----------
+    sol : VEMSolution
+    f : callable or float
+        Source term.
+    g : callable or float
+        Dirichlet data; unused (imposed strongly, so no boundary term).
+    beta : None
+        The VEM solver has no advection: anything else raises InputError.
+    nu : float
+        Must be 1 (the solver's ``-Lap u = f``).
+    size : {"area", "diameter"}
+        Cell length of the weights (:func:`polyrefine.estimators.cell_size`).
+    quad_degree : int
+        Degree of the sub-triangle quadrature of the element residual and the oscillation.
+    """
+    if beta is not None:
+        raise InputError("the VEM estimator is for Poisson problems; the problem has an advection field")
+    if nu != 1.0:
+        raise InputError(f"the VEM solver assumes nu = 1, the problem has nu = {nu}")
+    mesh = sol.mesh
+    n = mesh.n_cells
+    h = estimators.cell_size(mesh, size)
+    area = mesh.areas
+    # element residual with the cell mean of f (Lap of the linear projection is zero), oscillation apart
+    q = cell_quadrature(mesh, degree=quad_degree)
+    c = q.cell
+    fv = field_values(f, q.points[:, 0], q.points[:, 1], "f")
+    if not np.all(np.isfinite(fv)):
+        raise InputError("f returned a non-finite value")
+    mean = np.bincount(c, weights=fv * q.weights, minlength=n) / area
+    res = h**2 * mean**2 * area
+    d = fv - mean[c]
+    osc = h**2 * np.bincount(c, weights=d * d * q.weights, minlength=n)
+    # normal-derivative jumps of grad Pi across interior edges (constant on each edge)
+    grads = sol.gradients
+    ec = mesh.edge_cells
+    inner = np.flatnonzero(ec[:, 1] >= 0)
+    L, R = ec[inner, 0], ec[inner, 1]
+    jn = np.einsum("ea,ea->e", grads[L] - grads[R], mesh.edge_normals[inner])
+    jj = mesh.edge_lengths[inner] * jn**2  # ||[[grad Pi . n]]||_e^2
+    jump = np.bincount(L, weights=0.5 * h[L] * jj, minlength=n) + np.bincount(R, weights=0.5 * h[R] * jj, minlength=n)
+    # stabilization: S_E(u_h - Pi, u_h - Pi) = sum_i ((u_h - Pi)(v_i))^2 (dofi-dofi)
+    cidx = mesh.cell_index
+    coef = sol.coefficients
+    s = (mesh.xy - sol.system.centroids[cidx]) / sol.system.diameters[cidx, None]
+    r = sol.u[mesh.connectivity] - (coef[cidx, 0] + coef[cidx, 1] * s[:, 0] + coef[cidx, 2] * s[:, 1])
+    stab = geometry.segment_sum(r * r, mesh.offsets)
+    return estimators.Estimate.from_terms({"residual": res, "flux_jump": jump, "stabilization": stab}, osc)
+
+
+estimators.register(VEMSolution, residual_estimate)

@@ -22,7 +22,8 @@ Examples
 24
 """
 
-from . import basis
+from . import basis, residual
+from .residual import residual_estimate
 from .poisson import DGSystem, assemble, check_mesh, solve_advection_diffusion, solve_poisson
 from .solution import DGSolution, StokesSolution
 from .space import DGSpace, FaceData, InteriorFaces, locate, max_kb
@@ -43,4 +44,6 @@ __all__ = [
     "locate",
     "max_kb",
     "basis",
+    "residual",
+    "residual_estimate",
 ]

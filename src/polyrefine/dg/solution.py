@@ -23,8 +23,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from .. import estimators
 from ..errors import InputError
 from ..solution import SolutionBase, field_values, pair_values, require_exact
+from .residual import residual_estimate
 from .space import DGSpace
 
 __all__ = ["DGSolution", "StokesSolution"]
@@ -145,9 +147,7 @@ class DGSolution(SolutionBase):
         global estimate. Uses ``problem.f``, ``g``, ``beta``, ``nu``. See
         :func:`polyrefine.estimators.residual` for the terms and the data oscillation.
         """
-        from ..estimators import residual
-
-        return residual(self, problem, size=size).indicators
+        return estimators.residual(self, problem, size=size).indicators
 
 
 class StokesSolution(SolutionBase):
@@ -316,3 +316,6 @@ def _jump_terms(space, order, coefs, exact):
             tot = tot + sig[be] * (B.weights * j**2).sum(1)
         np.add.at(out, B.cells, tot)
     return out
+
+
+estimators.register(DGSolution, residual_estimate)
