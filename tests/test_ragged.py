@@ -111,3 +111,31 @@ def test_polygons_coerces_every_accepted_form():
         ragged.polygons([np.array(tri) * 1j])
     with pytest.raises(InputError, match="offsets end at 5"):
         ragged.polygons((xy, [0, 3, 5]))
+    # the (xy, offsets) argument pair, a same-size (n, k, 2) batch and an object with polygons()
+    xy5, r5 = ragged.polygons(xy, r.offsets)
+    assert np.array_equal(xy5, xy) and r5 == r
+    quads = np.stack([quad, quad[::-1]]).astype(np.float64)
+    xy6, r6 = ragged.polygons(quads)
+    xy7, r7 = ragged.polygons(list(quads))
+    assert np.array_equal(xy6, xy7) and r6 == r7 and r6.offsets.tolist() == [0, 4, 8]
+
+    class Batch:
+        def polygons(self):
+            return [tri, quad]
+
+    xy8, r8 = ragged.polygons(Batch())
+    assert np.array_equal(xy8, xy) and r8 == r
+
+
+@pytest.mark.parametrize(
+    "bad, match",
+    [
+        ([[[0, 0], [1, 0]]], "polygon 0 has 2 vertices"),
+        ([[[0, 0], [1, 0], [0, 1]], [[0, 0], [1, np.inf], [0, 1]]], "polygon 1 has a non-finite"),
+        (np.zeros((3, 2, 2)), "k >= 3"),
+    ],
+)
+def test_polygons_check_needs_three_finite_vertices(bad, match):
+    ragged.polygons(bad)  # accepted without the check
+    with pytest.raises(InputError, match=match):
+        ragged.polygons(bad, check=True)

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 from matplotlib.path import Path
 
-from polyrefine import raster
-from polyrefine.raster import as_ragged, normalize, rasterize
+from polyrefine import ragged, raster
+from polyrefine.raster import normalize, rasterize
 
 
 def regular(n, angle=0.0, radius=1.0, center=(0.0, 0.0)):
@@ -21,7 +21,8 @@ def pixel_centres(size):
 
 def reference_image(poly, size):
     """Independent even-odd test of every pixel centre (matplotlib)."""
-    xy, off = as_ragged([poly])
+    xy, rag = ragged.polygons([poly], check=True)
+    off = rag.offsets
     return Path(normalize(xy, off)).contains_points(pixel_centres(size)).reshape(size, size).astype(np.uint8)
 
 
@@ -113,7 +114,7 @@ def test_batches_threads_and_input_forms_agree(monkeypatch):
     monkeypatch.setenv("POLYREFINE_THREADS", "1")
     one_by_one = np.concatenate([rasterize([p], size=16) for p in polys])
     np.testing.assert_array_equal(many, one_by_one)
-    np.testing.assert_array_equal(rasterize(as_ragged(polys), size=16), many)
+    np.testing.assert_array_equal(rasterize(ragged.polygons(polys), size=16), many)
 
     class Mesh:
         def polygons(self):
@@ -149,6 +150,14 @@ def test_odd_sizes_and_empty():
 def test_bad_input_raises(bad):
     with pytest.raises(ValueError):
         rasterize(bad)
+
+
+def test_as_ragged_is_a_deprecated_alias_of_the_coercer():
+    polys = [regular(3), regular(5)]
+    with pytest.warns(DeprecationWarning, match="ragged.polygons"):
+        xy, off = raster.as_ragged(polys)
+    xy2, rag = ragged.polygons(polys, check=True)
+    assert np.array_equal(xy, xy2) and np.array_equal(off, rag.offsets)
 
 
 def test_bad_size_raises():

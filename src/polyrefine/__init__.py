@@ -6,7 +6,7 @@ and solve PDEs on them with the lowest-order Virtual Element Method and
 polygonal Discontinuous Galerkin.
 """
 
-__version__ = "0.6.0"
+from .version import __version__
 
 from . import geometry, problems
 from . import errors

@@ -45,7 +45,6 @@ __all__ = [
     "segment_sum",
     "by_size",
     "segments_intersect",
-    "as_ragged",
     "unique_sorted",
     "length_scale",
     "coordinate_resolution",
@@ -464,17 +463,6 @@ def bounding_boxes(xy, offsets=None):
     """Axis-aligned bounding box of each polygon: ``(n_polygons, 4)`` as xmin, ymin, xmax, ymax."""
     xy, rag = _polys(xy, offsets)
     return np.concatenate([rag.reduce(np.minimum, xy, np.nan), rag.reduce(np.maximum, xy, np.nan)], axis=1)
-
-
-def as_ragged(xy, offsets=None):
-    """``(xy, offsets)`` from the ``(xy, offsets)`` arguments every function here takes.
-
-    ``offsets=None`` reads ``xy`` as anything :func:`polyrefine.ragged.polygons` accepts.
-    Returns ``offsets`` as an ndarray (read-only); use :func:`polyrefine.ragged.polygons`
-    for the :class:`~polyrefine.ragged.Ragged`.
-    """
-    xy, rag = _polys(xy, offsets)
-    return xy, rag.offsets
 
 
 def unique_sorted(values):

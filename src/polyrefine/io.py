@@ -41,6 +41,7 @@ import numpy as np
 from .errors import InputError, MeshError
 from .mesh import PolyMesh
 from .ragged import offsets_from_sizes
+from .version import __version__
 
 __all__ = ["FORMATS", "read", "write", "atomic_path", "sweep_temporaries", "publish_folder", "folder_marker",
            "is_marked", "deferred_signals"]
@@ -691,8 +692,6 @@ def _replace_folder(tmp: Path, out: Path, kind: str, option: str) -> None:
     if this one is killed between the two renames.
     """
     import shutil
-
-    from . import __version__
 
     _check_target(out, kind, option)  # again, under the lock: the folder may have changed meanwhile
     (tmp / folder_marker(kind)).write_text(f"{FOLDER_SIGNATURE.format(kind=kind)}\nversion: {__version__}\n")

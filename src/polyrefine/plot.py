@@ -8,15 +8,19 @@ atomically) and are freed when dropped. Pass ``ax`` from
 ``matplotlib.pyplot.subplots()`` to draw into an interactive session instead.
 
 matplotlib is imported inside the functions, so ``import polyrefine`` stays
-light.
+light: ``matplotlib.figure`` alone takes about 1 s to import, more than the
+whole of polyrefine (0.8 s; ``python -X importtime``).
 """
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
-from . import geometry
+from . import geometry, quality
 from .errors import InputError
+from .io import atomic_path
 
 __all__ = ["plot_mesh", "plot_metrics", "savefig", "KINDS", "MAX_PIXELS"]
 
@@ -164,8 +168,6 @@ def plot_metrics(
     matplotlib.figure.Figure
         With one Axes per metric, titled with the metric's name.
     """
-    from . import quality
-
     if kind not in KINDS:
         raise InputError(f"unknown plot kind {kind!r}; choose one of {', '.join(KINDS)}")
     data = dict(metrics_by_strategy)
@@ -251,11 +253,7 @@ def savefig(fig, path, dpi=150, **kwargs):
     InputError
         A non-positive or non-finite ``dpi``, or a raster image too large.
     """
-    from pathlib import Path
-
     import matplotlib
-
-    from .io import atomic_path
 
     path = Path(path)
     fmt = kwargs.get("format") or path.suffix.lower().lstrip(".") or matplotlib.rcParams["savefig.format"]
@@ -286,8 +284,6 @@ def _cell_values(mesh, cell_values):
         return None, None
     name = None
     if isinstance(cell_values, str):
-        from . import quality
-
         name = cell_values
         data = mesh.cell_data
         if name in quality.METRICS:

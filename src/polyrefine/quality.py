@@ -41,6 +41,7 @@ import numpy as np
 
 from . import geometry
 from .errors import InputError
+from . import ragged
 from .ragged import Ragged
 
 __all__ = ["METRICS", "NAMES", "metrics", "inscribed_radius", "summary"]
@@ -155,7 +156,7 @@ def inscribed_radius(xy, offsets=None, rtol: float = 1e-7) -> np.ndarray:
 
     Parameters
     ----------
-    xy : ndarray of shape (n_idx, 2), or anything :func:`polyrefine.geometry.ragged` accepts
+    xy : ndarray of shape (n_idx, 2), or anything :func:`polyrefine.ragged.polygons` accepts
     offsets : ndarray of shape (n_polygons + 1,), optional
     rtol : float
         Tolerance relative to each polygon's diameter for the shapely path.
@@ -164,7 +165,8 @@ def inscribed_radius(xy, offsets=None, rtol: float = 1e-7) -> np.ndarray:
     -------
     ndarray of shape (n_polygons,)
     """
-    xy, offsets = geometry.as_ragged(xy, offsets)
+    xy, rag = ragged.polygons(xy, offsets)
+    offsets = rag.offsets
     n = len(offsets) - 1
     out = np.full(n, np.nan)
     sizes = np.diff(offsets)

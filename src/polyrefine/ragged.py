@@ -24,6 +24,7 @@ from __future__ import annotations
 from functools import cached_property
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .errors import InputError
 
@@ -196,13 +197,21 @@ class Ragged:
             yield int(k), ids, self.starts[ids][:, None] + np.arange(k, dtype=np.int64)
 
 
-def polygons(polys):
+def polygons(polys, offsets: ArrayLike | Ragged | None = None, *, check: bool = False) -> tuple[np.ndarray, Ragged]:
     """The one coercer of polygon input: ``(xy, Ragged)`` from any accepted form.
 
     Parameters
     ----------
-    polys : PolyMesh, sequence of array_like of shape (k, 2), or tuple (xy, offsets)
-        ``(xy, offsets)`` may give ``offsets`` as an array or a :class:`Ragged`.
+    polys : PolyMesh, sequence of array_like of shape (k, 2), ndarray of shape (n, k, 2), \
+object with a ``polygons()`` method, tuple (xy, offsets), or ndarray of shape (n_idx, 2) with ``offsets``
+        The polygons; vertex order is kept as given. ``(xy, offsets)`` may give
+        ``offsets`` as an array or a :class:`Ragged`.
+    offsets : array_like of int of shape (n + 1,) or Ragged, optional
+        With it, ``polys`` is the ``xy`` of ``(xy, offsets)`` (the argument pair the
+        functions of :mod:`polyrefine.geometry` take).
+    check : bool
+        Also require at least 3 vertices per polygon and finite coordinates (what
+        rasterization and classification need).
 
     Returns
     -------
@@ -213,23 +222,45 @@ def polygons(polys):
     ------
     InputError
         Complex or non-numeric coordinates, a polygon that is not ``(k, 2)``,
-        offsets that do not match the coordinates.
+        offsets that do not match the coordinates; with ``check``, a polygon of
+        fewer than 3 vertices or a non-finite coordinate.
+
+    Examples
+    --------
+    >>> xy, rag = polygons([[(0, 0), (1, 0), (0, 1)], [(0, 0), (1, 0), (1, 1), (0, 1)]])
+    >>> xy.shape, rag.offsets.tolist()
+    ((7, 2), [0, 3, 7])
     """
-    if hasattr(polys, "connectivity") and hasattr(polys, "offsets") and hasattr(polys, "points"):
+    if offsets is not None:
+        polys = (polys, offsets)
+    if isinstance(polys, np.ndarray) and polys.ndim == 3:
+        # a same-size batch: its offsets are a multiple of k, no per-polygon work
+        if polys.shape[2] != 2 or (check and polys.shape[1] < 3):
+            raise InputError(f"polygon array must have shape (n, k{' >= 3' if check else ''}, 2), got {polys.shape}")
+        n, k = polys.shape[:2]
+        xy, rag = _coords(polys.reshape(n * k, 2), "polygon coordinates"), Ragged(np.arange(n + 1) * k, check=False)
+    elif hasattr(polys, "connectivity") and hasattr(polys, "offsets") and hasattr(polys, "points"):
         rag = getattr(polys, "ragged", None)
-        return polys.points[polys.connectivity], rag if isinstance(rag, Ragged) else Ragged(polys.offsets, check=False)
-    if isinstance(polys, tuple) and len(polys) == 2 and (isinstance(polys[1], Ragged) or np.ndim(polys[1]) == 1) and np.ndim(polys[0]) == 2:
+        xy, rag = polys.points[polys.connectivity], rag if isinstance(rag, Ragged) else Ragged(polys.offsets, check=False)
+    elif hasattr(polys, "polygons") and callable(polys.polygons):
+        return polygons(polys.polygons(), check=check)
+    elif (isinstance(polys, tuple) and len(polys) == 2 and (isinstance(polys[1], Ragged) or np.ndim(polys[1]) == 1)
+          and np.ndim(polys[0]) == 2):
         xy = _coords(polys[0], "polygon coordinates")
         rag = polys[1] if isinstance(polys[1], Ragged) else Ragged(polys[1])
         if rag.n_idx != len(xy):
             raise InputError(f"offsets end at {rag.n_idx} but there are {len(xy)} coordinates")
-        return xy, rag
-    arrs = []
-    for i, p in enumerate(polys):
-        a = _coords(p, f"polygon {i}")
-        arrs.append(a)
-    rag = Ragged.from_sizes([len(a) for a in arrs])
-    xy = np.concatenate(arrs) if arrs else np.zeros((0, 2))
+    else:
+        arrs = [_coords(p, f"polygon {i}") for i, p in enumerate(polys)]
+        rag = Ragged.from_sizes([len(a) for a in arrs])
+        xy = np.concatenate(arrs) if arrs else np.zeros((0, 2))
+    if check:
+        small = np.flatnonzero(rag.sizes < 3)
+        if len(small):
+            raise InputError(f"polygon {small[0]} has {rag.sizes[small[0]]} vertices, at least 3 needed")
+        if not np.all(np.isfinite(xy)):
+            bad = int(np.searchsorted(rag.offsets, np.flatnonzero(~np.isfinite(xy).all(axis=1))[0], side="right") - 1)
+            raise InputError(f"polygon {bad} has a non-finite coordinate")
     return xy, rag
 
 

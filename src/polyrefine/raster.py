@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import os
 import threading
+import warnings
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
@@ -52,49 +53,14 @@ def default_threads():
 
 
 def as_ragged(polygons):
-    """Ragged form ``(xy, offsets)`` of a batch of polygons.
+    """Deprecated alias: use ``ragged.polygons(polygons, check=True)``, which returns ``(xy, Ragged)``.
 
-    Parameters
-    ----------
-    polygons : sequence of array_like of shape (k_i, 2), ndarray of shape (n, k, 2), \
-object with a ``polygons()`` method (e.g. :class:`~polyrefine.mesh.PolyMesh`), \
-or tuple ``(xy, offsets)``
-        The polygons; vertex order is kept as given.
-
-    Returns
-    -------
-    xy : ndarray of shape (n_idx, 2), float64
-        All vertices, polygon after polygon.
-    offsets : ndarray of shape (n + 1,), int64
-        Polygon ``i`` owns ``xy[offsets[i]:offsets[i + 1]]``.
-
-    Raises
-    ------
-    InputError
-        If a polygon is not an array of shape (k, 2) with k >= 3 and finite values.
-        Everything but a same-size ``(n, k, 2)`` array goes through
-        :func:`polyrefine.ragged.polygons`, the library's one coercer.
+    Returns ``(xy, offsets)`` with ``offsets`` the ndarray ``Ragged.offsets``. Kept for one release.
     """
-    if isinstance(polygons, np.ndarray) and polygons.ndim == 3:
-        # a same-size batch: its offsets are a multiple of k, no per-polygon work
-        if polygons.shape[2] != 2 or polygons.shape[1] < 3:
-            raise InputError(f"polygon array must have shape (n, k >= 3, 2), got {polygons.shape}")
-        n, k = polygons.shape[:2]
-        xy = np.ascontiguousarray(polygons, dtype=np.float64).reshape(-1, 2)
-        offsets = np.arange(n + 1, dtype=np.int64) * k
-    else:
-        is_mesh = all(hasattr(polygons, a) for a in ("points", "connectivity", "offsets"))
-        if not is_mesh and hasattr(polygons, "polygons") and callable(polygons.polygons):
-            polygons = polygons.polygons()
-        xy, rag = ragged.polygons(polygons)  # the one coercer; a PolyMesh gives its ragged arrays directly
-        offsets = rag.offsets
-        small = np.flatnonzero(rag.sizes < 3)
-        if len(small):
-            raise InputError(f"polygon {small[0]} has {rag.sizes[small[0]]} vertices, at least 3 needed")
-    if not np.all(np.isfinite(xy)):
-        bad = int(np.searchsorted(offsets, np.flatnonzero(~np.isfinite(xy).all(axis=1))[0], side="right") - 1)
-        raise InputError(f"polygon {bad} has a non-finite coordinate")
-    return xy, offsets
+    warnings.warn("polyrefine.raster.as_ragged is deprecated; use polyrefine.ragged.polygons(polygons, check=True)",
+                  DeprecationWarning, stacklevel=2)
+    xy, rag = ragged.polygons(polygons, check=True)
+    return xy, rag.offsets
 
 
 def normalize(xy, offsets):
@@ -230,7 +196,8 @@ or object with a ``polygons()`` method (e.g. :class:`~polyrefine.mesh.PolyMesh`)
     size = int(size)
     if size < 1:
         raise InputError(f"size must be a positive integer, got {size}")
-    xy, offsets = as_ragged(polygons)
+    xy, rag = ragged.polygons(polygons, check=True)
+    offsets = rag.offsets
     n = len(offsets) - 1
     out = np.empty((n, size, size), dtype=np.uint8)
     starts = list(range(0, n, _BATCH))
@@ -286,7 +253,8 @@ def rasterize_rows(polygons, size=64):
     size = int(size)
     if not 1 <= size <= 64:
         raise InputError(f"rasterize_rows needs 1 <= size <= 64, got {size}")
-    xy, offsets = as_ragged(polygons)
+    xy, rag = ragged.polygons(polygons, check=True)
+    offsets = rag.offsets
     n = len(offsets) - 1
     if n == 0:
         return np.zeros((0, size), dtype=np.uint64)

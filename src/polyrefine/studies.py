@@ -29,12 +29,15 @@ import numpy as np
 from . import adapt, problems
 from .errors import InputError
 from .mesh import PolyMesh
+from .plot import plot_mesh, savefig
+from .refinement.strategy import CNN_MP, CNN_RP, MP
 
 __all__ = ["lshape_mesh", "lshape_problem", "smooth_problem", "lshape_study", "curve_of", "figure_convergence",
            "figure_effectivity", "figure_meshes", "METHODS", "STRATEGIES"]
 
 METHODS = ("vem", "dg")
-STRATEGIES = ("mp", "cnn-mp", "cnn-rp")
+#: The built-in strategies of :data:`polyrefine.refinement.STRATEGIES`, in the registry's order.
+STRATEGIES = tuple(s.name for s in (MP, CNN_MP, CNN_RP))
 
 
 def lshape_mesh(n: int = 2, kind: str = "squares") -> PolyMesh:
@@ -119,7 +122,7 @@ def lshape_study(methods=METHODS, strategies=STRATEGIES, *, mesh: PolyMesh | Non
     uniform_steps : int
         Uniform refinements.
     classifier
-        For the CNN strategies (default "cnn4").
+        For the CNN strategies (default :data:`polyrefine.classify.DEFAULT`).
     problem, smooth : Problem, optional
         The singular and the smooth problem (default :func:`lshape_problem`, :func:`smooth_problem`).
     smooth_steps : int
@@ -173,12 +176,12 @@ def lshape_study(methods=METHODS, strategies=STRATEGIES, *, mesh: PolyMesh | Non
 
 
 # ------------------------------------------------------------------ figures
-_LABEL = {"mp": "MP", "cnn-mp": "CNN-MP", "cnn-rp": "CNN-RP"}
+_LABEL = {s: s.upper() for s in STRATEGIES}
 _METHOD = {"vem": "VEM", "dg": "PolyDG p=1"}
 
 
 def _figure(figsize):
-    from matplotlib.figure import Figure
+    from matplotlib.figure import Figure  # lazy: matplotlib.figure costs about 1 s to import, polyrefine 0.8 s
 
     return Figure(figsize=figsize, layout="constrained")
 
@@ -208,8 +211,6 @@ def figure_convergence(results: dict, path=None):
         ax.set_title(_METHOD.get(method, method))
         ax.legend(fontsize=6)
     if path is not None:
-        from .plot import savefig
-
         savefig(fig, path)
     return fig
 
@@ -232,16 +233,12 @@ def figure_effectivity(results: dict, path=None):
         ax.set_ylim(bottom=0)
         ax.legend(fontsize=6)
     if path is not None:
-        from .plot import savefig
-
         savefig(fig, path)
     return fig
 
 
 def figure_meshes(results: dict, path=None):
     """The final adaptive mesh of every method and strategy."""
-    from .plot import plot_mesh
-
     meshes = results["meshes"]
     rows = len(meshes)
     cols = max(len(v) for v in meshes.values())
@@ -256,7 +253,5 @@ def figure_meshes(results: dict, path=None):
             ax.set_aspect("equal")
             ax.set_axis_off()
     if path is not None:
-        from .plot import savefig
-
         savefig(fig, path)
     return fig

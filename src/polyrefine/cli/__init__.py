@@ -29,6 +29,7 @@ import sys
 import threading
 
 from ..errors import InputError
+from ..version import __version__
 
 __all__ = ["main", "CLIError", "Terminated", "build_parser", "EXPECTED_ERRORS"]
 
@@ -89,8 +90,6 @@ class _OneLineParser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from .. import __version__
-
     parser = _OneLineParser(
         prog="polyrefine",
         description="Shape-aware refinement of polygonal meshes, quality metrics, VEM and PolyDG solvers.",
