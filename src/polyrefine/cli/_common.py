@@ -21,7 +21,7 @@ import sys
 from pathlib import Path
 
 from ..errors import InputError
-from ..io import atomic_path
+from ..io import atomic_path, read
 
 __all__ = ["read_mesh", "atomic_output", "check_output", "progress", "agg_formats"]
 
@@ -37,8 +37,6 @@ def read_mesh(path, validate: bool = True):
 
     Raises ``FileNotFoundError`` or :class:`~polyrefine.errors.InputError` naming the file.
     """
-    from ..io import read
-
     return read(path, validate=validate, allow_holes=True)
 
 
@@ -71,7 +69,7 @@ def check_output(path, extensions=None, what="output"):
 
 def agg_formats() -> set[str]:
     """Extensions (with the dot) of the image formats matplotlib can save; selects the Agg backend."""
-    import matplotlib
+    import matplotlib  # lazy, as everywhere outside plot: matplotlib.figure costs about 1 s to import
 
     matplotlib.use("Agg")
     from matplotlib.figure import Figure
@@ -101,6 +99,7 @@ def progress(iterable, total=None, description="working", enabled=None):
     if not enabled:
         yield from iterable
         return
+    # lazy: rich.progress costs about 45 ms to import, and only a run on a terminal shows a bar
     from rich.console import Console
     from rich.progress import track
 

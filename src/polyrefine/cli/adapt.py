@@ -27,7 +27,13 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import adapt, classify, meshes, problems, studies
+from ..io import publish_folder, write
+from ..plot import savefig
+from ..refinement import get_strategy
+from ..solvers import check_method
 from . import CLIError
+from ._common import read_mesh
 
 #: Domains the command builds an initial mesh for.
 DOMAINS = ("lshape", "square")
@@ -49,7 +55,8 @@ def register(subparsers):
     p.add_argument("--method", default="vem", help="discretization: vem, dg (default vem)")
     p.add_argument("--degree", type=int, default=None, help="polynomial degree (dg; vem is degree 1)")
     p.add_argument("--strategy", default="cnn-rp", help="mp, cnn-mp, cnn-rp (default cnn-rp)")
-    p.add_argument("--model", default="cnn4", help="classifier for the CNN strategies (default cnn4)")
+    p.add_argument("--model", default=classify.DEFAULT,
+                   help=f"classifier for the CNN strategies (default {classify.DEFAULT})")
     p.add_argument("--estimator", default="residual", choices=["residual", "exact"],
                    help="what marks the cells (default residual)")
     p.add_argument("--marking", default="bulk", choices=["bulk", "max", "fraction"], help="marking (default bulk)")
@@ -64,9 +71,6 @@ def register(subparsers):
 
 def initial_mesh(spec: str, n: int = 2):
     """A mesh from a file, or the initial mesh of a built-in domain (:data:`DOMAINS`)."""
-    from .. import meshes, studies
-    from ._common import read_mesh
-
     path = Path(spec)
     if path.exists():
         return read_mesh(path)
@@ -93,8 +97,7 @@ def _rows(hist) -> list:
 
 
 def _plot(hist, path):
-    from ..plot import savefig
-    from matplotlib.figure import Figure
+    from matplotlib.figure import Figure  # lazy, as everywhere outside plot: it costs about 1 s to import
 
     fig = Figure(figsize=(5.5, 4.2), layout="constrained")
     ax = fig.subplots()
@@ -114,14 +117,9 @@ def _plot(hist, path):
 
 
 def run(args):
-    import matplotlib
+    import matplotlib  # lazy, as everywhere outside plot: about 1 s to import
 
     matplotlib.use("Agg")
-    from .. import adapt, classify, problems
-    from ..io import publish_folder, write
-    from ..refinement import get_strategy
-    from ..solvers import check_method
-
     if args.steps < 0:
         raise CLIError(f"--steps must be at least 0, got {args.steps}")
     for name, value in (("--theta", args.theta), ("--fraction", args.fraction)):
@@ -130,9 +128,7 @@ def run(args):
     if args.max_ndofs is not None and args.max_ndofs < 1:
         raise CLIError(f"--max-ndofs must be at least 1, got {args.max_ndofs}")
     if args.problem == "lshape":
-        from ..studies import lshape_problem
-
-        problem = lshape_problem()
+        problem = studies.lshape_problem()
     else:
         problem = problems.get(args.problem)
     strategy = get_strategy(args.strategy)
@@ -146,6 +142,7 @@ def run(args):
     show = sys.stderr.isatty() and not args.no_progress
     bar = None
     if show:
+        # lazy: rich.progress costs about 45 ms to import, and only a run on a terminal shows a bar
         from rich.console import Console
         from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
@@ -169,7 +166,7 @@ def run(args):
             if bar is not None:
                 bar.stop()
         files = []
-        for s, m in zip(hist, hist.meshes):
+        for s, m in zip(hist, hist.meshes, strict=True):
             cell_data = {}
             if hist.settings["estimator"] == "residual":
                 cell_data["estimator"] = s.indicators

@@ -4,7 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from .. import classify, io
+from ..classify.base import check_cell_labels
 from . import CLIError
+from ._common import check_output, read_mesh
+from .refine import note_untrusted
 
 
 def register(subparsers):
@@ -15,18 +19,13 @@ def register(subparsers):
         "prints the label histogram and, with -o, writes the mesh with the labels as cell data 'label'.",
     )
     p.add_argument("file", help="mesh file (any format polyrefine.io reads)")
-    p.add_argument("--model", default="cnn4",
-                   help="cnn4 (default), cnn6, cnn4-weak, procrustes, corner, or a trained model directory")
+    p.add_argument("--model", default=classify.DEFAULT,
+                   help=f"{', '.join(classify.available())} (default {classify.DEFAULT}), or a trained model directory")
     p.add_argument("-o", "--output", help="write the mesh with cell data 'label' here (with the input's own fields)")
     p.set_defaults(func=run)
 
 
 def run(args):
-    from .. import classify, io
-    from ..classify.base import check_cell_labels
-    from ._common import check_output, read_mesh
-    from .refine import note_untrusted
-
     if args.output:
         check_output(args.output, io.FORMATS, "mesh")
         if str(args.output).lower().endswith(".off"):

@@ -2,8 +2,12 @@
 
 from __future__ import annotations
 
-_KINDS = ("triangles", "voronoi", "smoothed-voronoi", "nonconvex")
-DOMAINS = ("square", "lshape", "square-with-hole")  # polyrefine.meshes.DOMAINS (not imported: keeps the CLI start fast)
+from .. import io, meshes
+from ..meshes import DOMAINS
+from ._common import check_output
+
+#: The generators of :data:`polyrefine.meshes.GENERATORS` by their hyphenated names (not the underscore aliases).
+_KINDS = tuple(k for k in meshes.GENERATORS if "_" not in k)
 
 
 def register(subparsers):
@@ -35,9 +39,6 @@ def register(subparsers):
 
 
 def run(args):
-    from .. import io, meshes
-    from ._common import check_output
-
     check_output(args.output, io.FORMATS, "mesh")
     domain = getattr(args, "domain", "square")
     mesh = meshes.generate(args.kind, n=args.n, rng=args.seed, domain=domain)

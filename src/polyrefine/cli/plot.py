@@ -4,7 +4,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from .. import plot
 from . import CLIError
+from ._common import agg_formats, check_output, read_mesh
 
 
 def register(subparsers):
@@ -25,18 +27,14 @@ def register(subparsers):
 
 
 def run(args):
-    from ._common import agg_formats, check_output, read_mesh
-
     check_output(args.output, agg_formats(), "image")
     if args.dpi <= 0:
         raise CLIError(f"--dpi must be positive, got {args.dpi}")
     mesh = read_mesh(args.file)
-    from matplotlib import colormaps
+    from matplotlib import colormaps  # lazy: matplotlib costs about 1 s to import (agg_formats loaded it already)
 
     if args.cmap not in colormaps:
         raise CLIError(f"unknown colour map {args.cmap!r}")
-    from .. import plot
-
     ax = plot.plot_mesh(
         mesh,
         cell_values=args.color,

@@ -4,6 +4,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from .. import io, plot, quality
+from ..quality import NAMES
+from ._common import agg_formats, check_output, read_mesh
+
 
 def register(subparsers):
     p = subparsers.add_parser(
@@ -20,9 +24,6 @@ def register(subparsers):
 
 
 def run(args):
-    from .. import io, quality
-    from ._common import agg_formats, check_output, read_mesh
-
     # check outputs first: a typo in a name must not cost the computation
     if args.plot:
         check_output(args.plot, agg_formats(), "image")
@@ -32,8 +33,6 @@ def run(args):
     m = quality.metrics(mesh)
     print(format_table(quality.summary(m), title=f"{args.file}: {mesh.n_cells} cells, h = {mesh.h:.6g}"))
     if args.plot:
-        from .. import plot
-
         fig = plot.plot_metrics({Path(args.file).name: m}, kind=args.kind, title=Path(args.file).name)
         print(f"wrote {plot.savefig(fig, args.plot)}")
     if args.output:
@@ -55,8 +54,6 @@ def format_table(summary, title=None):
     -------
     str
     """
-    from ..quality import NAMES
-
     stats = ("min", "mean", "median", "max")
     lines = [title] if title else []
     lines.append(f"{'metric':<32}" + "".join(f"{s:>10}" for s in stats))

@@ -30,11 +30,18 @@ estimate, before the memory runs out.
 
 from __future__ import annotations
 
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
+from .. import classify, io
+from ..adapt import mark
+from ..classify.base import check_cell_labels
+from ..refinement import STRATEGIES, refine
 from . import CLIError
+from ._common import check_output, progress, read_mesh
 
 MARKERS = ("area", "diameter", "random")
 
@@ -54,7 +61,8 @@ def register(subparsers):
     p.add_argument("-o", "--output", required=True, help="refined mesh file (format from the extension)")
     p.add_argument("--strategy", default="cnn-rp", help="mp, cnn-mp, cnn-rp or a registered one (default cnn-rp)")
     p.add_argument("--steps", type=int, default=1, help="number of refinement steps (default 1)")
-    p.add_argument("--model", default="cnn4", help="classifier for the CNN strategies (default cnn4)")
+    p.add_argument("--model", default=classify.DEFAULT,
+                   help=f"classifier for the CNN strategies (default {classify.DEFAULT})")
     p.add_argument(
         "--order", default="sequential", choices=["sequential", "simultaneous"], help="refinement order (default sequential)"
     )
@@ -98,7 +106,6 @@ def _check_size(args, n_cells, growth, steps_left, done):
 
 def _checked(classifier):
     """The classifier with every ``predict`` output checked (:func:`polyrefine.classify.base.check_cell_labels`)."""
-    from ..classify.base import check_cell_labels
 
     class Checked:
         labels = getattr(classifier, "labels", None)
@@ -113,21 +120,12 @@ def _checked(classifier):
 
 def note_untrusted(clf, model, file=None):
     """Say (on stderr) that ``clf`` is a user model, not one of the shipped, pinned models."""
-    import sys
-
     if getattr(clf, "trusted", True) is False:
         print(f"note: model {model} is not one of polyrefine's shipped models: its ONNX file is checked against "
               "its own metadata only", file=file or sys.stderr)
 
 
 def run(args):
-    from pathlib import Path
-
-    from .. import classify, io
-    from ..adapt import mark
-    from ..refinement import STRATEGIES, refine
-    from ._common import check_output, progress, read_mesh
-
     if args.steps < 1:
         raise CLIError(f"--steps must be at least 1, got {args.steps}")
     if not 0 < args.fraction <= 1:
@@ -166,6 +164,7 @@ def run(args):
     res = None
     n_fallback = 0
     show = None if mesh.n_cells * 4**args.steps >= 20_000 else False
+    prev = mesh.n_cells
     for step in progress(range(args.steps), total=args.steps, description=f"refining ({args.strategy})", enabled=show):
         if step:
             growth = max(mesh.n_cells / max(prev, 1), float(mesh.cell_sizes.mean()))

@@ -11,7 +11,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from .. import io, problems
+from ..errors import InputError
 from ..linalg import SOLVERS
+from ..solvers import check_method, solve
+from . import CLIError
+from ._common import check_output, read_mesh
 
 
 def _output(sol, mesh, problem, method):
@@ -52,8 +57,6 @@ def register(subparsers):
 
 def _check_beta(problem, mesh, path):
     """The advection field must be finite on the mesh (a NaN makes the system singular)."""
-    from ..errors import InputError
-
     if problem.beta is None or mesh.n_cells == 0:
         return
     b = problem.beta
@@ -65,9 +68,6 @@ def _check_beta(problem, mesh, path):
 
 def _solve(mesh, problem, args):
     """:func:`polyrefine.solvers.solve`, with a singular system reported as bad input (one line, exit 2)."""
-    from ..errors import InputError
-    from ..solvers import solve
-
     try:
         return solve(mesh, problem, args.method, args.degree, solver=args.solver)
     except RuntimeError as exc:
@@ -78,17 +78,11 @@ def _solve(mesh, problem, args):
 
 
 def run(args):
-    from .. import io, problems
-    from ..solvers import check_method
-    from ._common import check_output, read_mesh
-
     problem = problems.get(args.problem)
     check_method(args.method, problem, args.degree)  # bad input fails before the mesh is read
     if args.output:
         check_output(args.output, io.FORMATS, "mesh")  # before solving: a typo must not cost the solve
         if str(args.output).lower().endswith(".off"):
-            from . import CLIError
-
             raise CLIError(f"-o {args.output}: OFF files cannot store the solution; use .vtu, .vtk or .npz")
     mesh = read_mesh(args.file)
     _check_beta(problem, mesh, args.file)

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import os
 
+from ..shapes import ShapeParams
 from . import CLIError
 
 
@@ -61,10 +62,9 @@ def run(args):
     # only effective if torch is not imported yet
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     try:
-        from .. import train
+        from .. import train  # lazy: needs the optional PyTorch (extra "train"), and torch takes seconds to import
     except ImportError as exc:
         raise CLIError(str(exc)) from None
-    from ..shapes import ShapeParams
 
     overrides = {k: v for k, v in (("noise", args.noise), ("max_aspect", args.max_aspect), ("max_extra", args.max_extra)) if v is not None}
     params = ShapeParams(**overrides)
