@@ -6,20 +6,36 @@ and solve PDEs on them with the lowest-order Virtual Element Method and
 polygonal Discontinuous Galerkin.
 """
 
-from .version import __version__
-
-from . import geometry, problems
-from . import errors
+from . import (
+    adapt,
+    classify,
+    dg,
+    errors,
+    estimators,
+    geometry,
+    io,
+    labeling,
+    linalg,
+    meshes,
+    plot,
+    problems,
+    quadrature,
+    quality,
+    ragged,
+    raster,
+    refinement,
+    shapes,
+    solution,
+    solvers,
+    studies,
+    validation,
+    vem,
+)
 from .errors import InputError, MeshError
 from .mesh import PolyMesh
-from . import ragged, validation, quadrature
-from . import io, meshes, quality, plot
-from . import raster, shapes, classify
-from . import refinement
 from .refinement import refine
-from . import linalg, solution, solvers, vem, dg
 from .solvers import solve
-from . import estimators, adapt, studies, labeling
+from .version import __version__
 
 __all__ = [
     "PolyMesh",

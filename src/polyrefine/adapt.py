@@ -50,20 +50,24 @@ array([  32,  ...])
 
 from __future__ import annotations
 
-import importlib
 import logging
 import math
 import time
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
-from typing import Callable, Iterator
 
 import numpy as np
 
 from . import estimators as _estimators
 from . import solvers as _solvers
+from .classify import DEFAULT as _DEFAULT_CLASSIFIER
+from .classify import resolve as _resolve
 from .errors import InputError
 from .mesh import PolyMesh
-from .solvers import as_problem as _as_problem, check_method as _check_method, problem_kind  # noqa: F401
+from .refinement import get_strategy as _get_strategy
+from .refinement import refine as _refine
+from .solvers import as_problem as _as_problem
+from .solvers import check_method as _check_method
 
 __all__ = ["run", "evaluate", "uniform_meshes", "mark", "mark_bulk", "mark_max", "select", "solve", "refine_timed",
            "has_exact", "History", "Step", "METHODS", "ESTIMATORS", "MARKINGS"]
@@ -263,10 +267,7 @@ class History:
 # ----------------------------------------------------------------- timing
 def _classifier_for(strategy, classifier):
     """The classifier a refinement with ``strategy`` uses: None if it needs none, else the resolved one."""
-    from .classify import resolve
-    from .refinement import get_strategy
-
-    return resolve(classifier) if get_strategy(strategy).needs_classifier else None
+    return _resolve(classifier) if _get_strategy(strategy).needs_classifier else None
 
 
 def _classifier_name(requested, clf):
@@ -275,7 +276,7 @@ def _classifier_name(requested, clf):
     if isinstance(requested, str):
         return requested
     if requested is None:
-        return "cnn4"
+        return _DEFAULT_CLASSIFIER
     return str(getattr(clf, "name", type(clf).__name__))
 
 
@@ -300,11 +301,9 @@ def refine_timed(mesh: PolyMesh, strategy: str = "cnn-rp", marked=None, classifi
     n_classified : int
         Number of polygons passed to the classifier.
     """
-    from .refinement import refine
-
     clf = _classifier_for(strategy, classifier)
     t0 = time.perf_counter()
-    res = refine(mesh, strategy=strategy, marked=marked, classifier=clf, order=order, result=True, **kwargs)
+    res = _refine(mesh, strategy=strategy, marked=marked, classifier=clf, order=order, result=True, **kwargs)
     total = time.perf_counter() - t0
     classify_s = res.timings["classify"]
     return res.mesh, {"classify": classify_s, "refine": max(total - classify_s, 0.0)}, res.n_classified
@@ -567,7 +566,7 @@ def run(mesh: PolyMesh, problem, method: str = "vem", strategy: str = "cnn-rp", 
         refinement (no indicator needed to mark).
     classifier : object, str or None
         Anything :func:`polyrefine.classify.resolve` takes (an object with
-        ``predict(polygons)``, a model name or path; None: "cnn4"); not loaded
+        ``predict(polygons)``, a model name or path; None: :data:`polyrefine.classify.DEFAULT`); not loaded
         for a strategy that needs no classifier.
     degree : int, optional
         DG degree (default 1; 2 for Stokes). VEM is lowest order.

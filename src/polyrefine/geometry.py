@@ -20,6 +20,8 @@ orientation.
 from __future__ import annotations
 
 import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 
 from . import ragged as _ragged
 from .ragged import Ragged
@@ -519,14 +521,11 @@ def merge_points(xy, tol):
     """
     if len(xy) == 0:
         return xy.reshape(0, 2), np.zeros(0, dtype=np.int64)
-    from scipy.spatial import cKDTree
+    from scipy.spatial import cKDTree  # lazy: scipy.spatial adds about 65 ms to ``import polyrefine``
 
     tree = cKDTree(xy)
     pairs = tree.query_pairs(max(tol * length_scale(xy), coordinate_resolution(xy)), output_type="ndarray")
     if len(pairs):
-        from scipy.sparse import coo_matrix
-        from scipy.sparse.csgraph import connected_components
-
         g = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(xy), len(xy)))
         _, group = connected_components(g, directed=False)
     else:
@@ -560,7 +559,7 @@ def close_pairs(points, r):
     -------
     ndarray of shape (n_pairs, 2), int64
     """
-    from scipy.spatial import cKDTree
+    from scipy.spatial import cKDTree  # lazy: scipy.spatial adds about 65 ms to ``import polyrefine``
 
     points = np.asarray(points, dtype=np.float64)
     n = len(points)

@@ -49,9 +49,15 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import warnings
 
 import numpy as np
 import scipy.sparse.linalg as spla
+
+try:
+    from threadpoolctl import threadpool_limits
+except ImportError:  # pragma: no cover - a declared dependency, but the solvers work without it
+    threadpool_limits = None
 
 from .errors import InputError
 
@@ -212,16 +218,14 @@ def direct_solve(A, b, perm=None, static_pivoting=False):
 
 def single_threaded_blas():
     """Context limiting BLAS to one thread if threadpoolctl is installed (else a no-op)."""
-    try:
-        from threadpoolctl import threadpool_limits
-    except ImportError:
+    if threadpool_limits is None:
         return contextlib.nullcontext()
     return threadpool_limits(1, user_api="blas")
 
 
 def _block_hierarchy(A, blocksize, B, symmetric):
     """pyamg smoothed aggregation on the BSR block graph with block Gauss-Seidel smoothing (module docstring)."""
-    import pyamg
+    import pyamg  # lazy: pyamg adds about 50 ms to ``import polyrefine``, only the "amg-cg" solver needs it
 
     n = A.shape[0]
     if n % blocksize:
@@ -231,8 +235,6 @@ def _block_hierarchy(A, blocksize, B, symmetric):
     Ab = A.tobsr(blocksize=(blocksize, blocksize))
     pre = ("block_gauss_seidel", {"sweep": "forward"})
     post = ("block_gauss_seidel", {"sweep": "backward"})
-    import warnings
-
     with warnings.catch_warnings():
         # pyamg warns when B has fewer columns than the block size (DG p >= 2 with B = 1, x, y): intended
         warnings.filterwarnings("ignore", message="Having less target vectors")
@@ -248,7 +250,7 @@ def _block_hierarchy(A, blocksize, B, symmetric):
 
 
 def _amg(A, b, symmetric, rtol, maxiter, blocksize=None, near_nullspace=None):
-    import pyamg
+    import pyamg  # lazy: about 50 ms to import, only this solver needs it
 
     it = [0]
 

@@ -190,12 +190,12 @@ def plot_metrics(
     axes = fig.subplots(nrows, ncols, squeeze=False).ravel()
     colours = [f"C{i % 10}" for i in range(len(names))]
     pos = np.arange(1, len(names) + 1)
-    for ax, key in zip(axes, metrics):
+    for ax, key in zip(axes, metrics, strict=False):  # spare panels stay empty
         values = [np.asarray(data[s][key], dtype=np.float64).ravel() for s in names]
         values = [v[np.isfinite(v)] for v in values]
         if kind == "hist":
             edges = np.linspace(0.0, 1.0, bins + 1)
-            for v, s, c in zip(values, names, colours):
+            for v, s, c in zip(values, names, colours, strict=True):
                 w = np.full(len(v), 1.0 / max(len(v), 1))
                 ax.hist(np.clip(v, 0, 1), bins=edges, weights=w, histtype="step", color=c, label=s, linewidth=1.4)
             ax.set_xlim(0, 1)
@@ -205,14 +205,14 @@ def plot_metrics(
             shown = [v if len(v) else np.array([np.nan]) for v in values]
             if kind == "box":
                 art = ax.boxplot(shown, positions=pos, widths=0.6, patch_artist=True, showfliers=True)
-                for patch, c in zip(art["boxes"], colours):
+                for patch, c in zip(art["boxes"], colours, strict=True):
                     patch.set_facecolor(c)
                     patch.set_alpha(0.55)
             else:
                 ok = [i for i, v in enumerate(values) if len(v)]
                 if ok:
                     art = ax.violinplot([values[i] for i in ok], positions=pos[ok], widths=0.7, showmedians=True)
-                    for body, i in zip(art["bodies"], ok):
+                    for body, i in zip(art["bodies"], ok, strict=True):
                         body.set_facecolor(colours[i])
             ax.set_xticks(pos, names, rotation=30 if len(names) > 3 else 0)
             ax.set_xlim(0.4, len(names) + 0.6)

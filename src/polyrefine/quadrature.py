@@ -44,9 +44,10 @@ Examples
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cache
 
 import numpy as np
+from scipy.special import roots_jacobi
 
 from . import geometry
 from .errors import InputError
@@ -74,8 +75,6 @@ def _symmetric_rule(groups):
 
 def _collapsed_gauss(degree):
     """Duffy-collapsed Gauss-Jacobi x Gauss-Legendre rule, exact to ``degree``."""
-    from scipy.special import roots_jacobi
-
     n = degree // 2 + 1
     # s in [0, 1] with weight (1 - s) absorbs the Jacobian of the collapse
     sj, wj = roots_jacobi(n, 1.0, 0.0)
@@ -92,7 +91,7 @@ def _collapsed_gauss(degree):
     return bary, 2.0 * W.ravel()  # area of the reference triangle is 1/2
 
 
-@lru_cache(maxsize=None)
+@cache
 def _rule(degree):
     if degree <= 1:
         return np.array([[1 / 3, 1 / 3, 1 / 3]]), np.array([1.0])
@@ -474,7 +473,7 @@ def cell_quadrature(polygons, offsets=None, degree: int = 2, *, triangulation: T
 
 
 # ------------------------------------------------------------ edges
-@lru_cache(maxsize=None)
+@cache
 def line_rule(order: int):
     """Gauss-Legendre rule on [0, 1] exact for polynomials of degree <= order.
 

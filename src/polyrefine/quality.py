@@ -39,9 +39,8 @@ from itertools import combinations
 
 import numpy as np
 
-from . import geometry
+from . import geometry, ragged
 from .errors import InputError
-from . import ragged
 from .ragged import Ragged
 
 __all__ = ["METRICS", "NAMES", "metrics", "inscribed_radius", "summary"]
@@ -319,7 +318,7 @@ def _inradius_convex_full(xy, offsets, ids, k):
 
 def _inradius_shapely(xy, offsets, ids, rtol):
     """Inscribed radius of polygons ``ids`` by shapely's maximum_inscribed_circle, to ``rtol * diam``."""
-    import shapely
+    import shapely  # lazy: shapely adds about 27 ms to ``import polyrefine``, only non-convex cells need it
 
     sub, idx = Ragged(offsets, check=False).take(ids)
     rings = shapely.linearrings(xy[idx], indices=sub.owner)

@@ -347,6 +347,6 @@ def split_indices(labels, fractions=(0.6, 0.2, 0.2), rng=None):
         idx = rng.permutation(np.flatnonzero(labels == L))
         n1 = int(round(fractions[0] * len(idx)))
         n2 = n1 + int(round(fractions[1] * len(idx)))
-        for part, chunk in zip(parts, (idx[:n1], idx[n1:n2], idx[n2:])):
+        for part, chunk in zip(parts, (idx[:n1], idx[n1:n2], idx[n2:]), strict=True):
             part.append(chunk)
     return tuple(rng.permutation(np.concatenate(p)).astype(np.int64) for p in parts)

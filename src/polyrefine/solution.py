@@ -43,6 +43,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from .errors import InputError
+from .ragged import offsets_from_sizes
 
 __all__ = ["Solution", "SolutionBase", "COMMON_KEYS", "STOKES_KEYS", "field_values", "pair_values", "locate",
            "check_cells"]
@@ -153,7 +154,7 @@ def locate(mesh, points) -> np.ndarray:
     InputError
         If a point lies outside every cell.
     """
-    import shapely
+    import shapely  # lazy: shapely adds about 27 ms to ``import polyrefine``, point location alone needs it
 
     points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
     tree = shapely.STRtree(_shapely_cells(mesh))
@@ -169,9 +170,7 @@ def locate(mesh, points) -> np.ndarray:
 
 def _shapely_cells(mesh):
     """The cells as an array of shapely polygons (vectorized, via closed ragged rings)."""
-    import shapely
-
-    from .ragged import offsets_from_sizes
+    import shapely  # lazy: shapely adds about 27 ms to ``import polyrefine``, point location alone needs it
 
     sizes = np.asarray(mesh.cell_sizes)
     ring = offsets_from_sizes(sizes + 1)

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import dg, vem
 from . import problems as _problems
 from .errors import InputError
 
@@ -116,11 +117,7 @@ def solve(mesh, problem, method: str = "vem", degree: int | None = None, solver:
     problem = as_problem(problem)
     kind, degree = check_method(method, problem, degree)
     if method == "vem":
-        from . import vem
-
         return vem.solve_poisson(mesh, problem.f, problem.g, solver=solver, **options)
-    from . import dg
-
     if kind == "stokes":
         return dg.solve_stokes(mesh, problem.f, problem.g, degree=degree, solver=solver, **options)
     if kind == "advection":

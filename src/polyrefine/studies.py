@@ -52,9 +52,9 @@ def lshape_mesh(n: int = 2, kind: str = "squares") -> PolyMesh:
     m = 2 * n + 1
     xs = np.linspace(-1.0, 1.0, m)
     X, Y = np.meshgrid(xs, xs, indexing="ij")
-    I, J = np.meshgrid(np.arange(2 * n), np.arange(2 * n), indexing="ij")
-    keep = ~((I >= n) & (J < n))
-    i, j = I[keep], J[keep]
+    gi, gj = np.meshgrid(np.arange(2 * n), np.arange(2 * n), indexing="ij")  # squares (i, j) of the full grid
+    keep = ~((gi >= n) & (gj < n))
+    i, j = gi[keep], gj[keep]
     cells = np.stack([i * m + j, (i + 1) * m + j, (i + 1) * m + j + 1, i * m + j + 1], axis=1)
     used = np.unique(cells)
     remap = np.full(m * m, -1, dtype=np.int64)
@@ -191,7 +191,7 @@ def figure_convergence(results: dict, path=None):
     curves = results["curves"]
     fig = _figure((5.0 * len(curves), 4.2))
     axes = fig.subplots(1, len(curves), squeeze=False)[0]
-    for ax, (method, per) in zip(axes, curves.items()):
+    for ax, (method, per) in zip(axes, curves.items(), strict=True):
         for k, (strategy, c) in enumerate(per.items()):
             color = f"C{k}"
             for mode, marker in (("uniform", "s"), ("adaptive", "o")):
@@ -220,7 +220,7 @@ def figure_effectivity(results: dict, path=None):
     curves = results["curves"]
     fig = _figure((5.0 * len(curves), 3.6))
     axes = fig.subplots(1, len(curves), squeeze=False)[0]
-    for ax, (method, per) in zip(axes, curves.items()):
+    for ax, (method, per) in zip(axes, curves.items(), strict=True):
         for k, (strategy, c) in enumerate(per.items()):
             for mode, ls in (("adaptive", "-"), ("smooth", "--")):
                 eff = c[mode]["effectivity"]

@@ -34,8 +34,10 @@ import warnings
 from pathlib import Path
 
 import numpy as np
+import onnxruntime as ort
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-from . import raster, shapes
+from . import labeling, raster, shapes
 from .classify.base import DECISIONS, decide
 from .classify.cnn import sha256_file
 from .shapes import split_indices
@@ -182,7 +184,7 @@ def confusion_matrix(true, pred, labels):
 
 def plot_confusion(cm, labels, title=""):
     """Figure of a confusion matrix, rows = true class, columns = predicted, in percent of the row."""
-    import matplotlib
+    import matplotlib  # lazy: matplotlib stays out of the modules below plot (docs/design.md §1.1)
 
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
@@ -341,8 +343,6 @@ def train(
         data = shapes.generate(labels, per_class, params=params, rng=rng)
         dataset_meta = {"generator": "polyrefine.shapes.generate", "per_class": int(per_class), "params": params.to_dict()}
     elif source == "ranked":
-        from . import labeling
-
         data, dataset_meta = labeling.dataset(labels, per_class, params=ranked_params, rng=rng, size=size,
                                               rank_kwargs=rank_kwargs, balance="repeat")
         missing = sorted(set(labels) - set(np.unique(data.labels).tolist()))
@@ -394,8 +394,6 @@ def train(
     stopped = "max_epochs" if max_steps is None else "max_steps"
     bar = None
     if progress:
-        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-
         bar = Progress(TextColumn("training"), BarColumn(), TextColumn("{task.completed}/{task.total} steps {task.fields[info]}"),
                        TimeElapsedColumn())
         bar.start()
@@ -454,8 +452,6 @@ def train(
 
     # test with the exported file on ONNX Runtime: the numbers describe what ships
     t1 = time.perf_counter()
-    import onnxruntime as ort
-
     sess = ort.InferenceSession(str(onnx_path), providers=["CPUExecutionProvider"])
     x_te = images[te].numpy()
     proba = np.concatenate([sess.run(None, {"images": x_te[b0 : b0 + 4096]})[0] for b0 in range(0, len(x_te), 4096)])
@@ -471,7 +467,7 @@ def train(
 
     fig = plot_confusion(cm, labels, f"{name}: test accuracy {100 * acc:.1f}% ({len(te)} images)")
     fig.savefig(out / f"{name}.png", dpi=110)
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # lazy, as in plot_confusion
 
     plt.close(fig)
 

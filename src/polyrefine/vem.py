@@ -280,7 +280,7 @@ def assemble(mesh, f=None, *, quad_degree: int = 2) -> VEMSystem:
 
 
 # ------------------------------------------------------------------ solvers
-def solve_poisson(mesh, f, g=0.0, solver: str = "auto", *, quad_degree: int = 2, rtol: float = 1e-10) -> "VEMSolution":
+def solve_poisson(mesh, f, g=0.0, solver: str = "auto", *, quad_degree: int = 2, rtol: float = 1e-10) -> VEMSolution:
     """Solve ``-Lap u = f``, ``u = g`` on the boundary, with the k = 1 VEM.
 
     Parameters

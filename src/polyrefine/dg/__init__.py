@@ -23,8 +23,8 @@ Examples
 """
 
 from . import basis, residual
-from .residual import residual_estimate
 from .poisson import DGSystem, assemble, check_mesh, solve_advection_diffusion, solve_poisson
+from .residual import residual_estimate
 from .solution import DGSolution, StokesSolution
 from .space import DGSpace, FaceData, InteriorFaces, locate, max_kb
 from .stokes import solve_stokes

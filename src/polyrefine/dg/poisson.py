@@ -29,8 +29,8 @@ import numpy as np
 
 from .. import linalg
 from ..errors import InputError
-from .solution import DGSolution
 from ..solution import pair_values
+from .solution import DGSolution
 from .space import DGSpace, call, gram
 
 __all__ = ["solve_poisson", "solve_advection_diffusion", "assemble", "check_mesh", "DGSystem"]

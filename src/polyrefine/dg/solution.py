@@ -311,7 +311,7 @@ def _jump_terms(space, order, coefs, exact):
         B = space.boundary_faces(order)
         pts = B.points
         tot = 0.0
-        for c, fn in zip(coefs, exact):
+        for c, fn in zip(coefs, exact, strict=True):
             j = field_values(fn, pts[..., 0], pts[..., 1], "problem.u") - B.values(c)
             tot = tot + sig[be] * (B.weights * j**2).sum(1)
         np.add.at(out, B.cells, tot)

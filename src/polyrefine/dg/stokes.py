@@ -30,11 +30,12 @@ import time
 
 import numpy as np
 import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
 
-from .basis import n_basis
 from .. import linalg
 from ..errors import InputError
 from ..solution import pair_values
+from .basis import n_basis
 from .poisson import check_mesh
 from .solution import StokesSolution
 from .space import DGSpace
@@ -235,10 +236,7 @@ def _boundary_terms(space, order, g, nbp):
 
 def connected_parts(mesh) -> int:
     """Number of parts of ``mesh`` connected through shared edges (scipy.sparse.csgraph)."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-
     ec = mesh.edge_cells
     inner = ec[:, 1] >= 0
-    graph = coo_matrix((np.ones(int(inner.sum())), (ec[inner, 0], ec[inner, 1])), shape=(mesh.n_cells, mesh.n_cells))
+    graph = sp.coo_matrix((np.ones(int(inner.sum())), (ec[inner, 0], ec[inner, 1])), shape=(mesh.n_cells, mesh.n_cells))
     return int(connected_components(graph, directed=False)[0])
