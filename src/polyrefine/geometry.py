@@ -19,12 +19,19 @@ orientation.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 from . import ragged as _ragged
 from .ragged import Ragged
+
+#: The ``offsets`` argument of the functions here: an int array of shape (n + 1,), a Ragged, or None
+#: (then ``xy`` is anything :func:`polyrefine.ragged.polygons` accepts).
+Offsets = ArrayLike | Ragged | None
 
 __all__ = [
     "ragged",
@@ -57,7 +64,7 @@ __all__ = [
 ]
 
 
-def ragged(polygons):
+def ragged(polygons: object) -> tuple[np.ndarray, np.ndarray]:
     """Return ``(xy, offsets)`` for a mesh, a list of polygons or a ragged pair.
 
     A thin wrapper of :func:`polyrefine.ragged.polygons` (the one coercer)
@@ -87,22 +94,22 @@ def _polys(xy, offsets):
     return np.asarray(xy, dtype=np.float64), _rag(offsets)
 
 
-def cell_index(offsets):
+def cell_index(offsets: ArrayLike | Ragged) -> np.ndarray:
     """Index of the polygon owning each ragged entry, shape ``(n_idx,)``."""
     return _rag(offsets).owner
 
 
-def next_index(offsets):
+def next_index(offsets: ArrayLike | Ragged) -> np.ndarray:
     """For each ragged entry, the index of the next vertex of its polygon (cyclic)."""
     return _rag(offsets).next
 
 
-def prev_index(offsets):
+def prev_index(offsets: ArrayLike | Ragged) -> np.ndarray:
     """For each ragged entry, the index of the previous vertex of its polygon (cyclic)."""
     return _rag(offsets).prev
 
 
-def segment_sum(values, offsets):
+def segment_sum(values: ArrayLike, offsets: ArrayLike | Ragged) -> np.ndarray:
     """Sum ``values`` (ragged, first axis) per polygon; empty polygons give 0."""
     return _rag(offsets).sum(values)
 
@@ -120,7 +127,7 @@ def _cross_terms(xy, rag):
     return loc, nxt, x0 * y1 - x1 * y0
 
 
-def signed_area(xy, offsets=None):
+def signed_area(xy: ArrayLike, offsets: Offsets = None) -> np.ndarray:
     """Signed area (shoelace) of each polygon, positive if counter-clockwise.
 
     Parameters
@@ -142,12 +149,12 @@ def signed_area(xy, offsets=None):
     return 0.5 * rag.sum(cross)
 
 
-def area(xy, offsets=None):
+def area(xy: ArrayLike, offsets: Offsets = None) -> np.ndarray:
     """Absolute area of each polygon, shape ``(n_polygons,)``."""
     return np.abs(signed_area(xy, offsets))
 
 
-def centroid(xy, offsets=None):
+def centroid(xy: ArrayLike, offsets: Offsets = None) -> np.ndarray:
     """Area centroid of each polygon, shape ``(n_polygons, 2)``.
 
     Degenerate (zero-area) polygons get their vertex mean.
@@ -165,31 +172,31 @@ def centroid(xy, offsets=None):
     return out
 
 
-def vertex_mean(xy, offsets=None):
+def vertex_mean(xy: ArrayLike, offsets: Offsets = None) -> np.ndarray:
     """Mean of the vertices of each polygon (the paper's literal centre), ``(n_polygons, 2)``."""
     xy, rag = _polys(xy, offsets)
     with np.errstate(invalid="ignore", divide="ignore"):
         return rag.sum(xy) / rag.sizes[:, None]
 
 
-def edge_lengths(xy, offsets=None):
+def edge_lengths(xy: ArrayLike, offsets: Offsets = None) -> np.ndarray:
     """Length of each edge, ragged ``(n_idx,)``: entry k is the edge from vertex k to the next."""
     xy, rag = _polys(xy, offsets)
     return np.hypot(*(xy[rag.next] - xy).T)
 
 
-def perimeter(xy, offsets=None):
+def perimeter(xy: ArrayLike, offsets: Offsets = None) -> np.ndarray:
     """Perimeter of each polygon, shape ``(n_polygons,)``."""
     xy, rag = _polys(xy, offsets)
     return rag.sum(edge_lengths(xy, rag))
 
 
-def by_size(offsets):
+def by_size(offsets: ArrayLike | Ragged) -> Iterator[tuple[int, np.ndarray, np.ndarray]]:
     """Yield ``(k, polygon indices, (m, k) ragged index matrix)`` per distinct vertex count k."""
     return _rag(offsets).by_size()
 
 
-def diameter(xy, offsets=None):
+def diameter(xy: ArrayLike, offsets: Offsets = None) -> np.ndarray:
     """Largest distance between two vertices of each polygon, shape ``(n_polygons,)``.
 
     Batched by vertex count (the loop runs over distinct counts, not polygons).
@@ -208,7 +215,7 @@ def diameter(xy, offsets=None):
     return out
 
 
-def interior_angles(xy, offsets=None):
+def interior_angles(xy: ArrayLike, offsets: Offsets = None) -> np.ndarray:
     """Interior angle at each vertex in radians, ragged ``(n_idx,)``, in (0, 2 pi).
 
     Reflex vertices of counter-clockwise polygons get angles above pi; an
@@ -224,7 +231,7 @@ def interior_angles(xy, offsets=None):
     return np.mod(ang, 2 * np.pi)
 
 
-def is_convex(xy, offsets=None, tol=1e-12):
+def is_convex(xy: ArrayLike, offsets: Offsets = None, tol: float = 1e-12) -> np.ndarray:
     """Whether each (counter-clockwise) polygon is convex; aligned vertices allowed.
 
     Returns
@@ -243,7 +250,7 @@ def is_convex(xy, offsets=None, tol=1e-12):
     return ~rag.reduce(np.logical_or, bad, False)
 
 
-def is_simple(xy, offsets=None):
+def is_simple(xy: ArrayLike, offsets: Offsets = None) -> np.ndarray:
     """Whether each polygon's boundary is simple: the one simplicity test of polyrefine.
 
     Touching rule (docs/design.md §2.4): a polygon is simple when no two
@@ -404,7 +411,7 @@ def _on_segment(a, b, c):
     )
 
 
-def segments_intersect(p1, p2, p3, p4):
+def segments_intersect(p1: ArrayLike, p2: ArrayLike, p3: ArrayLike, p4: ArrayLike) -> np.ndarray:
     """Closed segments p1-p2 and p3-p4 intersect (touching counts)."""
     d1 = _orient(p3, p4, p1)
     d2 = _orient(p3, p4, p2)
@@ -420,7 +427,7 @@ def segments_intersect(p1, p2, p3, p4):
     return proper | touch
 
 
-def points_in_polygons(points, xy, offsets=None, which=None):
+def points_in_polygons(points: ArrayLike, xy: ArrayLike, offsets: Offsets = None, which: ArrayLike | None = None) -> np.ndarray:
     """Even-odd point-in-polygon test, one point per polygon (or per ``which``).
 
     Parameters
@@ -453,7 +460,7 @@ def points_in_polygons(points, xy, offsets=None, which=None):
     return (counts.astype(np.int64) % 2) == 1
 
 
-def point_in_polygon(points, polygon):
+def point_in_polygon(points: ArrayLike, polygon: ArrayLike) -> np.ndarray:
     """Even-odd test of many points against one polygon ``(k, 2)``; returns ``(m,)`` bool."""
     polygon = np.asarray(polygon, dtype=np.float64)
     points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
@@ -461,13 +468,13 @@ def point_in_polygon(points, polygon):
     return points_in_polygons(points, polygon, offsets, which=np.zeros(len(points), dtype=np.int64))
 
 
-def bounding_boxes(xy, offsets=None):
+def bounding_boxes(xy: ArrayLike, offsets: Offsets = None) -> np.ndarray:
     """Axis-aligned bounding box of each polygon: ``(n_polygons, 4)`` as xmin, ymin, xmax, ymax."""
     xy, rag = _polys(xy, offsets)
     return np.concatenate([rag.reduce(np.minimum, xy, np.nan), rag.reduce(np.maximum, xy, np.nan)], axis=1)
 
 
-def unique_sorted(values):
+def unique_sorted(values: ArrayLike) -> np.ndarray:
     """Sorted unique values of an integer array, flattened.
 
     Same result as ``np.unique(values)``, which is hash-based and slow in
@@ -483,7 +490,7 @@ def unique_sorted(values):
     return s[keep]
 
 
-def length_scale(points):
+def length_scale(points: np.ndarray) -> float:
     """Size of the bounding box of ``points`` (its longer side), the length scale of the mesh tolerances.
 
     Falls back to the largest absolute coordinate for a single point, and to 1.
@@ -498,12 +505,12 @@ def length_scale(points):
     return s if s > 0 else 1.0
 
 
-def coordinate_resolution(points):
+def coordinate_resolution(points: ArrayLike) -> float:
     """A few units in the last place of the largest coordinate (how far rounding can move a point)."""
     return 4 * np.finfo(np.float64).eps * (float(np.abs(points).max()) if len(points) else 0.0)
 
 
-def merge_points(xy, tol):
+def merge_points(xy: ArrayLike, tol: float) -> tuple[np.ndarray, np.ndarray]:
     """Merge coordinates closer than ``tol`` times :func:`length_scale` (chains merge transitively).
 
     Parameters
@@ -538,7 +545,7 @@ def merge_points(xy, tol):
     return xy[first[order]], rank[inv].astype(np.int64)
 
 
-def close_pairs(points, r):
+def close_pairs(points: ArrayLike, r: float) -> np.ndarray:
     """Every pair of points at Euclidean distance at most ``r``, as sorted rows ``(i, j)``, ``i < j``.
 
     Same pairs as ``scipy.spatial.cKDTree(points).query_pairs(r)``, sorted
@@ -597,7 +604,7 @@ def close_pairs(points, r):
 INCIDENCE_ULPS = 64
 
 
-def incidence_tolerance(a, b):
+def incidence_tolerance(a: ArrayLike, b: ArrayLike) -> np.ndarray:
     """How far from the segment ``a``-``b`` a point computed on it may lie: ``64 eps (|b - a| + max|coordinate|)``.
 
     A point computed on an edge as ``a + t (b - a)`` is off the edge's line by
@@ -623,7 +630,7 @@ def incidence_tolerance(a, b):
     return INCIDENCE_ULPS * np.finfo(np.float64).eps * (np.hypot(d[..., 0], d[..., 1]) + mag)
 
 
-def points_on_segments(a, b, p):
+def points_on_segments(a: ArrayLike, b: ArrayLike, p: ArrayLike) -> np.ndarray:
     """Whether each point ``p`` lies strictly inside the segment ``a``-``b``, up to rounding.
 
     True when the distance of ``p`` to the segment's line is at most

@@ -21,6 +21,7 @@ Examples
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from functools import cached_property
 
 import numpy as np
@@ -31,13 +32,13 @@ from .errors import InputError
 __all__ = ["Ragged", "polygons", "offsets_from_sizes", "readonly"]
 
 
-def readonly(a):
+def readonly(a: np.ndarray) -> np.ndarray:
     """Mark an ndarray read-only in place and return it."""
     a.flags.writeable = False
     return a
 
 
-def offsets_from_sizes(sizes):
+def offsets_from_sizes(sizes: ArrayLike) -> np.ndarray:
     """``offsets`` of shape ``(n + 1,)`` int64 from segment sizes ``(n,)``."""
     sizes = np.asarray(sizes, dtype=np.int64).reshape(-1)
     offsets = np.zeros(len(sizes) + 1, dtype=np.int64)
@@ -62,7 +63,7 @@ class Ragged:
 
     __slots__ = ("offsets", "__dict__")
 
-    def __init__(self, offsets, *, check=True):
+    def __init__(self, offsets: ArrayLike, *, check: bool = True) -> None:
         off = np.array(offsets, dtype=np.int64).reshape(-1)
         if check:
             if len(off) == 0 or off[0] != 0:
@@ -72,7 +73,7 @@ class Ragged:
         self.offsets = readonly(off)
 
     @classmethod
-    def from_sizes(cls, sizes):
+    def from_sizes(cls, sizes: ArrayLike) -> Ragged:
         """Segments of the given sizes, in order."""
         sizes = np.asarray(sizes, dtype=np.int64)
         if np.any(sizes < 0):
@@ -80,19 +81,19 @@ class Ragged:
         return cls(offsets_from_sizes(sizes), check=False)
 
     @classmethod
-    def from_owner(cls, owner, n=None):
+    def from_owner(cls, owner: ArrayLike, n: int | None = None) -> Ragged:
         """Segments from the (sorted, non-decreasing) segment index of each entry."""
         owner = np.asarray(owner, dtype=np.int64)
         n = (int(owner[-1]) + 1 if len(owner) else 0) if n is None else int(n)
         return cls.from_sizes(np.bincount(owner, minlength=n))
 
-    def __len__(self):
+    def __len__(self) -> int:
         return self.n
 
-    def __repr__(self):
+    def __repr__(self) -> str:
         return f"Ragged(n={self.n}, n_idx={self.n_idx})"
 
-    def __eq__(self, other):
+    def __eq__(self, other: object) -> bool:
         return isinstance(other, Ragged) and np.array_equal(self.offsets, other.offsets)
 
     __hash__ = None
@@ -146,7 +147,7 @@ class Ragged:
         prv[self.starts[ne]] = self.ends[ne] - 1
         return readonly(prv)
 
-    def sum(self, values):
+    def sum(self, values: ArrayLike) -> np.ndarray:
         """Sum of ``values`` (ragged along the first axis) per segment; empty segments give 0."""
         values = np.asarray(values)
         out = np.zeros((self.n,) + values.shape[1:], dtype=np.result_type(values.dtype, np.float64))
@@ -155,7 +156,7 @@ class Ragged:
             out[ne] = np.add.reduceat(values, self.starts[ne], axis=0)
         return out
 
-    def reduce(self, ufunc, values, empty):
+    def reduce(self, ufunc: np.ufunc, values: ArrayLike, empty: float) -> np.ndarray:
         """``ufunc.reduceat`` per segment (e.g. ``np.maximum``); empty segments get ``empty``."""
         values = np.asarray(values)
         out = np.full((self.n,) + values.shape[1:], empty, dtype=np.result_type(values.dtype, np.asarray(empty).dtype))
@@ -164,7 +165,7 @@ class Ragged:
             out[ne] = ufunc.reduceat(values, self.starts[ne], axis=0)
         return out
 
-    def take(self, segments):
+    def take(self, segments: ArrayLike) -> tuple[Ragged, np.ndarray]:
         """Select segments (in the given order).
 
         Returns
@@ -181,7 +182,7 @@ class Ragged:
         index = np.repeat(self.starts[segments] - sub.starts, sizes) + np.arange(sub.n_idx, dtype=np.int64)
         return sub, index
 
-    def by_size(self):
+    def by_size(self) -> Iterator[tuple[int, np.ndarray, np.ndarray]]:
         """Yield ``(k, segments, index)`` per distinct size ``k``, in increasing ``k``.
 
         ``index`` is the ``(m, k)`` matrix of flat positions of the ``m``
@@ -197,7 +198,7 @@ class Ragged:
             yield int(k), ids, self.starts[ids][:, None] + np.arange(k, dtype=np.int64)
 
 
-def polygons(polys, offsets: ArrayLike | Ragged | None = None, *, check: bool = False) -> tuple[np.ndarray, Ragged]:
+def polygons(polys: object, offsets: ArrayLike | Ragged | None = None, *, check: bool = False) -> tuple[np.ndarray, Ragged]:
     """The one coercer of polygon input: ``(xy, Ragged)`` from any accepted form.
 
     Parameters

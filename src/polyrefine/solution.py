@@ -38,12 +38,20 @@ points' shape or an InputError naming it) and :func:`locate`.
 
 from __future__ import annotations
 
-from typing import Protocol, runtime_checkable
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .errors import InputError
 from .ragged import offsets_from_sizes
+
+if TYPE_CHECKING:  # type names only: solution sits below mesh and problems in the layers
+    from .mesh import PolyMesh
+
+#: User data: a vectorized callable of ``(x, y)`` or a constant.
+Field = Callable[..., Any] | float | ArrayLike
 
 __all__ = ["Solution", "SolutionBase", "COMMON_KEYS", "STOKES_KEYS", "field_values", "pair_values", "locate",
            "check_cells"]
@@ -64,13 +72,13 @@ class Solution(Protocol):
     @property
     def ndofs(self) -> int: ...
 
-    def evaluate(self, points, cells=None): ...
+    def evaluate(self, points: ArrayLike, cells: ArrayLike | None = None) -> Any: ...
 
-    def errors(self, problem) -> dict: ...
+    def errors(self, problem: Any) -> dict: ...
 
-    def local_errors(self, problem) -> np.ndarray: ...
+    def local_errors(self, problem: Any) -> np.ndarray: ...
 
-    def estimate(self, problem) -> np.ndarray: ...
+    def estimate(self, problem: Any) -> np.ndarray: ...
 
 
 class SolutionBase:
@@ -87,7 +95,7 @@ class SolutionBase:
         return points, cells
 
 
-def require_exact(problem) -> None:
+def require_exact(problem: Any) -> None:
     """Raise InputError unless ``problem`` carries an exact solution (``u`` and ``grad``): errors need one."""
     if getattr(problem, "u", None) is None or getattr(problem, "grad", None) is None:
         name = getattr(problem, "name", "") or "given"
@@ -95,7 +103,7 @@ def require_exact(problem) -> None:
 
 
 # ------------------------------------------------------------ user data
-def field_values(fn, x, y, name: str) -> np.ndarray:
+def field_values(fn: Field, x: np.ndarray, y: np.ndarray, name: str) -> np.ndarray:
     """A scalar data function at points: ``fn(x, y)`` (callable) or the constant ``fn``.
 
     The result has the shape of ``x`` (a callable returning a 0-d scalar is
@@ -120,7 +128,7 @@ def field_values(fn, x, y, name: str) -> np.ndarray:
     return np.full(shape, c)
 
 
-def pair_values(fn, x, y, name: str):
+def pair_values(fn: Field, x: np.ndarray, y: np.ndarray, name: str) -> tuple[np.ndarray, np.ndarray]:
     """A vector data function at points: two arrays of the shape of ``x``.
 
     ``fn`` is a callable returning a pair ``(first, second)`` or a constant
@@ -135,7 +143,7 @@ def pair_values(fn, x, y, name: str):
 
 
 # ------------------------------------------------------------ points and cells
-def locate(mesh, points) -> np.ndarray:
+def locate(mesh: PolyMesh, points: ArrayLike) -> np.ndarray:
     """Cell containing each point (point-in-polygon with a shapely STRtree).
 
     Points on an edge or vertex get one of the touching cells.
@@ -183,7 +191,7 @@ def _shapely_cells(mesh):
     )
 
 
-def check_cells(cells, m, n_cells) -> np.ndarray:
+def check_cells(cells: ArrayLike, m: int, n_cells: int) -> np.ndarray:
     """``cells`` as int64 of shape ``(m,)`` with values in ``[0, n_cells)``, or InputError."""
     cells = np.asarray(cells)
     if cells.shape != (m,) or not np.issubdtype(cells.dtype, np.integer):

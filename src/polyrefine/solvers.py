@@ -27,11 +27,16 @@ Examples
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from . import dg, vem
 from . import problems as _problems
 from .errors import InputError
+from .mesh import PolyMesh
+from .problems import Problem
+from .solution import Solution
 
 __all__ = ["solve", "METHODS", "problem_kind", "as_problem", "check_method"]
 
@@ -39,7 +44,7 @@ __all__ = ["solve", "METHODS", "problem_kind", "as_problem", "check_method"]
 METHODS = ("vem", "dg")
 
 
-def problem_kind(problem) -> str:
+def problem_kind(problem: Problem) -> str:
     """"stokes", "advection" or "poisson" for a :class:`~polyrefine.problems.Problem`."""
     if getattr(problem, "is_stokes", False):
         return "stokes"
@@ -48,7 +53,7 @@ def problem_kind(problem) -> str:
     return "poisson"
 
 
-def as_problem(problem):
+def as_problem(problem: str | Problem) -> Problem:
     """A :class:`~polyrefine.problems.Problem` from a name or a Problem (InputError otherwise)."""
     if isinstance(problem, str):
         return _problems.get(problem)
@@ -58,7 +63,7 @@ def as_problem(problem):
     return problem
 
 
-def check_method(method: str, problem, degree=None):
+def check_method(method: str, problem: Problem, degree: int | None = None) -> tuple[str, int]:
     """Check that ``method`` solves ``problem`` at ``degree``; return ``(kind, degree)`` with the default degree.
 
     Raises
@@ -91,7 +96,8 @@ def check_method(method: str, problem, degree=None):
     return kind, int(degree)
 
 
-def solve(mesh, problem, method: str = "vem", degree: int | None = None, solver: str = "auto", **options):
+def solve(mesh: PolyMesh, problem: str | Problem, method: str = "vem", degree: int | None = None, solver: str = "auto",
+          **options: Any) -> Solution:
     """Solve a problem on a mesh with a method.
 
     Parameters
