@@ -528,7 +528,7 @@ def merge_points(xy: ArrayLike, tol: float) -> tuple[np.ndarray, np.ndarray]:
     """
     if len(xy) == 0:
         return xy.reshape(0, 2), np.zeros(0, dtype=np.int64)
-    from scipy.spatial import cKDTree  # lazy: scipy.spatial adds about 65 ms to ``import polyrefine``
+    from scipy.spatial import cKDTree  # lazy: scipy.spatial adds 40-65 ms to ``import polyrefine``
 
     tree = cKDTree(xy)
     pairs = tree.query_pairs(max(tol * length_scale(xy), coordinate_resolution(xy)), output_type="ndarray")
@@ -566,7 +566,7 @@ def close_pairs(points: ArrayLike, r: float) -> np.ndarray:
     -------
     ndarray of shape (n_pairs, 2), int64
     """
-    from scipy.spatial import cKDTree  # lazy: scipy.spatial adds about 65 ms to ``import polyrefine``
+    from scipy.spatial import cKDTree  # lazy: scipy.spatial adds 40-65 ms to ``import polyrefine``
 
     points = np.asarray(points, dtype=np.float64)
     n = len(points)

@@ -225,7 +225,7 @@ def single_threaded_blas():
 
 def _block_hierarchy(A, blocksize, B, symmetric):
     """pyamg smoothed aggregation on the BSR block graph with block Gauss-Seidel smoothing (module docstring)."""
-    import pyamg  # lazy: pyamg adds about 50 ms to ``import polyrefine``, only the "amg-cg" solver needs it
+    import pyamg  # lazy: pyamg adds 40-50 ms to ``import polyrefine``; only "amg-cg" needs it
 
     n = A.shape[0]
     if n % blocksize:
@@ -250,7 +250,7 @@ def _block_hierarchy(A, blocksize, B, symmetric):
 
 
 def _amg(A, b, symmetric, rtol, maxiter, blocksize=None, near_nullspace=None):
-    import pyamg  # lazy: about 50 ms to import, only this solver needs it
+    import pyamg  # lazy: 40-50 ms to import; only "amg-cg" needs it
 
     it = [0]
 

@@ -8,8 +8,8 @@ atomically) and are freed when dropped. Pass ``ax`` from
 ``matplotlib.pyplot.subplots()`` to draw into an interactive session instead.
 
 matplotlib is imported inside the functions, so ``import polyrefine`` stays
-light: ``matplotlib.figure`` alone takes about 1 s to import, more than the
-whole of polyrefine (0.8 s; ``python -X importtime``).
+light: ``matplotlib.figure`` alone takes 0.5-1 s to import, as long as the
+whole of polyrefine (``python -X importtime``).
 """
 
 from __future__ import annotations
@@ -92,7 +92,7 @@ def plot_mesh(
     >>> ax = plot_mesh(mesh, cell_values="CR")  # doctest: +SKIP
     >>> ax.figure.savefig("mesh.png")           # doctest: +SKIP
     """
-    from matplotlib.collections import PolyCollection
+    from matplotlib.collections import PolyCollection  # lazy: see the module docstring
 
     values, name = _cell_values(mesh, cell_values)
     # keep dense meshes readable: sizes scale with the typical cell width
@@ -253,7 +253,7 @@ def savefig(fig, path, dpi=150, **kwargs):
     InputError
         A non-positive or non-finite ``dpi``, or a raster image too large.
     """
-    import matplotlib
+    import matplotlib  # lazy: see the module docstring
 
     path = Path(path)
     fmt = kwargs.get("format") or path.suffix.lower().lstrip(".") or matplotlib.rcParams["savefig.format"]
@@ -274,7 +274,7 @@ def savefig(fig, path, dpi=150, **kwargs):
 
 
 def _new_figure(figsize):
-    from matplotlib.figure import Figure
+    from matplotlib.figure import Figure  # lazy: see the module docstring
 
     return Figure(figsize=figsize, layout="constrained")
 

@@ -318,7 +318,7 @@ def _inradius_convex_full(xy, offsets, ids, k):
 
 def _inradius_shapely(xy, offsets, ids, rtol):
     """Inscribed radius of polygons ``ids`` by shapely's maximum_inscribed_circle, to ``rtol * diam``."""
-    import shapely  # lazy: shapely adds about 27 ms to ``import polyrefine``, only non-convex cells need it
+    import shapely  # lazy: shapely adds 20-27 ms to ``import polyrefine``; only non-convex cells need it
 
     sub, idx = Ragged(offsets, check=False).take(ids)
     rings = shapely.linearrings(xy[idx], indices=sub.owner)

@@ -162,7 +162,7 @@ def locate(mesh: PolyMesh, points: ArrayLike) -> np.ndarray:
     InputError
         If a point lies outside every cell.
     """
-    import shapely  # lazy: shapely adds about 27 ms to ``import polyrefine``, point location alone needs it
+    import shapely  # lazy: shapely adds 20-27 ms to ``import polyrefine``; only point location needs it
 
     points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
     tree = shapely.STRtree(_shapely_cells(mesh))
@@ -178,7 +178,7 @@ def locate(mesh: PolyMesh, points: ArrayLike) -> np.ndarray:
 
 def _shapely_cells(mesh):
     """The cells as an array of shapely polygons (vectorized, via closed ragged rings)."""
-    import shapely  # lazy: shapely adds about 27 ms to ``import polyrefine``, point location alone needs it
+    import shapely  # lazy: shapely adds 20-27 ms to ``import polyrefine``; only point location needs it
 
     sizes = np.asarray(mesh.cell_sizes)
     ring = offsets_from_sizes(sizes + 1)

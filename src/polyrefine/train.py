@@ -184,10 +184,10 @@ def confusion_matrix(true, pred, labels):
 
 def plot_confusion(cm, labels, title=""):
     """Figure of a confusion matrix, rows = true class, columns = predicted, in percent of the row."""
-    import matplotlib  # lazy: matplotlib stays out of the modules below plot (docs/design.md §1.1)
+    import matplotlib  # lazy: 0.5-1 s to import, and pyplot must come after the backend choice
 
     matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # lazy, as matplotlib above
 
     cm = np.asarray(cm, dtype=np.float64)
     pct = 100 * cm / np.maximum(cm.sum(axis=1, keepdims=True), 1)

@@ -69,10 +69,10 @@ def check_output(path, extensions=None, what="output"):
 
 def agg_formats() -> set[str]:
     """Extensions (with the dot) of the image formats matplotlib can save; selects the Agg backend."""
-    import matplotlib  # lazy, as everywhere outside plot: matplotlib.figure costs about 1 s to import
+    import matplotlib  # lazy: matplotlib.figure takes 0.5-1 s to import
 
     matplotlib.use("Agg")
-    from matplotlib.figure import Figure
+    from matplotlib.figure import Figure  # lazy, as matplotlib above
 
     return {f".{e}" for e in Figure().canvas.get_supported_filetypes()}
 
@@ -99,7 +99,7 @@ def progress(iterable, total=None, description="working", enabled=None):
     if not enabled:
         yield from iterable
         return
-    # lazy: rich.progress costs about 45 ms to import, and only a run on a terminal shows a bar
+    # lazy: rich.progress takes 40-45 ms to import, and only a run on a terminal shows a bar
     from rich.console import Console
     from rich.progress import track
 

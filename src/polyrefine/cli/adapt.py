@@ -97,7 +97,7 @@ def _rows(hist) -> list:
 
 
 def _plot(hist, path):
-    from matplotlib.figure import Figure  # lazy, as everywhere outside plot: it costs about 1 s to import
+    from matplotlib.figure import Figure  # lazy: 0.5-1 s to import
 
     fig = Figure(figsize=(5.5, 4.2), layout="constrained")
     ax = fig.subplots()
@@ -117,7 +117,7 @@ def _plot(hist, path):
 
 
 def run(args):
-    import matplotlib  # lazy, as everywhere outside plot: about 1 s to import
+    import matplotlib  # lazy: 0.5-1 s to import
 
     matplotlib.use("Agg")
     if args.steps < 0:
@@ -142,7 +142,7 @@ def run(args):
     show = sys.stderr.isatty() and not args.no_progress
     bar = None
     if show:
-        # lazy: rich.progress costs about 45 ms to import, and only a run on a terminal shows a bar
+        # lazy: rich.progress takes 40-45 ms to import, and only a run on a terminal shows a bar
         from rich.console import Console
         from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 

@@ -31,7 +31,7 @@ def run(args):
     if args.dpi <= 0:
         raise CLIError(f"--dpi must be positive, got {args.dpi}")
     mesh = read_mesh(args.file)
-    from matplotlib import colormaps  # lazy: matplotlib costs about 1 s to import (agg_formats loaded it already)
+    from matplotlib import colormaps  # lazy: 0.5-1 s to import (agg_formats loaded it already)
 
     if args.cmap not in colormaps:
         raise CLIError(f"unknown colour map {args.cmap!r}")
