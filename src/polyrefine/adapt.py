@@ -423,7 +423,10 @@ def mark_max(indicators, theta: float = 0.5) -> np.ndarray:
 
 
 def select(indicators, marking: str = "fraction", *, fraction: float = 1.0, theta: float = 0.5) -> np.ndarray:
-    """Mark cells by one of :data:`MARKINGS`: "fraction" (:func:`mark`), "bulk" (:func:`mark_bulk`), "max" (:func:`mark_max`)."""
+    """Mark cells by one of :data:`MARKINGS`.
+
+    "fraction" (:func:`mark`), "bulk" (:func:`mark_bulk`), "max" (:func:`mark_max`).
+    """
     if marking == "fraction":
         return mark(indicators, fraction)
     if marking == "bulk":

@@ -365,7 +365,8 @@ def solve(A, b, solver: str = "auto", *, perm=None, coords=None, static_pivoting
     elif solver == "nested-dissection":
         if perm is None:
             if coords is None:
-                raise InputError("solver 'nested-dissection' needs an elimination order perm or coordinates of the unknowns")
+                raise InputError("solver 'nested-dissection' needs an elimination order perm "
+                                 "or coordinates of the unknowns")
             perm = graph_nested_dissection(A, coords)
         x = direct_solve(A, b, perm, static_pivoting=static_pivoting)
     else:

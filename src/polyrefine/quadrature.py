@@ -357,7 +357,8 @@ def _ear_clip(P, ids, chunk_entries=4_000_000):
     last = 2.0 * _tri_area(P[rows, a], P[rows, i], P[rows, b])
     if np.any(last <= eps):
         bad = int(ids[np.flatnonzero(last <= eps)[0]])
-        raise InputError(f"polygon {bad}: ear clipping left a degenerate triangle (is it simple and counter-clockwise?)")
+        raise InputError(f"polygon {bad}: ear clipping left a degenerate triangle "
+                         "(is it simple and counter-clockwise?)")
     return out
 
 
@@ -426,7 +427,8 @@ class CellQuadrature:
         if values.ndim >= 2 and values.shape[:2] == self.tri_weights.shape and values.shape[:1] != self.weights.shape:
             values = values.reshape((len(self.weights),) + values.shape[2:])
         if values.shape[:1] != self.weights.shape:
-            raise InputError(f"values must have {len(self.weights)} rows (one per quadrature point), got {values.shape}")
+            raise InputError(f"values must have {len(self.weights)} rows (one per quadrature point), "
+                             f"got {values.shape}")
         flat = values.reshape(len(self.weights), -1) * self.weights[:, None]
         out = np.stack(
             [np.bincount(self.cell, weights=flat[:, j], minlength=self.n_cells) for j in range(flat.shape[1])], axis=1

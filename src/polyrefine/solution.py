@@ -124,7 +124,9 @@ def field_values(fn: Field, x: np.ndarray, y: np.ndarray, name: str) -> np.ndarr
     try:
         c = float(fn)
     except (TypeError, ValueError):
-        raise InputError(f"{name} must be a vectorized callable of (x, y) or a number, got {type(fn).__name__}") from None
+        raise InputError(
+            f"{name} must be a vectorized callable of (x, y) or a number, got {type(fn).__name__}"
+        ) from None
     return np.full(shape, c)
 
 

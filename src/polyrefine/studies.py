@@ -181,7 +181,7 @@ _METHOD = {"vem": "VEM", "dg": "PolyDG p=1"}
 
 
 def _figure(figsize):
-    from matplotlib.figure import Figure  # lazy: matplotlib.figure takes 0.5-1 s to import, as long as all of polyrefine
+    from matplotlib.figure import Figure  # lazy: 0.5-1 s to import, as long as all of polyrefine
 
     return Figure(figsize=figsize, layout="constrained")
 

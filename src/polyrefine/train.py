@@ -176,7 +176,8 @@ def confusion_matrix(true, pred, labels):
     true, pred = np.asarray(true), np.asarray(pred)
     for what, v in (("true", true), ("predicted", pred)):
         if not np.all(np.isin(v, labels)):
-            raise ValueError(f"{what} labels {sorted(set(v.tolist()) - set(labels.tolist()))} are not in {labels.tolist()}")
+            extra = sorted(set(v.tolist()) - set(labels.tolist()))
+            raise ValueError(f"{what} labels {extra} are not in {labels.tolist()}")
     t = np.searchsorted(labels, true)
     p = np.searchsorted(labels, pred)
     return np.bincount(t * len(labels) + p, minlength=len(labels) ** 2).reshape(len(labels), len(labels))
@@ -347,7 +348,8 @@ def train(
                                               rank_kwargs=rank_kwargs, balance="repeat")
         missing = sorted(set(labels) - set(np.unique(data.labels).tolist()))
         if missing or min(dataset_meta["label_counts"].values()) < 5:
-            raise ValueError(f"the ranked dataset has too few cells of labels {missing or labels}: {dataset_meta['label_counts_unique']}")
+            raise ValueError(f"the ranked dataset has too few cells of labels {missing or labels}: "
+                             f"{dataset_meta['label_counts_unique']}")
     else:
         raise ValueError(f"source must be 'synthetic' or 'ranked', got {source!r}")
     images = torch.from_numpy(raster.rasterize(data.ragged(), size=size))

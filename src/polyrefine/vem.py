@@ -71,7 +71,9 @@ def _as_field(value, name):
     try:
         c = float(value)
     except (TypeError, ValueError):
-        raise InputError(f"{name} must be a vectorized callable f(x, y) or a number, got {type(value).__name__}") from None
+        raise InputError(
+            f"{name} must be a vectorized callable f(x, y) or a number, got {type(value).__name__}"
+        ) from None
     if not np.isfinite(c):
         raise InputError(f"{name} must be finite, got {c}")
     return lambda x, y: np.full(np.broadcast(x, y).shape, c)

@@ -1,4 +1,4 @@
-"""``polyrefine adapt MESH_OR_DOMAIN --problem NAME --method vem|dg [--strategy S] [--estimator E] [--marking M] -o DIR``.
+"""``polyrefine adapt MESH_OR_DOMAIN --problem NAME --method vem|dg [--strategy S] [--marking M] -o DIR``.
 
 Run an adaptive loop (:func:`polyrefine.adapt.run`) from a mesh file or a
 built-in domain ("lshape": 12 squares of the L-shape, "square": the

@@ -1,4 +1,4 @@
-"""``polyrefine refine IN -o OUT [--strategy cnn-rp] [--steps N] [--model NAME] [--order ...] [--fraction R --marker M]``.
+"""``polyrefine refine IN -o OUT [--strategy S] [--steps N] [--model NAME] [--fraction R --marker M]``.
 
 Refine a mesh file ``--steps`` times and write the result with cell data:
 
@@ -150,7 +150,8 @@ def run(args):
         data = mesh.cell_data
         if args.marker not in data:
             have = ", ".join(sorted(data)) or "none"
-            raise CLIError(f"unknown marker {args.marker!r}: use {', '.join(MARKERS)} or a cell-data field of {args.input} ({have})")
+            raise CLIError(f"unknown marker {args.marker!r}: use {', '.join(MARKERS)} "
+                           f"or a cell-data field of {args.input} ({have})")
         field = np.asarray(data[args.marker], dtype=float).reshape(mesh.n_cells, -1)[:, 0]
     classifier = None
     if strategy.needs_classifier:
@@ -192,7 +193,8 @@ def run(args):
     if str(args.output).lower().endswith(".off"):
         cell_data = None  # OFF stores no cell data
     out = io.write(args.output, mesh, cell_data=cell_data)
-    print(f"{args.input}: {n0} cells -> {mesh.n_cells} cells ({args.strategy}, {args.steps} step(s), {args.order}) in {elapsed:.2f} s")
+    print(f"{args.input}: {n0} cells -> {mesh.n_cells} cells ({args.strategy}, {args.steps} step(s), {args.order}) "
+          f"in {elapsed:.2f} s")
     if n_fallback:
         print(f"  convex-decomposition fallback on {n_fallback} cell(s) in all")
     if dropped:

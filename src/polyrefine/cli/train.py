@@ -70,7 +70,8 @@ def run(args):
     params = ShapeParams(**overrides)
     if ranked:
         if overrides:
-            raise CLIError("--noise, --max-aspect and --max-extra shape the synthetic polygons; --labels ranked uses real cells")
+            raise CLIError("--noise, --max-aspect and --max-extra shape the synthetic polygons; "
+                           "--labels ranked uses real cells")
         recipe = dict(train.RECIPES["cnn4-ranked"])
         kw = dict(recipe, labels=labels, per_class=args.per_class or recipe["per_class"],
                   max_epochs=args.max_epochs or recipe["max_epochs"],
