@@ -58,14 +58,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import classify as _classify
 from . import estimators as _estimators
+from . import refinement as _refinement
 from . import solvers as _solvers
-from .classify import DEFAULT as _DEFAULT_CLASSIFIER
-from .classify import resolve as _resolve
 from .errors import InputError
 from .mesh import PolyMesh
-from .refinement import get_strategy as _get_strategy
-from .refinement import refine as _refine
 from .solvers import as_problem as _as_problem
 from .solvers import check_method as _check_method
 
@@ -267,7 +265,8 @@ class History:
 # ----------------------------------------------------------------- timing
 def _classifier_for(strategy, classifier):
     """The classifier a refinement with ``strategy`` uses: None if it needs none, else the resolved one."""
-    return _resolve(classifier) if _get_strategy(strategy).needs_classifier else None
+    # through the modules, not names bound here: a test or a user may replace classify.resolve
+    return _classify.resolve(classifier) if _refinement.get_strategy(strategy).needs_classifier else None
 
 
 def _classifier_name(requested, clf):
@@ -276,7 +275,7 @@ def _classifier_name(requested, clf):
     if isinstance(requested, str):
         return requested
     if requested is None:
-        return _DEFAULT_CLASSIFIER
+        return _classify.DEFAULT
     return str(getattr(clf, "name", type(clf).__name__))
 
 
@@ -303,7 +302,7 @@ def refine_timed(mesh: PolyMesh, strategy: str = "cnn-rp", marked=None, classifi
     """
     clf = _classifier_for(strategy, classifier)
     t0 = time.perf_counter()
-    res = _refine(mesh, strategy=strategy, marked=marked, classifier=clf, order=order, result=True, **kwargs)
+    res = _refinement.refine(mesh, strategy=strategy, marked=marked, classifier=clf, order=order, result=True, **kwargs)
     total = time.perf_counter() - t0
     classify_s = res.timings["classify"]
     return res.mesh, {"classify": classify_s, "refine": max(total - classify_s, 0.0)}, res.n_classified

@@ -36,10 +36,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import classify, io
+from .. import classify, io, refinement
 from ..adapt import mark
 from ..classify.base import check_cell_labels
-from ..refinement import STRATEGIES, refine
+from ..refinement import STRATEGIES
 from . import CLIError
 from ._common import check_output, progress, read_mesh
 
@@ -175,7 +175,7 @@ def run(args):
         if args.fraction < 1:
             marked = np.zeros(mesh.n_cells, dtype=bool)  # a bool mask: never mistaken for indices
             marked[mark(_marker_values(mesh, args.marker, field, rng), args.fraction)] = True
-        res = refine(mesh, strategy, marked=marked, classifier=classifier, order=args.order, center=args.center,
+        res = refinement.refine(mesh, strategy, marked=marked, classifier=classifier, order=args.order, center=args.center,
                      result=True)
         new = res.mesh
         n_fallback += res.n_fallback

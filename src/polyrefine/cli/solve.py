@@ -11,10 +11,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import io, problems
+from .. import io, problems, solvers
 from ..errors import InputError
 from ..linalg import SOLVERS
-from ..solvers import check_method, solve
 from . import CLIError
 from ._common import check_output, read_mesh
 
@@ -69,7 +68,7 @@ def _check_beta(problem, mesh, path):
 def _solve(mesh, problem, args):
     """:func:`polyrefine.solvers.solve`, with a singular system reported as bad input (one line, exit 2)."""
     try:
-        return solve(mesh, problem, args.method, args.degree, solver=args.solver)
+        return solvers.solve(mesh, problem, args.method, args.degree, solver=args.solver)
     except RuntimeError as exc:
         if "singular" not in str(exc).lower():
             raise
@@ -79,7 +78,7 @@ def _solve(mesh, problem, args):
 
 def run(args):
     problem = problems.get(args.problem)
-    check_method(args.method, problem, args.degree)  # bad input fails before the mesh is read
+    solvers.check_method(args.method, problem, args.degree)  # bad input fails before the mesh is read
     if args.output:
         check_output(args.output, io.FORMATS, "mesh")  # before solving: a typo must not cost the solve
         if str(args.output).lower().endswith(".off"):
