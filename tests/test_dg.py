@@ -4,11 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from test_dg_meshes import MESHES, chevrons, hanging, triangles, u_shapes, voronoi
 
 import polyrefine as pr
 from polyrefine import dg
-from test_dg_meshes import MESHES, chevrons, hanging, triangles, u_shapes, voronoi
-
 
 
 def polynomial(degree, rng):
@@ -20,15 +19,15 @@ def polynomial(degree, rng):
         return x**a * y**b if a >= 0 and b >= 0 else 0.0 * x
 
     def u(x, y):
-        return sum(ci * mono(x, y, a, b) for ci, (a, b) in zip(c, ab))
+        return sum(ci * mono(x, y, a, b) for ci, (a, b) in zip(c, ab, strict=True))
 
     def grad(x, y):
-        gx = sum(ci * a * mono(x, y, a - 1, b) for ci, (a, b) in zip(c, ab))
-        gy = sum(ci * b * mono(x, y, a, b - 1) for ci, (a, b) in zip(c, ab))
+        gx = sum(ci * a * mono(x, y, a - 1, b) for ci, (a, b) in zip(c, ab, strict=True))
+        gy = sum(ci * b * mono(x, y, a, b - 1) for ci, (a, b) in zip(c, ab, strict=True))
         return gx + 0 * x, gy + 0 * x
 
     def lap(x, y):
-        return sum(ci * (a * (a - 1) * mono(x, y, a - 2, b) + b * (b - 1) * mono(x, y, a, b - 2)) for ci, (a, b) in zip(c, ab)) + 0 * x
+        return sum(ci * (a * (a - 1) * mono(x, y, a - 2, b) + b * (b - 1) * mono(x, y, a, b - 2)) for ci, (a, b) in zip(c, ab, strict=True)) + 0 * x
 
     return u, grad, lap
 

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from test_dg_meshes import MESHES, voronoi
 
 import polyrefine as pr
 from polyrefine import dg
-from test_dg_meshes import MESHES, voronoi
 
 
 class Poly:

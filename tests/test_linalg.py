@@ -13,7 +13,8 @@ from polyrefine.errors import InputError
 
 def sipg(n_cells, degree=1, rng=0):
     m = pr.meshes.voronoi(n_cells, rng=rng)
-    f = lambda x, y: 2 * np.pi**2 * np.sin(np.pi * x) * np.sin(np.pi * y)
+    def f(x, y):
+        return 2 * np.pi**2 * np.sin(np.pi * x) * np.sin(np.pi * y)
     space = DGSpace(m, degree, 10.0)
     s = assemble(space, f, 0.0)
     return m, space, s.A, s.b
@@ -77,7 +78,8 @@ def test_block_amg_iterations_nearly_mesh_independent():
 
 def test_auto_switches_above_threshold(monkeypatch):
     m = pr.meshes.voronoi(800, rng=3)
-    f = lambda x, y: 2 * np.pi**2 * np.sin(np.pi * x) * np.sin(np.pi * y)
+    def f(x, y):
+        return 2 * np.pi**2 * np.sin(np.pi * x) * np.sin(np.pi * y)
     lu = dg.solve_poisson(m, f, 0.0)
     assert lu.solver == "nested-dissection"
     # below the threshold "auto" is the nested-dissection LU to the bit
@@ -104,7 +106,8 @@ def test_vem_amg_iterations_stay_flat():
     Measured (Voronoi): 3000 -> 30000 cells 16 -> 19 iterations (pyamg's default threshold 0: 20 -> 32),
     10^6 cells 24 (default: 54).
     """
-    f = lambda x, y: 2 * np.pi**2 * np.sin(np.pi * x) * np.sin(np.pi * y)
+    def f(x, y):
+        return 2 * np.pi**2 * np.sin(np.pi * x) * np.sin(np.pi * y)
     its = []
     for n in (3000, 30000):
         sol = pr.vem.solve_poisson(pr.meshes.voronoi(n, rng=0), f, 0.0, solver="amg-cg")

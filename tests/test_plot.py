@@ -22,7 +22,7 @@ def test_plot_mesh_artists():
     (coll,) = [c for c in ax.collections if isinstance(c, PolyCollection)]
     paths = coll.get_paths()
     assert len(paths) == mesh.n_cells
-    for p, poly in zip(paths, mesh.polygons()):
+    for p, poly in zip(paths, mesh.polygons(), strict=True):
         np.testing.assert_allclose(p.vertices[: len(poly)], poly)
     np.testing.assert_array_equal(coll.get_array(), [0.1, 0.2, 0.3, 0.4])
     (dots,) = ax.lines  # all vertices in one Line2D of markers, the aligned vertex (1, 0.5) included
@@ -81,7 +81,7 @@ def test_plot_metrics_panels(tmp_path, kind):
             assert [t.get_text() for t in ax.get_xticklabels()] == list(by)
     if kind == "box":
         # the median lines sit at the medians of the data
-        for ax, key in zip(axes, quality.METRICS):
+        for ax, key in zip(axes, quality.METRICS, strict=True):
             medians = [ln.get_ydata()[0] for ln in ax.lines if len(ln.get_xdata()) == 2 and ln.get_ydata()[0] == ln.get_ydata()[1]]
             for s in by:
                 assert any(np.isclose(m, np.median(by[s][key])) for m in medians)

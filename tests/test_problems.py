@@ -46,8 +46,10 @@ def test_scalar_problem_vanishes_on_boundary(name):
 def test_stokes_problem():
     prob = problems.get("stokes")
     assert prob.is_stokes
-    u1 = lambda x, y: prob.u(x, y)[0]
-    u2 = lambda x, y: prob.u(x, y)[1]
+    def u1(x, y):
+        return prob.u(x, y)[0]
+    def u2(x, y):
+        return prob.u(x, y)[1]
     (a, b), (c, d) = prob.grad(X, Y)
     np.testing.assert_allclose(np.stack([a, b]), np.stack(_fd_grad(u1, X, Y)), atol=1e-5)
     np.testing.assert_allclose(np.stack([c, d]), np.stack(_fd_grad(u2, X, Y)), atol=1e-5)

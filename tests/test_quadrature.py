@@ -120,7 +120,7 @@ def test_triangulation_fan_where_valid_ear_clipping_elsewhere():
     assert tri.fan[6]
     counts = np.bincount(tri.cell)
     sizes = [len(p) for p in polys]
-    assert [counts[i] for i in range(len(polys))] == [s if f else s - 2 for s, f in zip(sizes, tri.fan)]
+    assert [counts[i] for i in range(len(polys))] == [s if f else s - 2 for s, f in zip(sizes, tri.fan, strict=True)]
 
 
 def test_ear_clipping_everywhere_batched_random_polygons():

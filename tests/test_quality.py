@@ -88,7 +88,7 @@ def test_inscribed_radius_exact_against_linprog():
     rng = np.random.default_rng(1)
     polys = [random_convex(rng, int(rng.integers(3, 15))) for _ in range(40)]
     got = quality.inscribed_radius(polys)
-    for p, r in zip(polys, got):
+    for p, r in zip(polys, got, strict=True):
         e = np.roll(p, -1, axis=0) - p
         nrm = np.c_[-e[:, 1], e[:, 0]] / np.hypot(e[:, 0], e[:, 1])[:, None]  # inward
         # max r s.t. n_i . x - r >= n_i . p_i

@@ -77,7 +77,7 @@ def test_by_size_batches_cover_every_segment_once():
     for k, ids, idx in r.by_size():
         ks.append(k)
         assert idx.shape == (len(ids), k)
-        for s, row in zip(ids, idx):
+        for s, row in zip(ids, idx, strict=True):
             assert SIZES[s] == k
             assert row.tolist() == list(range(r.offsets[s], r.offsets[s + 1]))
         seen.extend(ids.tolist())

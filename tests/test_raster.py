@@ -77,7 +77,7 @@ def test_random_polygons_match_reference_and_non_convex():
         r = rng.uniform(0.3, 1.0, k)  # star-shaped, usually non-convex
         polys.append(np.c_[r * np.cos(t), r * np.sin(t)])
     imgs = rasterize(polys, size=32)
-    for p, img in zip(polys, imgs):
+    for p, img in zip(polys, imgs, strict=True):
         np.testing.assert_array_equal(img, reference_image(p, 32))
 
 
@@ -107,7 +107,7 @@ def test_aligned_vertices_do_not_change_the_image():
 
 def test_batches_threads_and_input_forms_agree(monkeypatch):
     rng = np.random.default_rng(5)
-    polys = [regular(int(k), a, s) for k, a, s in zip(rng.integers(3, 12, 300), rng.uniform(0, 6, 300), rng.uniform(0.1, 5, 300))]
+    polys = [regular(int(k), a, s) for k, a, s in zip(rng.integers(3, 12, 300), rng.uniform(0, 6, 300), rng.uniform(0.1, 5, 300), strict=True)]
     monkeypatch.setattr(raster, "_BATCH", 64)
     monkeypatch.setenv("POLYREFINE_THREADS", "2")
     many = rasterize(polys, size=16)

@@ -3,8 +3,7 @@ import pytest
 import shapely
 from matplotlib.path import Path
 
-from polyrefine import shapes
-from polyrefine import geometry
+from polyrefine import geometry, shapes
 from polyrefine.shapes import ShapeParams, generate, perturbed_polygons
 
 
@@ -18,7 +17,8 @@ def brute_simple(p):
     segs = [(p[i], p[(i + 1) % k]) for i in range(k)]
 
     def inter(a, b, c, d):
-        o = lambda u, v, w: np.sign((v[0] - u[0]) * (w[1] - u[1]) - (v[1] - u[1]) * (w[0] - u[0]))
+        def o(u, v, w):
+            return np.sign((v[0] - u[0]) * (w[1] - u[1]) - (v[1] - u[1]) * (w[0] - u[0]))
         return o(a, b, c) != o(a, b, d) and o(c, d, a) != o(c, d, b)
 
     for i in range(k):
@@ -47,7 +47,7 @@ def test_samples_are_simple_ccw_with_aligned_extra_vertices():
     sizes = np.diff(ds.offsets)
     extra = sizes - ds.labels
     assert extra.min() == 0 and extra.max() == 3
-    for poly, L in zip(ds.polygons(), ds.labels):
+    for poly, L in zip(ds.polygons(), ds.labels, strict=True):
         assert signed_area(poly) > 0
         # exactly L vertices turn; the others are aligned with their neighbours
         a = poly - np.roll(poly, 1, axis=0)

@@ -25,7 +25,7 @@ def test_architecture_is_the_papers():
     assert all(c.kernel_size == (3, 3) and c.padding == (1, 1) for c in convs)
     assert sum(isinstance(m, torch.nn.BatchNorm2d) for m in net.modules()) == 6
     assert sum(isinstance(m, torch.nn.MaxPool2d) for m in net.modules()) == 5
-    n_conv = sum(9 * a * b + b + 2 * b for a, b in zip((1, 2, 4, 8, 16, 32), (2, 4, 8, 16, 32, 64)))
+    n_conv = sum(9 * a * b + b + 2 * b for a, b in zip((1, 2, 4, 8, 16, 32), (2, 4, 8, 16, 32, 64), strict=True))
     assert sum(p.numel() for p in net.parameters()) == n_conv + 64 * 4 * 4 + 4
     assert net(torch.zeros(5, 1, 64, 64)).shape == (5, 4)
     with pytest.raises(ValueError):
