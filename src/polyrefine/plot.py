@@ -8,15 +8,19 @@ atomically) and are freed when dropped. Pass ``ax`` from
 ``matplotlib.pyplot.subplots()`` to draw into an interactive session instead.
 
 matplotlib is imported inside the functions, so ``import polyrefine`` stays
-light.
+light: ``matplotlib.figure`` alone takes 0.5-1 s to import, as long as the
+whole of polyrefine (``python -X importtime``).
 """
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
-from . import geometry
+from . import geometry, quality
 from .errors import InputError
+from .io import atomic_path
 
 __all__ = ["plot_mesh", "plot_metrics", "savefig", "KINDS", "MAX_PIXELS"]
 
@@ -88,7 +92,7 @@ def plot_mesh(
     >>> ax = plot_mesh(mesh, cell_values="CR")  # doctest: +SKIP
     >>> ax.figure.savefig("mesh.png")           # doctest: +SKIP
     """
-    from matplotlib.collections import PolyCollection
+    from matplotlib.collections import PolyCollection  # lazy: see the module docstring
 
     values, name = _cell_values(mesh, cell_values)
     # keep dense meshes readable: sizes scale with the typical cell width
@@ -164,8 +168,6 @@ def plot_metrics(
     matplotlib.figure.Figure
         With one Axes per metric, titled with the metric's name.
     """
-    from . import quality
-
     if kind not in KINDS:
         raise InputError(f"unknown plot kind {kind!r}; choose one of {', '.join(KINDS)}")
     data = dict(metrics_by_strategy)
@@ -188,12 +190,12 @@ def plot_metrics(
     axes = fig.subplots(nrows, ncols, squeeze=False).ravel()
     colours = [f"C{i % 10}" for i in range(len(names))]
     pos = np.arange(1, len(names) + 1)
-    for ax, key in zip(axes, metrics):
+    for ax, key in zip(axes, metrics, strict=False):  # spare panels stay empty
         values = [np.asarray(data[s][key], dtype=np.float64).ravel() for s in names]
         values = [v[np.isfinite(v)] for v in values]
         if kind == "hist":
             edges = np.linspace(0.0, 1.0, bins + 1)
-            for v, s, c in zip(values, names, colours):
+            for v, s, c in zip(values, names, colours, strict=True):
                 w = np.full(len(v), 1.0 / max(len(v), 1))
                 ax.hist(np.clip(v, 0, 1), bins=edges, weights=w, histtype="step", color=c, label=s, linewidth=1.4)
             ax.set_xlim(0, 1)
@@ -203,14 +205,14 @@ def plot_metrics(
             shown = [v if len(v) else np.array([np.nan]) for v in values]
             if kind == "box":
                 art = ax.boxplot(shown, positions=pos, widths=0.6, patch_artist=True, showfliers=True)
-                for patch, c in zip(art["boxes"], colours):
+                for patch, c in zip(art["boxes"], colours, strict=True):
                     patch.set_facecolor(c)
                     patch.set_alpha(0.55)
             else:
                 ok = [i for i, v in enumerate(values) if len(v)]
                 if ok:
                     art = ax.violinplot([values[i] for i in ok], positions=pos[ok], widths=0.7, showmedians=True)
-                    for body, i in zip(art["bodies"], ok):
+                    for body, i in zip(art["bodies"], ok, strict=True):
                         body.set_facecolor(colours[i])
             ax.set_xticks(pos, names, rotation=30 if len(names) > 3 else 0)
             ax.set_xlim(0.4, len(names) + 0.6)
@@ -251,11 +253,7 @@ def savefig(fig, path, dpi=150, **kwargs):
     InputError
         A non-positive or non-finite ``dpi``, or a raster image too large.
     """
-    from pathlib import Path
-
-    import matplotlib
-
-    from .io import atomic_path
+    import matplotlib  # lazy: see the module docstring
 
     path = Path(path)
     fmt = kwargs.get("format") or path.suffix.lower().lstrip(".") or matplotlib.rcParams["savefig.format"]
@@ -276,7 +274,7 @@ def savefig(fig, path, dpi=150, **kwargs):
 
 
 def _new_figure(figsize):
-    from matplotlib.figure import Figure
+    from matplotlib.figure import Figure  # lazy: see the module docstring
 
     return Figure(figsize=figsize, layout="constrained")
 
@@ -286,8 +284,6 @@ def _cell_values(mesh, cell_values):
         return None, None
     name = None
     if isinstance(cell_values, str):
-        from . import quality
-
         name = cell_values
         data = mesh.cell_data
         if name in quality.METRICS:

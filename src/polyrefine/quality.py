@@ -39,7 +39,7 @@ from itertools import combinations
 
 import numpy as np
 
-from . import geometry
+from . import geometry, ragged
 from .errors import InputError
 from .ragged import Ragged
 
@@ -155,7 +155,7 @@ def inscribed_radius(xy, offsets=None, rtol: float = 1e-7) -> np.ndarray:
 
     Parameters
     ----------
-    xy : ndarray of shape (n_idx, 2), or anything :func:`polyrefine.geometry.ragged` accepts
+    xy : ndarray of shape (n_idx, 2), or anything :func:`polyrefine.ragged.polygons` accepts
     offsets : ndarray of shape (n_polygons + 1,), optional
     rtol : float
         Tolerance relative to each polygon's diameter for the shapely path.
@@ -164,7 +164,8 @@ def inscribed_radius(xy, offsets=None, rtol: float = 1e-7) -> np.ndarray:
     -------
     ndarray of shape (n_polygons,)
     """
-    xy, offsets = geometry.as_ragged(xy, offsets)
+    xy, rag = ragged.polygons(xy, offsets)
+    offsets = rag.offsets
     n = len(offsets) - 1
     out = np.full(n, np.nan)
     sizes = np.diff(offsets)
@@ -317,7 +318,7 @@ def _inradius_convex_full(xy, offsets, ids, k):
 
 def _inradius_shapely(xy, offsets, ids, rtol):
     """Inscribed radius of polygons ``ids`` by shapely's maximum_inscribed_circle, to ``rtol * diam``."""
-    import shapely
+    import shapely  # lazy: shapely adds 20-27 ms to ``import polyrefine``; only non-convex cells need it
 
     sub, idx = Ragged(offsets, check=False).take(ids)
     rings = shapely.linearrings(xy[idx], indices=sub.owner)

@@ -21,22 +21,24 @@ Examples
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from functools import cached_property
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .errors import InputError
 
 __all__ = ["Ragged", "polygons", "offsets_from_sizes", "readonly"]
 
 
-def readonly(a):
+def readonly(a: np.ndarray) -> np.ndarray:
     """Mark an ndarray read-only in place and return it."""
     a.flags.writeable = False
     return a
 
 
-def offsets_from_sizes(sizes):
+def offsets_from_sizes(sizes: ArrayLike) -> np.ndarray:
     """``offsets`` of shape ``(n + 1,)`` int64 from segment sizes ``(n,)``."""
     sizes = np.asarray(sizes, dtype=np.int64).reshape(-1)
     offsets = np.zeros(len(sizes) + 1, dtype=np.int64)
@@ -61,7 +63,7 @@ class Ragged:
 
     __slots__ = ("offsets", "__dict__")
 
-    def __init__(self, offsets, *, check=True):
+    def __init__(self, offsets: ArrayLike, *, check: bool = True) -> None:
         off = np.array(offsets, dtype=np.int64).reshape(-1)
         if check:
             if len(off) == 0 or off[0] != 0:
@@ -71,7 +73,7 @@ class Ragged:
         self.offsets = readonly(off)
 
     @classmethod
-    def from_sizes(cls, sizes):
+    def from_sizes(cls, sizes: ArrayLike) -> Ragged:
         """Segments of the given sizes, in order."""
         sizes = np.asarray(sizes, dtype=np.int64)
         if np.any(sizes < 0):
@@ -79,19 +81,19 @@ class Ragged:
         return cls(offsets_from_sizes(sizes), check=False)
 
     @classmethod
-    def from_owner(cls, owner, n=None):
+    def from_owner(cls, owner: ArrayLike, n: int | None = None) -> Ragged:
         """Segments from the (sorted, non-decreasing) segment index of each entry."""
         owner = np.asarray(owner, dtype=np.int64)
         n = (int(owner[-1]) + 1 if len(owner) else 0) if n is None else int(n)
         return cls.from_sizes(np.bincount(owner, minlength=n))
 
-    def __len__(self):
+    def __len__(self) -> int:
         return self.n
 
-    def __repr__(self):
+    def __repr__(self) -> str:
         return f"Ragged(n={self.n}, n_idx={self.n_idx})"
 
-    def __eq__(self, other):
+    def __eq__(self, other: object) -> bool:
         return isinstance(other, Ragged) and np.array_equal(self.offsets, other.offsets)
 
     __hash__ = None
@@ -145,7 +147,7 @@ class Ragged:
         prv[self.starts[ne]] = self.ends[ne] - 1
         return readonly(prv)
 
-    def sum(self, values):
+    def sum(self, values: ArrayLike) -> np.ndarray:
         """Sum of ``values`` (ragged along the first axis) per segment; empty segments give 0."""
         values = np.asarray(values)
         out = np.zeros((self.n,) + values.shape[1:], dtype=np.result_type(values.dtype, np.float64))
@@ -154,7 +156,7 @@ class Ragged:
             out[ne] = np.add.reduceat(values, self.starts[ne], axis=0)
         return out
 
-    def reduce(self, ufunc, values, empty):
+    def reduce(self, ufunc: np.ufunc, values: ArrayLike, empty: float) -> np.ndarray:
         """``ufunc.reduceat`` per segment (e.g. ``np.maximum``); empty segments get ``empty``."""
         values = np.asarray(values)
         out = np.full((self.n,) + values.shape[1:], empty, dtype=np.result_type(values.dtype, np.asarray(empty).dtype))
@@ -163,7 +165,7 @@ class Ragged:
             out[ne] = ufunc.reduceat(values, self.starts[ne], axis=0)
         return out
 
-    def take(self, segments):
+    def take(self, segments: ArrayLike) -> tuple[Ragged, np.ndarray]:
         """Select segments (in the given order).
 
         Returns
@@ -180,7 +182,7 @@ class Ragged:
         index = np.repeat(self.starts[segments] - sub.starts, sizes) + np.arange(sub.n_idx, dtype=np.int64)
         return sub, index
 
-    def by_size(self):
+    def by_size(self) -> Iterator[tuple[int, np.ndarray, np.ndarray]]:
         """Yield ``(k, segments, index)`` per distinct size ``k``, in increasing ``k``.
 
         ``index`` is the ``(m, k)`` matrix of flat positions of the ``m``
@@ -196,13 +198,21 @@ class Ragged:
             yield int(k), ids, self.starts[ids][:, None] + np.arange(k, dtype=np.int64)
 
 
-def polygons(polys):
+def polygons(polys: object, offsets: ArrayLike | Ragged | None = None, *, check: bool = False) -> tuple[np.ndarray, Ragged]:
     """The one coercer of polygon input: ``(xy, Ragged)`` from any accepted form.
 
     Parameters
     ----------
-    polys : PolyMesh, sequence of array_like of shape (k, 2), or tuple (xy, offsets)
-        ``(xy, offsets)`` may give ``offsets`` as an array or a :class:`Ragged`.
+    polys : PolyMesh, sequence of array_like of shape (k, 2), ndarray of shape (n, k, 2), \
+object with a ``polygons()`` method, tuple (xy, offsets), or ndarray of shape (n_idx, 2) with ``offsets``
+        The polygons; vertex order is kept as given. ``(xy, offsets)`` may give
+        ``offsets`` as an array or a :class:`Ragged`.
+    offsets : array_like of int of shape (n + 1,) or Ragged, optional
+        With it, ``polys`` is the ``xy`` of ``(xy, offsets)`` (the argument pair the
+        functions of :mod:`polyrefine.geometry` take).
+    check : bool
+        Also require at least 3 vertices per polygon and finite coordinates (what
+        rasterization and classification need).
 
     Returns
     -------
@@ -213,23 +223,45 @@ def polygons(polys):
     ------
     InputError
         Complex or non-numeric coordinates, a polygon that is not ``(k, 2)``,
-        offsets that do not match the coordinates.
+        offsets that do not match the coordinates; with ``check``, a polygon of
+        fewer than 3 vertices or a non-finite coordinate.
+
+    Examples
+    --------
+    >>> xy, rag = polygons([[(0, 0), (1, 0), (0, 1)], [(0, 0), (1, 0), (1, 1), (0, 1)]])
+    >>> xy.shape, rag.offsets.tolist()
+    ((7, 2), [0, 3, 7])
     """
-    if hasattr(polys, "connectivity") and hasattr(polys, "offsets") and hasattr(polys, "points"):
+    if offsets is not None:
+        polys = (polys, offsets)
+    if isinstance(polys, np.ndarray) and polys.ndim == 3:
+        # a same-size batch: its offsets are a multiple of k, no per-polygon work
+        if polys.shape[2] != 2 or (check and polys.shape[1] < 3):
+            raise InputError(f"polygon array must have shape (n, k{' >= 3' if check else ''}, 2), got {polys.shape}")
+        n, k = polys.shape[:2]
+        xy, rag = _coords(polys.reshape(n * k, 2), "polygon coordinates"), Ragged(np.arange(n + 1) * k, check=False)
+    elif hasattr(polys, "connectivity") and hasattr(polys, "offsets") and hasattr(polys, "points"):
         rag = getattr(polys, "ragged", None)
-        return polys.points[polys.connectivity], rag if isinstance(rag, Ragged) else Ragged(polys.offsets, check=False)
-    if isinstance(polys, tuple) and len(polys) == 2 and (isinstance(polys[1], Ragged) or np.ndim(polys[1]) == 1) and np.ndim(polys[0]) == 2:
+        xy, rag = polys.points[polys.connectivity], rag if isinstance(rag, Ragged) else Ragged(polys.offsets, check=False)
+    elif hasattr(polys, "polygons") and callable(polys.polygons):
+        return polygons(polys.polygons(), check=check)
+    elif (isinstance(polys, tuple) and len(polys) == 2 and (isinstance(polys[1], Ragged) or np.ndim(polys[1]) == 1)
+          and np.ndim(polys[0]) == 2):
         xy = _coords(polys[0], "polygon coordinates")
         rag = polys[1] if isinstance(polys[1], Ragged) else Ragged(polys[1])
         if rag.n_idx != len(xy):
             raise InputError(f"offsets end at {rag.n_idx} but there are {len(xy)} coordinates")
-        return xy, rag
-    arrs = []
-    for i, p in enumerate(polys):
-        a = _coords(p, f"polygon {i}")
-        arrs.append(a)
-    rag = Ragged.from_sizes([len(a) for a in arrs])
-    xy = np.concatenate(arrs) if arrs else np.zeros((0, 2))
+    else:
+        arrs = [_coords(p, f"polygon {i}") for i, p in enumerate(polys)]
+        rag = Ragged.from_sizes([len(a) for a in arrs])
+        xy = np.concatenate(arrs) if arrs else np.zeros((0, 2))
+    if check:
+        small = np.flatnonzero(rag.sizes < 3)
+        if len(small):
+            raise InputError(f"polygon {small[0]} has {rag.sizes[small[0]]} vertices, at least 3 needed")
+        if not np.all(np.isfinite(xy)):
+            bad = int(np.searchsorted(rag.offsets, np.flatnonzero(~np.isfinite(xy).all(axis=1))[0], side="right") - 1)
+            raise InputError(f"polygon {bad} has a non-finite coordinate")
     return xy, rag
 
 

@@ -34,8 +34,10 @@ import warnings
 from pathlib import Path
 
 import numpy as np
+import onnxruntime as ort
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-from . import raster, shapes
+from . import labeling, raster, shapes
 from .classify.base import DECISIONS, decide
 from .classify.cnn import sha256_file
 from .shapes import split_indices
@@ -174,7 +176,8 @@ def confusion_matrix(true, pred, labels):
     true, pred = np.asarray(true), np.asarray(pred)
     for what, v in (("true", true), ("predicted", pred)):
         if not np.all(np.isin(v, labels)):
-            raise ValueError(f"{what} labels {sorted(set(v.tolist()) - set(labels.tolist()))} are not in {labels.tolist()}")
+            extra = sorted(set(v.tolist()) - set(labels.tolist()))
+            raise ValueError(f"{what} labels {extra} are not in {labels.tolist()}")
     t = np.searchsorted(labels, true)
     p = np.searchsorted(labels, pred)
     return np.bincount(t * len(labels) + p, minlength=len(labels) ** 2).reshape(len(labels), len(labels))
@@ -182,10 +185,10 @@ def confusion_matrix(true, pred, labels):
 
 def plot_confusion(cm, labels, title=""):
     """Figure of a confusion matrix, rows = true class, columns = predicted, in percent of the row."""
-    import matplotlib
+    import matplotlib  # lazy: 0.5-1 s to import, and pyplot must come after the backend choice
 
     matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # lazy, as matplotlib above
 
     cm = np.asarray(cm, dtype=np.float64)
     pct = 100 * cm / np.maximum(cm.sum(axis=1, keepdims=True), 1)
@@ -341,13 +344,12 @@ def train(
         data = shapes.generate(labels, per_class, params=params, rng=rng)
         dataset_meta = {"generator": "polyrefine.shapes.generate", "per_class": int(per_class), "params": params.to_dict()}
     elif source == "ranked":
-        from . import labeling
-
         data, dataset_meta = labeling.dataset(labels, per_class, params=ranked_params, rng=rng, size=size,
                                               rank_kwargs=rank_kwargs, balance="repeat")
         missing = sorted(set(labels) - set(np.unique(data.labels).tolist()))
         if missing or min(dataset_meta["label_counts"].values()) < 5:
-            raise ValueError(f"the ranked dataset has too few cells of labels {missing or labels}: {dataset_meta['label_counts_unique']}")
+            raise ValueError(f"the ranked dataset has too few cells of labels {missing or labels}: "
+                             f"{dataset_meta['label_counts_unique']}")
     else:
         raise ValueError(f"source must be 'synthetic' or 'ranked', got {source!r}")
     images = torch.from_numpy(raster.rasterize(data.ragged(), size=size))
@@ -394,8 +396,6 @@ def train(
     stopped = "max_epochs" if max_steps is None else "max_steps"
     bar = None
     if progress:
-        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-
         bar = Progress(TextColumn("training"), BarColumn(), TextColumn("{task.completed}/{task.total} steps {task.fields[info]}"),
                        TimeElapsedColumn())
         bar.start()
@@ -454,8 +454,6 @@ def train(
 
     # test with the exported file on ONNX Runtime: the numbers describe what ships
     t1 = time.perf_counter()
-    import onnxruntime as ort
-
     sess = ort.InferenceSession(str(onnx_path), providers=["CPUExecutionProvider"])
     x_te = images[te].numpy()
     proba = np.concatenate([sess.run(None, {"images": x_te[b0 : b0 + 4096]})[0] for b0 in range(0, len(x_te), 4096)])
@@ -471,7 +469,7 @@ def train(
 
     fig = plot_confusion(cm, labels, f"{name}: test accuracy {100 * acc:.1f}% ({len(te)} images)")
     fig.savefig(out / f"{name}.png", dpi=110)
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # lazy, as in plot_confusion
 
     plt.close(fig)
 

@@ -21,7 +21,7 @@ import sys
 from pathlib import Path
 
 from ..errors import InputError
-from ..io import atomic_path
+from ..io import atomic_path, read
 
 __all__ = ["read_mesh", "atomic_output", "check_output", "progress", "agg_formats"]
 
@@ -37,8 +37,6 @@ def read_mesh(path, validate: bool = True):
 
     Raises ``FileNotFoundError`` or :class:`~polyrefine.errors.InputError` naming the file.
     """
-    from ..io import read
-
     return read(path, validate=validate, allow_holes=True)
 
 
@@ -71,10 +69,10 @@ def check_output(path, extensions=None, what="output"):
 
 def agg_formats() -> set[str]:
     """Extensions (with the dot) of the image formats matplotlib can save; selects the Agg backend."""
-    import matplotlib
+    import matplotlib  # lazy: matplotlib.figure takes 0.5-1 s to import
 
     matplotlib.use("Agg")
-    from matplotlib.figure import Figure
+    from matplotlib.figure import Figure  # lazy, as matplotlib above
 
     return {f".{e}" for e in Figure().canvas.get_supported_filetypes()}
 
@@ -101,6 +99,7 @@ def progress(iterable, total=None, description="working", enabled=None):
     if not enabled:
         yield from iterable
         return
+    # lazy: rich.progress takes 40-45 ms to import, and only a run on a terminal shows a bar
     from rich.console import Console
     from rich.progress import track
 

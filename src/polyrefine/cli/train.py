@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import os
 
+from ..shapes import ShapeParams
 from . import CLIError
 
 
@@ -61,16 +62,16 @@ def run(args):
     # only effective if torch is not imported yet
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     try:
-        from .. import train
+        from .. import train  # lazy: needs the optional PyTorch (extra "train"), and torch takes seconds to import
     except ImportError as exc:
         raise CLIError(str(exc)) from None
-    from ..shapes import ShapeParams
 
     overrides = {k: v for k, v in (("noise", args.noise), ("max_aspect", args.max_aspect), ("max_extra", args.max_extra)) if v is not None}
     params = ShapeParams(**overrides)
     if ranked:
         if overrides:
-            raise CLIError("--noise, --max-aspect and --max-extra shape the synthetic polygons; --labels ranked uses real cells")
+            raise CLIError("--noise, --max-aspect and --max-extra shape the synthetic polygons; "
+                           "--labels ranked uses real cells")
         recipe = dict(train.RECIPES["cnn4-ranked"])
         kw = dict(recipe, labels=labels, per_class=args.per_class or recipe["per_class"],
                   max_epochs=args.max_epochs or recipe["max_epochs"],

@@ -22,8 +22,9 @@ Examples
 24
 """
 
-from . import basis
+from . import basis, residual
 from .poisson import DGSystem, assemble, check_mesh, solve_advection_diffusion, solve_poisson
+from .residual import residual_estimate
 from .solution import DGSolution, StokesSolution
 from .space import DGSpace, FaceData, InteriorFaces, locate, max_kb
 from .stokes import solve_stokes
@@ -43,4 +44,6 @@ __all__ = [
     "locate",
     "max_kb",
     "basis",
+    "residual",
+    "residual_estimate",
 ]
