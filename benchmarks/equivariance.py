@@ -41,14 +41,15 @@ TRANSFORMS = {
 
 
 def transform(mesh, matrix, scale, shift):
-    """The mesh moved by ``x -> scale * matrix @ x + shift``; a reflection reverses every cell (counter-clockwise)."""
+    """The mesh moved by ``x -> scale * matrix @ x + shift``; a reflection reverses every cell (counter-clockwise),
+    keeping its first vertex: the cell's own vertex order moves with it."""
     pts = scale * (mesh.points @ np.asarray(matrix).T) + shift
     conn, offs = mesh.connectivity, mesh.offsets
     if np.linalg.det(matrix) < 0:
         sizes = np.diff(offs)
         cell = np.repeat(np.arange(len(sizes)), sizes)
         j = np.arange(len(conn)) - offs[cell]
-        conn = conn[offs[cell] + sizes[cell] - 1 - j]
+        conn = conn[offs[cell] + (sizes[cell] - j) % sizes[cell]]  # same first vertex, the other way round
     out = pr.PolyMesh(pts, (conn, offs), parent=mesh.parent, cell_data=dict(mesh.cell_data))
     n_holes = getattr(mesh, "n_holes", 0)
     return out.with_holes(n_holes) if n_holes else out
