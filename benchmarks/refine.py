@@ -357,7 +357,7 @@ def comb_cell(n_vertices, teeth=12):
 
 
 def fallback_cost(sizes, repeat=3):
-    from polyrefine.refinement import core
+    from polyrefine.refinement import convex_pieces
 
     print("# fallback cost on one comb-shaped cell (12 teeth), best of", repeat, "(wall seconds)")
     print(f"{'vertices':>9} {'decompose s':>12} {'pieces':>7} {'mp step s':>10} {'cnn-mp step s':>14} {'children':>9}")
@@ -367,7 +367,7 @@ def fallback_cost(sizes, repeat=3):
         tb = np.inf
         for _ in range(repeat):
             t = time.perf_counter()
-            pieces = core.convex_pieces(xy)
+            pieces = convex_pieces(xy)
             tb = min(tb, time.perf_counter() - t)
         steps = []
         for strategy in ["mp", "cnn-mp"]:

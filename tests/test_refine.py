@@ -117,7 +117,7 @@ def canonical_cells(mesh, decimals=10):
 
 def check_refined(old, new, marked=None):
     """Validity, area conservation per parent, children inside parents, unmarked cells untouched."""
-    from polyrefine.refinement.core import area_tolerance
+    from polyrefine.refinement import area_tolerance
 
     new.is_valid(raise_=True)
     assert new.parent is not None and len(new.parent) == new.n_cells
@@ -464,7 +464,7 @@ def test_cnn_rp_pentagon_inner_polygon_is_regular_and_aligned():
     np.testing.assert_allclose(el, el[0], rtol=1e-12)
     rad = np.hypot(*w.T)
     apothem = np.cos(np.pi / 5)
-    np.testing.assert_allclose(rad, pr.refinement.core.INNER_FRACTION * apothem, rtol=1e-12)
+    np.testing.assert_allclose(rad, pr.refinement.INNER_FRACTION * apothem, rtol=1e-12)
     # w_i points at the edge midpoints: angles differ by pi/5 + k 2pi/5 from the vertices'
     ang = np.mod(np.arctan2(w[:, 1], w[:, 0]) - 0.1 - np.pi / 5, 2 * np.pi / 5)
     assert np.allclose(np.minimum(ang, 2 * np.pi / 5 - ang), 0, atol=1e-12)

@@ -4,7 +4,7 @@ Properties (docs/design.md §4.23-§4.27), all derandomized hypothesis tests (no
 so that CI cannot flake:
 
 - every cell refines (nothing kept), the result is valid, every input cell's area is conserved
-  to :func:`polyrefine.refinement.core.area_tolerance`;
+  to :func:`polyrefine.refinement.area_tolerance`;
 - after two uniform steps every descendant has at most 0.75 of its ancestor's diameter;
 - a child has at most ``2 n + 4`` vertices (``n``: its parent's count in that step's input);
 - thin valid cells (heights 1e-9 .. 1e-7) never give a mesh that ``is_valid`` rejects;
@@ -21,7 +21,7 @@ from hypothesis import strategies as st
 import polyrefine as pr
 from polyrefine import geometry
 from polyrefine.refinement import SHRINK, convex_pieces
-from polyrefine.refinement.core import area_tolerance
+from polyrefine.refinement import area_tolerance
 
 SETTINGS = dict(deadline=None, derandomize=True, database=None, suppress_health_check=[HealthCheck.too_slow])
 

@@ -9,7 +9,7 @@ import polyrefine as pr
 from polyrefine import adapt, classify, geometry
 from polyrefine.errors import InputError
 from polyrefine.mesh import PolyMesh
-from polyrefine.refinement import Children, Strategy, core, register_strategy
+from polyrefine.refinement import Children, Strategy, builders, register_strategy
 
 
 
@@ -47,9 +47,9 @@ def user_strategies():
     made = [
         register_strategy(Strategy("test-fan", fan_children, needs_classifier=False)),
         register_strategy(Strategy("test-flip", flipped_fan_children, needs_classifier=False)),
-        register_strategy(Strategy("test-generic-mp", generic(core.mp_children), needs_classifier=False)),
-        register_strategy(Strategy("test-generic-cnn-mp", generic(core.cnn_mp_children))),
-        register_strategy(Strategy("test-generic-cnn-rp", generic(core.cnn_rp_children))),
+        register_strategy(Strategy("test-generic-mp", generic(builders.mp_children), needs_classifier=False)),
+        register_strategy(Strategy("test-generic-cnn-mp", generic(builders.cnn_mp_children))),
+        register_strategy(Strategy("test-generic-cnn-rp", generic(builders.cnn_rp_children))),
     ]
     yield {s.name: s for s in made}
     for s in made:

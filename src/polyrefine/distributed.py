@@ -8,19 +8,21 @@ blocks (contiguous runs of the Morton order of the cell centroids); each
 worker builds the block's sub-mesh, classifies its marked cells (the
 classifier is resolved *inside the worker* by name, so no ONNX session
 travels) and runs the refinement engine on it in simultaneous order. The
-worker translates its points into the *global* key space of the engine
+worker translates the engine's block result
+(:class:`~polyrefine.refinement.BlockResult`) into the *global* key space
 (docs/design.md §4.5-4.7): input point ``p``, the point at quarter ``q`` of
 input edge ``e`` (``n_points + 4 e + q``, ``e`` and its orientation those of
 the whole mesh), interior points private to one parent. In simultaneous
 order a cell only ever splits an input edge at its midpoint, and the
 midpoint's coordinates are computed once, by the driver, from the global
 key with the engine's own formula, so the two blocks of a shared edge name
-the same point and no coordinate is computed twice. The driver then does
-what the engine does after its last wave: orders all children by parent,
-inserts on every chain edge the points that the cell on the other side
-created (``complete_keys``), and numbers the points (input points first, then
-new points in key order; interior points in the order in which the
-single-process engine creates them). The result is the mesh of
+the same point and no coordinate is computed twice. The driver merges the
+blocks with :func:`~polyrefine.refinement.merge_blocks`, what the engine
+does after its last wave: it orders all children by parent, inserts on every
+chain edge the points that the cell on the other side created, and numbers
+the points (input points first, then new points in key order; interior
+points by the creation keys the engine gives them, the single-process
+order). The workers use the clearance tolerances of the whole mesh. The result is the mesh of
 ``pr.refine(mesh, strategy, order="simultaneous")`` exactly: same
 connectivity, offsets, parent and bitwise the same points (tests assert
 ``np.array_equal``).
@@ -41,6 +43,7 @@ building block of ``polyrefine reproduce --scheduler``.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import time
 
@@ -49,7 +52,7 @@ import numpy as np
 from . import classify as _classify
 from .errors import InputError
 from .mesh import PolyMesh
-from .refinement import core as _core
+from .refinement import engine as _engine
 from .refinement.strategy import get_strategy
 
 __all__ = ["refine", "quality", "run_tasks", "blocks", "morton_order", "local_cluster"]
@@ -121,31 +124,23 @@ def local_cluster(n_workers: int = 2, threads_per_worker: int = 1, processes: bo
 
 # ----------------------------------------------------------------------------- refine: worker side
 def _refine_block(payload):
-    """Classify and refine one block (runs on a worker); everything returned is in global numbering."""
-    (cells, upts, points, conn, offs, gce, gsign, mask, strategy, classifier, center, np_g, ne_g) = payload
+    """Classify and refine one block (runs on a worker): its :class:`~polyrefine.refinement.BlockResult`
+    translated to the keys of the whole mesh, and the worker's refinement seconds."""
+    (cells, upts, points, conn, offs, gce, gsign, mask, strategy, classifier, center, np_g, ne_g, scale) = payload
     sub = PolyMesh(points, (conn, offs))
-    n = sub.n_cells
-    labels = None
-    labeler = None
-    if strategy.needs_classifier:
-        labeler = _core.TimedLabeler(_classify.resolve(classifier).predict)
-        labels = np.full(n, -1, dtype=np.int64)
-        marked = np.flatnonzero(mask)
-        if len(marked):
-            xy, off = sub.xy, sub.offsets.tolist()
-            labels[marked] = labeler([xy[off[i] : off[i + 1]] for i in marked.tolist()])  # checked by TimedLabeler
+    predict = _classify.resolve(classifier).predict if strategy.needs_classifier else None
+    labels, labeler = _engine.classify_cells(sub, mask, strategy, predict)
     t0 = time.perf_counter()
-    eng = _core.Engine(sub, strategy, center, labeler)
-    eng.run(mask, labels, "simultaneous")
-    keys, ce, qa, qb, coffs, parent = eng.assemble()
+    blk = _engine.run_engine(sub, strategy, mask, labels, labeler, "simultaneous", center, get_strategy("mp"),
+                             scale=scale)
     # local edge -> global edge, and whether the block's edge runs against the global one
     l2g = np.empty(sub.n_edges, dtype=np.int64)
     flip = np.empty(sub.n_edges, dtype=bool)
     l2g[sub.cell_edges] = gce
     flip[sub.cell_edges] = sub.cell_edge_sign != gsign
-    kb_l, ki_l = eng.kb, eng.ki
-    kb_g = np_g
-    ki_g = np_g + 4 * ne_g
+    kb_l, ki_l = sub.n_points, sub.n_points + 4 * sub.n_edges
+    kb_g, ki_g = np_g, np_g + 4 * ne_g
+    keys = blk.keys
     gkeys = np.empty_like(keys)
     a = keys < kb_l
     gkeys[a] = upts[keys[a]]
@@ -154,64 +149,28 @@ def _refine_block(payload):
     le, q = r >> 2, r & 3
     gkeys[b] = kb_g + 4 * l2g[le] + np.where(flip[le], 4 - q, q)
     c = keys >= ki_l
-    # interior points: local creation index for now; the driver maps them to the global creation order
-    gkeys[c] = ki_g + (keys[c] - ki_l)
-    chain = ce >= 0
-    cef = np.where(chain, ce, 0)
+    gkeys[c] = ki_g + (keys[c] - ki_l)  # the j-th interior point of the block
+    chain = blk.ce >= 0
+    cef = np.where(chain, blk.ce, 0)
     fl = chain & flip[cef]
-    gce_t = np.where(chain, l2g[cef], -1)
-    gqa = np.where(fl, 4 - qa, qa)
-    gqb = np.where(fl, 4 - qb, qb)
-    pk = np.flatnonzero(eng.present[: 4 * sub.n_edges])
-    pe, pq = pk >> 2, pk & 3
-    present = 4 * l2g[pe] + np.where(flip[pe], 4 - pq, pq)
-    interior = np.concatenate(eng.interior) if eng.interior else np.zeros((0, 2))
-    owners = cells[np.concatenate(eng.interior_owner)] if eng.interior_owner else np.zeros(0, dtype=np.int64)
-    refine_s = time.perf_counter() - t0
-    return dict(
-        keys=gkeys, ce=gce_t, qa=gqa, qb=gqb, sizes=np.diff(coffs), parent=cells[parent], present=present,
-        interior=interior, owners=owners, labels=eng.used_labels, fallback=eng.fallback_cells, kept=eng.kept,
-        fallback_mp=eng.fallback_mp,
-        classify_s=labeler.seconds if labeler else 0.0, n_classified=labeler.n_polygons if labeler else 0,
-        refine_s=refine_s, pid=os.getpid(), cells=cells,
+    pe, pq = blk.present >> 2, blk.present & 3
+    out = dataclasses.replace(
+        blk, cells=cells, keys=gkeys, ce=np.where(chain, l2g[cef], -1), qa=np.where(fl, 4 - blk.qa, blk.qa),
+        qb=np.where(fl, 4 - blk.qb, blk.qb), parent=cells[blk.parent],
+        present=4 * l2g[pe] + np.where(flip[pe], 4 - pq, pq), interior_owner=cells[blk.interior_owner],
     )
+    return out, time.perf_counter() - t0
 
 
-def _block_payload(mesh, cells, mask, strategy, classifier, center):
+def _block_payload(mesh, cells, mask, strategy, classifier, center, scale):
     sub, k = mesh.ragged.take(cells)
     conn_g = mesh.connectivity[k]
     upts, inv = np.unique(conn_g, return_inverse=True)
     return (cells, upts, mesh.points[upts], inv.astype(np.int64), sub.offsets, mesh.cell_edges[k],
-            mesh.cell_edge_sign[k], mask[cells], strategy, classifier, center, mesh.n_points, mesh.n_edges)
+            mesh.cell_edge_sign[k], mask[cells], strategy, classifier, center, mesh.n_points, mesh.n_edges, scale)
 
 
 # ----------------------------------------------------------------------------- refine: driver side
-def _creation_rank(sizes, lp, marked_cells, fallback, fallback_mp):
-    """Rank of each marked cell in the order in which the single-process engine creates interior points.
-
-    One simultaneous wave (``Engine._refine_wave``): the good parents grouped by (vertex count,
-    effective label) in increasing order, each group in chunks of ``GROUP_CHUNK`` cells in index
-    order; then the fallback parents of the wave (docs/design.md §4.23): those whose pieces the
-    strategy refined, in index order, then those whose pieces needed MP, in index order.
-    """
-    s, l = sizes[marked_cells], lp[marked_cells]
-    gkey = s * (int(l.max()) + 1) + l
-    order = np.argsort(gkey, kind="stable")
-    g = gkey[order]
-    starts = np.r_[0, np.flatnonzero(np.diff(g)) + 1]
-    grp_start = np.repeat(starts, np.diff(np.r_[starts, len(g)]))
-    chunk = (np.arange(len(g)) - grp_start) // _core.GROUP_CHUNK
-    fb = fallback[marked_cells[order]].astype(np.int64) + fallback_mp[marked_cells[order]]
-    g, chunk = np.where(fb > 0, 0, g), np.where(fb > 0, 0, chunk)
-    # sort key: (fallback pass, group, chunk, cell index) -> the engine's creation order
-    key = np.lexsort((marked_cells[order], chunk, g, fb))
-    rank = np.empty(len(marked_cells), dtype=np.int64)
-    rank[order[key]] = np.arange(len(marked_cells))
-    out = np.full(len(sizes), -1, dtype=np.int64)
-    out[marked_cells] = rank
-    return out
-
-
 def refine(mesh, strategy="cnn-rp", *, client, n_blocks=None, marked=None, classifier=None,
            order="simultaneous", center="area", validate=True, result=False):
     """Refine the marked cells of a mesh on a Dask cluster, exactly as ``pr.refine(..., order="simultaneous")``.
@@ -262,100 +221,23 @@ def refine(mesh, strategy="cnn-rp", *, client, n_blocks=None, marked=None, class
     t0 = time.perf_counter()
     if validate:
         mesh.is_valid(raise_=True, allow_holes=True)
-    mask = _core.normalize_marked(marked, mesh.n_cells)
+    mask = _engine.normalize_marked(marked, mesh.n_cells)
     t1 = time.perf_counter()
     parts = blocks(mesh, n_blocks if n_blocks is not None else _n_workers(client))
+    scale = _engine.mesh_scale(mesh)  # the whole mesh's clearance tolerances, as in one process
     futures = []
     for cells in parts:
         # scattered, not embedded in the task graph (a block of 5 x 10^5 cells is about 50 MB)
-        [data] = client.scatter([_block_payload(mesh, cells, mask, strategy, classifier, center)])
+        [data] = client.scatter([_block_payload(mesh, cells, mask, strategy, classifier, center, scale)])
         futures.append(client.submit(_refine_block, data, pure=False))
     outs = client.gather(futures)
     t2 = time.perf_counter()
-    res = _merge(mesh, mask, outs)
+    res = _engine.merge_blocks(mesh, [blk for blk, _ in outs])
     t3 = time.perf_counter()
-    res.timings = {"validate": t1 - t0, "classify": sum(o["classify_s"] for o in outs),
-                   "refine": (t3 - t1) - (t2 - t1) + max((o["refine_s"] for o in outs), default=0.0),
+    res.timings = {"validate": t1 - t0, "classify": sum(blk.classify_s for blk, _ in outs),
+                   "refine": (t3 - t1) - (t2 - t1) + max((sec for _, sec in outs), default=0.0),
                    "workers": t2 - t1, "merge": t3 - t2}
     return res if result else res.mesh
-
-
-def _merge(mesh, mask, outs):
-    """The engine's last steps on the gathered blocks: the conforming mesh in single-process numbering."""
-    n = mesh.n_cells
-    np0, ne = mesh.n_points, mesh.n_edges
-    kb, ki = np0, np0 + 4 * ne
-    labels = np.full(n, -1, dtype=np.int64)
-    fallback = np.zeros(n, dtype=bool)
-    fallback_mp = np.zeros(n, dtype=bool)
-    kept = np.zeros(n, dtype=bool)
-    present = np.zeros(4 * ne + 4, dtype=bool)
-    return _merge_impl(mesh, mask, outs, kb, ki, labels, fallback, fallback_mp, kept, present)
-
-
-def _merge_impl(mesh, mask, outs, kb, ki, labels, fallback, fallback_mp, kept, present):
-    np0 = mesh.n_points
-    for o in outs:
-        cells = o["cells"]
-        labels[cells] = o["labels"]
-        fallback[cells] = o["fallback"]
-        fallback_mp[cells] = o["fallback_mp"]
-        kept[cells] = o["kept"]
-        present[o["present"]] = True
-    # interior points: put them in the single-process creation order
-    marked_cells = np.flatnonzero(mask)
-    sizes = np.diff(mesh.offsets)
-    lp = np.minimum(labels, sizes)
-    interior = [o["interior"] for o in outs]
-    owners = np.concatenate([o["owners"] for o in outs]) if outs else np.zeros(0, dtype=np.int64)
-    n_int = len(owners)
-    if n_int:
-        rank = _creation_rank(sizes, lp, marked_cells, fallback, fallback_mp)
-        gorder = np.argsort(rank[owners], kind="stable")  # within a parent: the block's creation order
-        newpos = np.empty(n_int, dtype=np.int64)
-        newpos[gorder] = np.arange(n_int)
-        allint = np.concatenate(interior)[gorder]
-    else:
-        newpos = np.zeros(0, dtype=np.int64)
-        allint = np.zeros((0, 2))
-    key_parts, ce_parts, qa_parts, qb_parts, size_parts, par_parts = [], [], [], [], [], []
-    base = 0
-    for o in outs:
-        k = o["keys"].copy()
-        c = k >= ki
-        k[c] = ki + newpos[base + (k[c] - ki)]
-        base += len(o["owners"])
-        key_parts.append(k)
-        ce_parts.append(o["ce"])
-        qa_parts.append(o["qa"])
-        qb_parts.append(o["qb"])
-        size_parts.append(o["sizes"])
-        par_parts.append(o["parent"])
-    keys = np.concatenate(key_parts)
-    ce, qa, qb = np.concatenate(ce_parts), np.concatenate(qa_parts), np.concatenate(qb_parts)
-    csizes, parent = np.concatenate(size_parts), np.concatenate(par_parts)
-    # children by parent (each parent's children come from one block, in the engine's order)
-    perm = np.argsort(parent, kind="stable")
-    from .ragged import Ragged
-
-    sub, idx = Ragged.from_sizes(csizes).take(perm)
-    keys, ce, qa, qb, offs, parent = keys[idx], ce[idx], qa[idx], qb[idx], sub.offsets, parent[perm]
-    keys, offs = _core.complete_keys(keys, ce, qa, qb, offs, present, kb, keys_only=True)
-    # final numbering, as in refinement.core.refine_mesh
-    eng = _core.Engine(mesh, None, None, None)
-    eng.interior = [allint]
-    eng.n_interior = n_int
-    used = np.zeros(ki + n_int, dtype=bool)
-    used[keys] = True
-    used[:np0] = True
-    newid = np.cumsum(used) - 1
-    newk = np.flatnonzero(used[np0:]) + np0
-    pts = np.concatenate([mesh.points, eng.coords(newk, is_sorted=True)])
-    conn = newid[keys]
-    cell_data = {k: v[parent] for k, v in mesh.cell_data.items()}
-    new = PolyMesh(pts, (conn, offs), parent=parent, cell_data=cell_data)
-    return _core.RefineResult(new, labels, fallback, kept, 1, {},
-                              sum(o["n_classified"] for o in outs), tuple(mesh.point_data))
 
 
 # ----------------------------------------------------------------------------- quality

@@ -14,7 +14,7 @@ Strategies
   triangle ``[r_1, r_2, r_3]`` plus three corner pieces; ``L' = 4``: as
   CNN-MP; ``L' >= 5`` (also every label above the largest trained class): an
   inner regular ``L'``-gon ``W`` centred at ``c`` (circumradius
-  :data:`~.core.INNER_FRACTION` of the distance from ``c`` to the
+  :data:`~.builders.INNER_FRACTION` of the distance from ``c`` to the
   boundary, rotated so that ``w_i`` points at ``r_i`` in the least-squares
   sense on angles), plus ``[r_i, chain, r_{i+1}, w_{i+1}, w_i]``: ``L' + 1``
   children.
@@ -28,14 +28,14 @@ vertices (``center="vertex-mean"``, the paper's literal definition; it counts
 the aligned vertices the cell has when it is refined).
 
 Order: ``"sequential"`` (default, the paper's behaviour) or
-``"simultaneous"``; see :mod:`.core`. The refined mesh numbers its cells by
+``"simultaneous"``; see :mod:`.engine`. The refined mesh numbers its cells by
 parent: the children of input cell 0 (or cell 0 itself if unmarked), then
 those of cell 1, and so on; input points keep their indices.
 
 Every refined mesh is valid and conforming; a cell whose children would be
 invalid, or a non-convex cell whose children would not shrink to sqrt(0.75)
 of its diameter, goes through the convex-decomposition fallback
-(:mod:`.core`, :mod:`.decompose`): after two uniform steps every descendant
+(:mod:`.engine`, :mod:`.validity`, :mod:`.decompose`): after two uniform steps every descendant
 has at most 0.75 of its ancestor's diameter.
 
 User strategies: a :class:`Strategy` with its own children builder (see
@@ -49,13 +49,38 @@ field; point data is dropped (``RefineResult.dropped_point_data``).
 
 from __future__ import annotations
 
+import os
+from typing import Any
+
+import numpy as np
+
 from .. import classify as _classify
 from ..errors import InputError
-from . import core, points
-from .core import CENTRES, SHRINK, Children, RefineResult, build_children, normalize_marked
+from ..mesh import PolyMesh
+from . import points
+from .builders import INNER_FRACTION
+from .children import Children
 from .decompose import convex_pieces
+from .engine import (
+    CENTRES,
+    BlockResult,
+    RefineResult,
+    merge_blocks,
+    normalize_marked,
+    refine_mesh,
+)
 from .points import approximating_polygon, refinement_points, subset_score
-from .strategy import CNN_MP, CNN_RP, MP, STRATEGIES, Strategy, get_strategy, register_strategy
+from .strategy import (
+    CNN_MP,
+    CNN_RP,
+    MP,
+    STRATEGIES,
+    Strategy,
+    build_children,
+    get_strategy,
+    register_strategy,
+)
+from .validity import AREA_RTOL, MIN_CHILD_AREA, SHRINK, SHRINK_DIRECT, area_tolerance
 
 __all__ = [
     "refine",
@@ -70,14 +95,20 @@ __all__ = [
     "CENTRES",
     "Children",
     "RefineResult",
+    "BlockResult",
+    "merge_blocks",
     "approximating_polygon",
     "refinement_points",
     "subset_score",
     "build_children",
     "convex_pieces",
     "SHRINK",
+    "SHRINK_DIRECT",
+    "AREA_RTOL",
+    "MIN_CHILD_AREA",
+    "INNER_FRACTION",
+    "area_tolerance",
     "normalize_marked",
-    "core",
     "points",
 ]
 
@@ -85,8 +116,9 @@ ORDERS = ("sequential", "simultaneous")
 """Accepted values of ``order``."""
 
 
-def refine(mesh, strategy="cnn-rp", marked=None, classifier=None, order="sequential", center="area", *,
-           validate=True, result=False):
+def refine(mesh: PolyMesh, strategy: str | Strategy = "cnn-rp", marked: np.ndarray | None = None,
+           classifier: str | os.PathLike | Any | None = None, order: str = "sequential", center: str = "area", *,
+           validate: bool = True, result: bool = False) -> PolyMesh | RefineResult:
     """Refine the marked cells of a mesh.
 
     Parameters
@@ -138,7 +170,8 @@ def refine(mesh, strategy="cnn-rp", marked=None, classifier=None, order="sequent
     if center not in CENTRES:
         raise InputError(f"center must be one of {', '.join(CENTRES)}, got {center!r}")
     predict = _classify.resolve(classifier).predict if strategy.needs_classifier else None
-    res = core.refine_mesh(mesh, strategy, marked, predict, order, center, validate=validate)
+    res = refine_mesh(mesh, strategy, marked, predict, order, center, validate=validate,
+                      fallback_strategy=STRATEGIES["mp"])
     return res if result else res.mesh
 
 

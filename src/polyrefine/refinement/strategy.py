@@ -1,10 +1,10 @@
 """Refinement strategies as objects, and their one registry (docs/design.md §4.5-4.7).
 
 A :class:`Strategy` says how a batch of cells is cut into children; the
-engine (:mod:`.core`) does everything else for every strategy alike: the
+engine (:mod:`.engine`) does everything else for every strategy alike: the
 sequential waves, the points earlier cells inserted on the edges (P\\*),
 conformity, the validity check, the convex-decomposition fallback and the
-:class:`~.core.RefineResult`.
+:class:`~.engine.RefineResult`. The built-in builders are in :mod:`.builders`.
 
 The plug-in point is the *children builder*, called once per batch of ``m``
 cells that have the same number ``n`` of vertices (of P\\*) and the same
@@ -19,7 +19,7 @@ of :func:`~polyrefine.refinement.refine`), ``areas`` of shape ``(m,)`` (their
 signed areas). The children are written in
 *extended-boundary tokens*: ``2 k`` is vertex ``k``, ``2 k + 1`` the midpoint
 of edge ``k``, ``-1 - s`` the strategy's own point ``special_xy[parent, s]``
-(an interior point, e.g. the centre). See :class:`~.core.Children`.
+(an interior point, e.g. the centre). See :class:`~.children.Children`.
 
 Examples
 --------
@@ -42,13 +42,17 @@ Cut every cell into triangles from its centre through vertices and midpoints:
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
+import numpy as np
+
+from .. import geometry
 from ..errors import InputError
-from . import core
+from .builders import cnn_mp_children, cnn_rp_children, mp_children
+from .children import Children, _centres, _checked
 
-__all__ = ["Strategy", "STRATEGIES", "register_strategy", "get_strategy", "MP", "CNN_MP", "CNN_RP"]
+__all__ = ["Strategy", "STRATEGIES", "register_strategy", "get_strategy", "build_children", "MP", "CNN_MP", "CNN_RP"]
 
 
 @dataclass(frozen=True)
@@ -69,7 +73,7 @@ class Strategy:
     """
 
     name: str
-    children: Callable
+    children: Callable[[np.ndarray, int, np.ndarray, np.ndarray], Children]
     needs_classifier: bool = True
     description: str = ""
 
@@ -80,20 +84,20 @@ class Strategy:
             raise InputError(f"strategy {self.name!r}: children must be callable(xy, label, centres, areas) -> Children")
 
 
-MP = Strategy("mp", core.mp_children, needs_classifier=False,
+MP = Strategy("mp", mp_children, needs_classifier=False,
               description="mid-point refinement: n children [c, m_{j-1}, v_j, m_j]")
-CNN_MP = Strategy("cnn-mp", core.cnn_mp_children,
+CNN_MP = Strategy("cnn-mp", cnn_mp_children,
                   description="CNN-enhanced mid-point refinement (paper Algorithm 1): L' children")
-CNN_RP = Strategy("cnn-rp", core.cnn_rp_children,
+CNN_RP = Strategy("cnn-rp", cnn_rp_children,
                   description="CNN-enhanced reference-polygon refinement (paper Algorithm 3)")
 
-STRATEGIES: dict = {s.name: s for s in (MP, CNN_MP, CNN_RP)}
+STRATEGIES: dict[str, Strategy] = {s.name: s for s in (MP, CNN_MP, CNN_RP)}
 """The registry: name -> :class:`Strategy`."""
 
 _BUILTIN = frozenset(STRATEGIES)
 
 
-def register_strategy(strategy):
+def register_strategy(strategy: Strategy) -> Strategy:
     """Add a user strategy to :data:`STRATEGIES` (replacing a user strategy of the same name).
 
     Parameters
@@ -120,7 +124,7 @@ def register_strategy(strategy):
     return strategy
 
 
-def get_strategy(strategy):
+def get_strategy(strategy: Strategy | str) -> Strategy:
     """The :class:`Strategy` of a registered name, or the object itself.
 
     Raises
@@ -133,3 +137,33 @@ def get_strategy(strategy):
     if isinstance(strategy, str) and strategy in STRATEGIES:
         return STRATEGIES[strategy]
     raise InputError(f"unknown strategy {strategy!r}; valid strategies: {', '.join(STRATEGIES)}")
+
+
+def build_children(xy: np.ndarray, lp: int, strategy: Strategy | str, center: str = "area",
+                   c: np.ndarray | None = None, parea: np.ndarray | None = None) -> Children:
+    """Children of ``m`` polygons with ``n`` vertices and effective label ``lp``, every field set.
+
+    Parameters
+    ----------
+    xy : ndarray of shape (m, n, 2)
+        Counter-clockwise polygons.
+    lp : int
+        Effective label ``min(L, n)`` (ignored by "mp", which uses ``n``).
+    strategy : Strategy or str
+        A :class:`Strategy` or the name of a registered one.
+    center : {"area", "vertex-mean"}
+    c, parea : ndarray of shape (m, 2) and (m,), optional
+        The centres and signed areas of the polygons, if already known
+        (they must equal what :func:`_centres` and ``geometry.signed_area`` give).
+
+    Returns
+    -------
+    Children
+    """
+    strategy = get_strategy(strategy)
+    m, n, _ = xy.shape
+    if c is None:
+        c = _centres(xy, center)
+    if parea is None:
+        parea = geometry.signed_area(xy.reshape(-1, 2), np.arange(0, m * n + 1, n))
+    return _checked(strategy.children(xy, lp, c, parea), strategy, xy, parea)

@@ -1,0 +1,173 @@
+"""The built-in children builders: MP, CNN-MP (paper Algorithm 1) and CNN-RP (paper Algorithm 3).
+
+Each builder has the signature of :mod:`.strategy`,
+``children(xy, label, centres, areas) -> Children``, and sets ``valid`` and
+``convex`` itself: the simplicity test is skipped where the construction
+proves it (convex parents), and non-convex parents get the shrink rule
+(:data:`~.validity.SHRINK_DIRECT`) before the simplicity test.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .. import geometry
+from ..ragged import offsets_from_sizes
+from .children import Children, _extended, _merge_children, _token_xy
+from .points import approximating_polygon, refinement_points
+from .validity import SHRINK_DIRECT, _shrinks, _spokes_ok, _valid
+
+__all__ = ["mp_children", "cnn_mp_children", "cnn_rp_children", "INNER_FRACTION"]
+
+INNER_FRACTION = 0.5
+"""Circumradius of the inner regular polygon of CNN-RP (L >= 5), as a fraction
+of the distance from the centre to the polygon's boundary (for a regular
+polygon: of the distance to the nearest refinement point)."""
+
+
+def _chains(r, n2):
+    """Chain tokens from r[:, i] to r[:, i + 1] (cyclic): start, the vertices strictly between, end."""
+    s = r
+    t = np.roll(r, -1, axis=1)
+    t = np.where(t > s, t, t + n2)
+    first = (s // 2 + 1) * 2
+    last = ((t - 1) // 2) * 2
+    cnt = np.maximum(0, (last - first) // 2 + 1)
+    return s, t, first, cnt
+
+
+def _assemble(prefix, s, t, first, cnt, suffix, n2, parent):
+    """Children rows [prefix..., s, evens from first (cnt of them), t, suffix...] (all flat over K children).
+
+    ``n2`` (scalar or (K,)) is the length of each parent's extended boundary;
+    ``s < n2``, ``s < first <= t <= s + n2``, so every boundary token is
+    below ``2 n2`` before it is wrapped.
+    """
+    a = prefix.shape[1]
+    bsz = suffix.shape[1]
+    sizes = a + 2 + cnt + bsz
+    offs = offsets_from_sizes(sizes)
+    T = int(offs[-1])
+    start, end = offs[:-1], offs[1:]
+    n2 = np.asarray(n2)
+    n2r = n2 if n2.ndim == 0 else np.repeat(n2, sizes)
+    # evens: token at position pos of its child is first + 2 (pos - a - 1); the other slots are overwritten
+    tok = 2 * np.arange(T) + np.repeat(first - 2 * (a + 1) - 2 * start, sizes)
+    tok -= n2r * (tok >= n2r)
+    tok[start + a] = s % n2
+    tok[end - bsz - 1] = t % n2
+    chain = np.ones(T, dtype=bool)
+    chain[end - bsz - 1] = False
+    for i in range(a):
+        tok[start + i] = prefix[:, i]
+        chain[start + i] = False
+    for i in range(bsz):
+        tok[end - bsz + i] = suffix[:, i]
+        chain[end - bsz + i] = False
+    nxt = np.empty_like(tok)
+    nxt[:-1] = tok[1:]
+    nxt[end - 1] = tok[start]
+    return tok, chain, nxt, sizes, parent
+
+
+def mp_children(xy, label, centres, areas):
+    """Children builder of MP: ``n`` children ``[c, m_{j-1}, v_j, m_j]`` (the label is ignored)."""
+    return _builtin_children(xy, xy.shape[1], centres, areas, reference=False)
+
+
+def cnn_mp_children(xy, label, centres, areas):
+    """Children builder of CNN-MP (paper Algorithm 1): ``L'`` children ``[c, r_i, chain, r_{i+1}]``."""
+    return _builtin_children(xy, label, centres, areas, reference=False)
+
+
+def cnn_rp_children(xy, label, centres, areas):
+    """Children builder of CNN-RP (paper Algorithm 3): triangle rule, centre pieces or inner polygon by ``L'``."""
+    return _builtin_children(xy, label, centres, areas, reference=True)
+
+
+def _builtin_children(xy, lp, c, parea, reference):
+    """The built-in rules; ``reference``: CNN-RP's triangle (L' = 3) and inner-polygon (L' >= 5) rules."""
+    m, n, _ = xy.shape
+    n2 = 2 * n
+    ext = None
+    approx = approximating_polygon(xy, lp)
+    if lp == n:
+        r = np.broadcast_to(2 * np.arange(n) + 1, (m, n)).copy()
+    else:
+        r = refinement_points(xy, approx, c)
+    s, t, first, cnt = _chains(r, n2)
+    s, t, first, cnt = s.ravel(), t.ravel(), first.ravel(), cnt.ravel()
+    K = m * lp
+    par = np.repeat(np.arange(m), lp)
+    n2v = n2
+    empty = np.zeros((K, 0), dtype=np.int64)
+    if not reference or lp == 4:
+        special = c[:, None, :]
+        tok, chain, nxt, sizes, cpar = _assemble(np.full((K, 1), -1), s, t, first, cnt, empty, n2v, par)
+    elif lp == 3:
+        special = np.zeros((m, 0, 2))
+        tok, chain, nxt, sizes, cpar = _assemble(empty, s, t, first, cnt, empty, n2v, par)
+        # inner triangle [r0, r1, r2], appended after the corners of its parent
+        itok = r.reshape(-1)
+        ichain = np.zeros(3 * m, dtype=bool)
+        inxt = np.roll(r, -1, axis=1).reshape(-1)
+        tok, chain, nxt, sizes, cpar = _merge_children(
+            (tok, chain, nxt, sizes, cpar), (itok, ichain, inxt, np.full(m, 3), np.arange(m)), m
+        )
+    else:
+        ext = _extended(xy)
+        rxy = np.take_along_axis(ext, r[:, :, None], axis=1)  # (m, lp, 2)
+        W = _inner_polygon(xy, c, rxy, lp)
+        special = W
+        j = np.arange(lp)
+        suffix = np.stack([-1 - (j + 1) % lp, -1 - j], axis=1)  # [w_{i+1}, w_i]
+        suffix = np.tile(suffix, (m, 1))
+        tok, chain, nxt, sizes, cpar = _assemble(empty, s, t, first, cnt, suffix, n2v, par)
+        wtok = np.tile(-1 - j, m)
+        wnxt = np.tile(-1 - (j + 1) % lp, m)
+        tok, chain, nxt, sizes, cpar = _merge_children(
+            (tok, chain, nxt, sizes, cpar), (wtok, np.zeros(m * lp, bool), wnxt, np.full(m, lp), np.arange(m)), m
+        )
+    child_xy = _token_xy(xy, special, tok, sizes, cpar, ext)
+    star = geometry.is_convex(xy.reshape(-1, 2), np.arange(0, m * n + 1, n))
+    skip = None
+    nc = np.flatnonzero(~star)
+    if len(nc):
+        # docs/design.md §4.23: non-convex parents whose children do not shrink are rejected before
+        # the O(k^2) simplicity test (on a 3000-vertex comb that test alone took 4 s)
+        probe = Children(tok, sizes, cpar, special, child_xy=child_xy, valid=np.ones(m, dtype=bool))
+        skip = np.zeros(m, dtype=bool)
+        skip[nc] = ~_shrinks(xy[nc], probe, nc, SHRINK_DIRECT)
+        if not (reference and lp == 3):  # children around c: c outside P* cannot tile it
+            rest = nc[~skip[nc]]
+            if len(rest):
+                skip[rest] = ~geometry.points_in_polygons(c[rest], xy[rest].reshape(-1, 2),
+                                                          np.arange(0, len(rest) * n + 1, n))
+    valid = _valid(xy, child_xy, sizes, cpar, m, star, parea, skip)
+    if reference and lp >= 5:
+        valid &= ~star | _spokes_ok(rxy, W)
+    return Children(tok, sizes, cpar, special, chain, nxt, valid, child_xy, star)
+
+
+def _boundary_distance(xy, c):
+    """Distance from c (m, 2) to the boundary of each polygon (m, n, 2)."""
+    px, py = xy[..., 0], xy[..., 1]
+    dx, dy = np.roll(px, -1, axis=1) - px, np.roll(py, -1, axis=1) - py
+    cx, cy = c[:, 0:1], c[:, 1:2]
+    wx, wy = cx - px, cy - py
+    L2 = dx * dx + dy * dy
+    with np.errstate(invalid="ignore", divide="ignore"):
+        t = np.clip(np.where(L2 > 0, (wx * dx + wy * dy) / L2, 0.0), 0, 1)
+    return np.hypot(cx - (px + t * dx), cy - (py + t * dy)).min(axis=1)
+
+
+def _inner_polygon(xy, c, rxy, lp):
+    """Inner regular lp-gon centred at c, vertex i pointing at r_i as well as possible (least squares on angles)."""
+    v = rxy - c[:, None, :]
+    phi = np.arctan2(v[..., 1], v[..., 0])
+    base = 2 * np.pi * np.arange(lp) / lp
+    z = np.exp(1j * (phi - base[None, :])).sum(axis=1)
+    theta = np.angle(z)
+    rho = INNER_FRACTION * _boundary_distance(xy, c)
+    ang = theta[:, None] + base[None, :]
+    return c[:, None, :] + rho[:, None, None] * np.stack([np.cos(ang), np.sin(ang)], axis=-1)

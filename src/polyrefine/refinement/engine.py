@@ -1,0 +1,928 @@
+"""The refinement engine shared by every strategy (docs/design.md §4.5-4.7).
+
+Vocabulary
+----------
+- *Input edge* ``e``: an edge of the mesh being refined (``mesh.edges[e]``).
+  Every point created on the boundary of a cell lies on an input edge at a
+  quarter position ``q`` in {1, 2, 3} (``q / 4`` of the way from
+  ``edges[e, 0]`` to ``edges[e, 1]``): a cell splits an edge at its midpoint
+  (``q = 2``), and in sequential order a later cell may split one of the two
+  halves at its midpoint (``q = 1, 3``). Nothing finer can occur because an
+  edge has only two cells.
+- *Key*: a name for every point of the refined mesh. ``key < n_points`` is an
+  input point; ``n_points + 4 e + q`` the point at quarter ``q`` of input
+  edge ``e``; keys from ``n_points + 4 n_edges`` on are interior points
+  (centres, inner polygons, fallback points), private to one parent.
+- *P\\**: the polygon a cell has when it is refined: its input vertices plus
+  the points that earlier refinements inserted on its edges.
+- *Chain edge*: a child edge lying on an input edge; it carries
+  ``(e, qa, qb)``. At the end every point created on ``e`` strictly between
+  ``qa`` and ``qb`` is inserted there, in order, which makes the mesh
+  conforming without ever duplicating a point (:func:`complete_keys`).
+
+Order (docs/design.md §4.7)
+------------------
+Sequential order refines marked cells one at a time in index order, each
+seeing what earlier cells inserted on its edges. A cell is influenced only by
+marked neighbours with a smaller index, so the cells are processed in
+*waves*: the wave of a cell is one more than the largest wave of its earlier
+marked neighbours. Cells of one wave are never adjacent, so a wave is refined
+as one vectorized batch and the result is exactly the one-at-a-time result.
+Simultaneous order is a single wave in which every cell sees the input mesh.
+
+Validity and fallback (docs/design.md §4.6, §4.23)
+---------------------
+Every batch of children goes through the tests of :mod:`.validity`: simple,
+not degenerate children whose areas add up to the parent's, and for a
+non-convex parent children of at most ``SHRINK_DIRECT`` (sqrt(0.75)) of its
+diameter. A parent failing either goes through the fallback: it is cut into
+convex pieces (:mod:`.decompose`, Hertel-Mehlhorn over a constrained Delaunay
+triangulation), the pieces are refined with the strategy (labels from the
+classifier on the pieces, simultaneous order inside the parent) and kept if
+every child has at most ``SHRINK`` (0.75) of the parent's diameter, else the
+pieces are refined with the *fallback strategy* (MP, passed in by
+:func:`polyrefine.refinement.refine`; at most 2/3 on a convex piece); a piece
+MP cannot refine either (below the mesh check's resolution) stays whole. No
+invalid child is ever emitted.
+
+Strategies
+----------
+The engine receives a :class:`~.strategy.Strategy` and calls its children
+builder once per batch of P\\* of equal vertex count and effective label;
+everything else here is the same for every strategy. Children a builder
+returns without ``valid`` get the full check (simplicity, clearance, areas);
+the built-in builders (:mod:`.builders`) set ``valid`` themselves, skipping
+the simplicity test where their construction proves it (convex parents).
+
+Blocks and numbering
+--------------------
+:meth:`Engine.run` returns a :class:`BlockResult`: the children of the
+engine's cells in key notation, the points created on input edges, and the
+interior points with their owners and *creation keys*. :func:`merge_blocks`
+completes the chain edges and numbers the points (input points keep their
+indices, then new points in key order, interior points in creation order), so
+one block gives the refined mesh, and the blocks of a partition of the cells
+(each refined in simultaneous order, translated to the whole mesh's keys)
+give exactly the same mesh (:mod:`polyrefine.distributed`).
+
+Cell data
+---------
+Every child gets its parent's row of every ``cell_data`` field (the copy
+rule, docs/design.md §2.3); ``point_data`` is dropped, because the new
+points have no value, and :attr:`RefineResult.dropped_point_data` names it.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .. import geometry
+from ..classify.base import check_cell_labels
+from ..errors import InputError
+from ..mesh import PolyMesh
+from ..ragged import Ragged, offsets_from_sizes
+from .children import _centres, _checked
+from .decompose import convex_pieces_batch, diameters
+from .validity import _MESH_SCALE, SHRINK, SHRINK_DIRECT, _shrinks
+
+log = logging.getLogger(__name__)
+
+__all__ = [
+    "RefineResult",
+    "BlockResult",
+    "Engine",
+    "refine_mesh",
+    "merge_blocks",
+    "run_engine",
+    "classify_cells",
+    "key_coords",
+    "mesh_scale",
+    "complete_keys",
+    "normalize_marked",
+    "TimedLabeler",
+    "CENTRES",
+    "GROUP_CHUNK",
+]
+
+GROUP_CHUNK = 32_768
+"""Cells refined per vectorized batch (results do not depend on it; memory and cache do)."""
+
+CENTRES = ("area", "vertex-mean")
+"""Accepted values of ``center``."""
+
+
+@dataclass
+class RefineResult:
+    """A refined mesh with what the refinement did.
+
+    Attributes
+    ----------
+    mesh : PolyMesh
+        The refined mesh; ``mesh.parent[i]`` is the input cell of cell ``i``.
+    labels : ndarray of shape (n_input_cells,), int
+        Label used for each input cell (-1 where unmarked; for a strategy
+        that needs no classifier, such as "mp", the number of vertices of
+        the cell when it was refined).
+    fallback : ndarray of shape (n_input_cells,), bool
+        Cells whose direct refinement was invalid (or, outside convex cells,
+        did not shrink) and went through the convex-decomposition fallback
+        (docs/design.md §4.23).
+    kept : ndarray of shape (n_input_cells,), bool
+        Marked cells, or convex pieces of them, that had to stay unrefined
+        (children below the mesh check's resolution).
+    n_waves : int
+        Number of vectorized batches (1 in simultaneous order).
+    timings : dict
+        Seconds: ``"validate"`` (the input check), ``"classify"`` (inside the
+        classifier's ``predict``, convex pieces of the fallback included), ``"refine"`` (the rest).
+    n_classified : int
+        Polygons passed to the classifier (marked cells, plus the convex pieces of fallback cells).
+    dropped_point_data : tuple of str
+        Point-data fields of the input mesh that the refined mesh does not carry.
+    """
+
+    mesh: PolyMesh
+    labels: np.ndarray
+    fallback: np.ndarray
+    kept: np.ndarray
+    n_waves: int = 1
+    timings: dict = field(default_factory=dict)
+    n_classified: int = 0
+    dropped_point_data: tuple = ()
+
+    @property
+    def n_fallback(self) -> int:
+        return int(self.fallback.sum())
+
+
+@dataclass
+class BlockResult:
+    """The children of a block of input cells, in the key notation of a mesh (module docstring).
+
+    What :meth:`Engine.run` returns (its ``cells`` all cells of its mesh) and :func:`merge_blocks`
+    numbers. A partition of a mesh's cells gives one block per part, once translated to the keys of
+    the whole mesh (``cells``, ``parent`` and ``interior_owner`` its cell indices, keys its point
+    and edge numbering; interior keys ``n_points + 4 n_edges + j``, ``j`` the row of ``interior``).
+
+    Attributes
+    ----------
+    cells : ndarray of shape (b,), int
+        The input cells of the block.
+    keys, ce, qa, qb : ndarray of shape (T,), int
+        Point key of each token of the children, and its chain data (input edge, or -1, and the
+        quarters at this token and at the next).
+    sizes : ndarray of shape (C,), int
+        Tokens of each child.
+    parent : ndarray of shape (C,), int
+        Input cell of each child, non-decreasing (the children of a cell are consecutive).
+    present : ndarray of int
+        ``4 e + q`` of every point created on an input edge.
+    interior : ndarray of shape (k, 2)
+        The interior points, in creation order.
+    interior_owner : ndarray of shape (k,), int
+        The input cell each interior point was made for.
+    interior_batch : ndarray of shape (k, 4), int
+        Creation key of each interior point: (wave, pass, vertex count, effective label), pass 0 for
+        a cell's own children, 1 for its convex pieces refined by the strategy, 2 by the fallback
+        strategy (vertex count and label 0 there). Points are created in the order of (creation
+        key, owner), and in the order of ``interior`` for one owner.
+    labels : ndarray of shape (b,), int
+        Label used for each cell (-1 where unmarked).
+    fallback, fallback_mp, kept : ndarray of shape (b,), bool
+        Cells that went through the fallback; those whose pieces needed the fallback strategy; cells
+        (or pieces of them) kept whole.
+    n_waves : int
+    classify_s : float
+        Seconds inside the classifier (the cells' labels and the fallback's pieces).
+    n_classified : int
+        Polygons passed to the classifier.
+    """
+
+    cells: np.ndarray
+    keys: np.ndarray
+    ce: np.ndarray
+    qa: np.ndarray
+    qb: np.ndarray
+    sizes: np.ndarray
+    parent: np.ndarray
+    present: np.ndarray
+    interior: np.ndarray
+    interior_owner: np.ndarray
+    interior_batch: np.ndarray
+    labels: np.ndarray
+    fallback: np.ndarray
+    fallback_mp: np.ndarray
+    kept: np.ndarray
+    n_waves: int = 1
+    classify_s: float = 0.0
+    n_classified: int = 0
+
+
+def key_coords(mesh: PolyMesh, keys, interior: Sequence[np.ndarray] | np.ndarray, is_sorted: bool = False) -> np.ndarray:
+    """Coordinates (k, 2) of point keys (k,) of ``mesh`` (module docstring); ``interior``: the interior
+    points in key order (one array or a list of arrays); ``is_sorted``: the keys are known to increase."""
+    keys = np.asarray(keys, dtype=np.int64)
+    pts = mesh.points
+    kb = mesh.n_points
+    ki = kb + 4 * mesh.n_edges
+    if len(keys) and int(keys.max()) < kb:  # input points only (e.g. simultaneous order)
+        return pts[keys]
+    out = np.empty((len(keys), 2))
+    if is_sorted:  # input, boundary and interior keys are three consecutive runs
+        i1, i2 = np.searchsorted(keys, [kb, ki])
+        a, b, c = slice(0, i1), slice(i1, i2), slice(i2, len(keys))
+        any_b, any_c = i2 > i1, len(keys) > i2
+    else:
+        a = keys < kb
+        b = (keys >= kb) & (keys < ki)
+        c = keys >= ki
+        any_b, any_c = b.any(), c.any()
+    out[a] = pts[keys[a]]
+    if any_b:
+        r = keys[b] - kb
+        e, q = r >> 2, r & 3
+        ed = mesh.edges[e]
+        t = (q / 4.0)[:, None]
+        out[b] = (1 - t) * pts[ed[:, 0]] + t * pts[ed[:, 1]]
+    if any_c:
+        if isinstance(interior, np.ndarray):
+            allint = interior
+        else:
+            allint = np.concatenate(interior) if len(interior) else np.zeros((0, 2))
+        out[c] = allint[keys[c] - ki]
+    return out
+
+
+# --------------------------------------------------------------------------- ragged helpers
+def complete_keys(keys, ce, qa, qb, offsets, present, kb, complete_mask=None, keys_only=False):
+    """Insert the points present on each chain edge, in order along the edge.
+
+    Parameters
+    ----------
+    keys, ce, qa, qb : ndarray of shape (T,)
+        Point key of each token, and the chain data ``(input edge, quarter at
+        this token, quarter at the next token)`` of the edge from it to the
+        next token (``ce = -1``: not a chain edge).
+    offsets : ndarray of shape (n_rows + 1,)
+    present : ndarray of shape (4 n_edges,), bool
+        ``present[4 e + q]``: a point exists at quarter ``q`` of edge ``e``.
+    kb : int
+        Key of quarter 0 of edge 0 (the point at quarter q of edge e has key ``kb + 4 e + q``).
+    complete_mask : ndarray of shape (n_edges,), bool, optional
+        Complete only these edges (the others keep their chain data untouched).
+    keys_only : bool
+        Return ``(keys, offsets)`` only (the final pass needs no chain data).
+
+    Returns
+    -------
+    keys, ce, qa, qb, offsets
+        The same with the inserted tokens; a split chain edge becomes
+        consecutive chain edges over its sub-edges.
+    """
+    T = len(keys)
+    if not present.any():
+        return (keys, offsets) if keys_only else (keys, ce, qa, qb, offsets)
+    # only chain edges spanning two quarters or more, on input edges that received points, can change
+    edge_has = present.reshape(-1, 4)[:, 1:].any(axis=1)
+    if complete_mask is not None:
+        edge_has = edge_has & np.r_[complete_mask, False][: len(edge_has)]
+    ci = np.flatnonzero(ce >= 0)
+    ci = ci[edge_has[ce[ci]] & (np.abs(qa[ci] - qb[ci]) >= 2)]
+    cq_a, cq_b, cce = qa[ci], qb[ci], ce[ci]
+    lo, hi = np.minimum(cq_a, cq_b), np.maximum(cq_a, cq_b)
+    base = 4 * cce
+    # quarters lo+1, lo+2, lo+3 that lie strictly inside and carry a point (1-D passes over chain tokens)
+    ok1 = present[base + lo + 1]
+    ok2 = (lo + 2 < hi) & present[base + np.minimum(lo + 2, 3)]
+    ok3 = (lo + 3 < hi) & present[base + 3]
+    has = ok1 | ok2 | ok3
+    if not has.any():
+        return (keys, offsets) if keys_only else (keys, ce, qa, qb, offsets)
+    ci, cce, lo = ci[has], cce[has], lo[has]
+    asc = (cq_a < cq_b)[has]
+    ok = np.stack([ok1[has], ok2[has], ok3[has]], axis=1)  # ascending quarters lo+1..lo+3
+    q_asc = lo[:, None] + np.arange(1, 4)
+    # walking order: ascending along the edge if the token runs along it, else descending
+    ok = np.where(asc[:, None], ok, ok[:, ::-1])
+    cand = np.where(asc[:, None], q_asc, q_asc[:, ::-1])
+    n_ins = ok.sum(1)
+    per_tok = np.ones(T, dtype=np.int64)
+    per_tok[ci] += n_ins
+    start = offsets_from_sizes(per_tok)
+    total = int(start[-1])
+    nk = np.empty(total, dtype=np.int64)
+    nk[start[:-1]] = keys
+    # inserted slots, in order after their token
+    slot = np.cumsum(ok, axis=1) - 1  # rank of each inserted candidate
+    r, j = np.nonzero(ok)
+    dst = start[ci[r]] + 1 + slot[r, j]
+    nk[dst] = kb + 4 * cce[r] + cand[r, j]
+    noff = start[offsets]
+    if keys_only:
+        return nk, noff
+    tok = np.repeat(np.arange(T), per_tok)
+    nq = np.empty(total, dtype=qa.dtype)
+    is_orig = np.zeros(total, dtype=bool)
+    is_orig[start[:-1]] = True
+    nq[start[:-1]] = qa
+    nq[dst] = cand[r, j]
+    nce = ce[tok]
+    # a slot's sub-edge ends at the next slot of the same token, or at the token's own end quarter
+    nqb = qb[tok].copy()
+    inner = np.flatnonzero(~is_orig) - 1  # the slot before each inserted one ends at it
+    nqb[inner] = nq[inner + 1]
+    return nk, nce, nq, nqb, noff
+
+
+# --------------------------------------------------------------------------- engine
+class Engine:
+    """Refines cells of one input mesh (see the module docstring).
+
+    Parameters
+    ----------
+    mesh : PolyMesh
+    strategy : Strategy
+    center : {"area", "vertex-mean"}
+    labeler : callable(list of (k, 2) arrays) -> int labels, or None
+        Labels the convex pieces of fallback cells (a :class:`TimedLabeler`); None for a strategy
+        that needs no classifier.
+    fallback_strategy : Strategy
+        Refines the convex pieces of a fallback cell whose pieces the strategy could not refine
+        (MP, from the registry of :mod:`.strategy`).
+    fallback : bool
+        Send failing cells through the fallback (False: keep them whole; the engine of the pieces).
+    """
+
+    def __init__(self, mesh: PolyMesh, strategy, center: str, labeler: Callable | None, fallback_strategy,
+                 fallback: bool = True):
+        self.mesh = mesh
+        self.cells = mesh.ragged
+        self.strategy = strategy
+        self.center = center
+        self.labeler = labeler
+        self.fallback = fallback
+        self.fallback_strategy = fallback_strategy
+        self.np0 = mesh.n_points
+        self.ne = mesh.n_edges
+        self.kb = self.np0  # first boundary key
+        self.ki = self.np0 + 4 * self.ne  # first interior key
+        self.present = np.zeros(4 * self.ne + 4, dtype=bool)
+        self.interior = []  # list of (k, 2) arrays, in key order
+        self.interior_owner = []  # list of (k,) arrays: the input cell each interior point was made for
+        self.interior_batch = []  # list of (k, 4) arrays: creation keys (wave, pass, vertex count, label)
+        self.n_interior = 0
+        self._batch = (0, 0, 0, 0)  # creation key of the points being made (set per batch)
+        self.blocks = []  # (parent cells (c,), child sizes (c,), keys, ce, qa, qb)
+        self.kept_cells = []
+
+    # ----------------------------------------------------------- keys and coordinates
+    def _new_interior(self, xy, owners):
+        """Keys of new interior points ``xy`` (k, 2), private to the input cells ``owners`` (k,)."""
+        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        k = self.ki + self.n_interior + np.arange(len(xy))
+        self.interior.append(xy)
+        self.interior_owner.append(np.broadcast_to(np.asarray(owners, dtype=np.int64), (len(xy),)))
+        self.interior_batch.append(np.broadcast_to(np.array(self._batch, dtype=np.int64), (len(xy), 4)))
+        self.n_interior += len(xy)
+        return k
+
+    def coords(self, keys, is_sorted=False):
+        """Coordinates (k, 2) of point keys (k,); ``is_sorted``: the keys are known to increase."""
+        return key_coords(self.mesh, keys, self.interior, is_sorted)
+
+    # ----------------------------------------------------------- main loop
+    def run(self, marked: np.ndarray, labels: np.ndarray | None, order: str) -> BlockResult:
+        """Refine the cells ``marked`` (bool mask of shape (n_cells,)) with their ``labels`` (shape
+        (n_cells,), or None for a strategy that needs no classifier) in ``order``; the block of all
+        cells of the engine's mesh (:class:`BlockResult`, numbered by :func:`merge_blocks`)."""
+        self._run(marked, labels, order)
+        keys, ce, qa, qb, offs, parent = self.assemble()
+        n_int = self.n_interior
+        return BlockResult(
+            cells=np.arange(self.mesh.n_cells), keys=keys, ce=ce, qa=qa, qb=qb, sizes=np.diff(offs), parent=parent,
+            present=np.flatnonzero(self.present[: 4 * self.ne]),
+            interior=np.concatenate(self.interior) if self.interior else np.zeros((0, 2)),
+            interior_owner=np.concatenate(self.interior_owner) if n_int else np.zeros(0, dtype=np.int64),
+            interior_batch=np.concatenate(self.interior_batch) if n_int else np.zeros((0, 4), dtype=np.int64),
+            labels=self.used_labels, fallback=self.fallback_cells, fallback_mp=self.fallback_mp, kept=self.kept,
+            n_waves=self.n_waves,
+            classify_s=self.labeler.seconds if isinstance(self.labeler, TimedLabeler) else 0.0,
+            n_classified=self.labeler.n_polygons if isinstance(self.labeler, TimedLabeler) else 0,
+        )
+
+    def _run(self, marked, labels, order):
+        mesh = self.mesh
+        n = mesh.n_cells
+        waves = _waves(mesh, marked) if order == "sequential" else [np.flatnonzero(marked)]
+        self.used_labels = np.full(n, -1, dtype=np.int64)
+        self.fallback_cells = np.zeros(n, dtype=bool)
+        self.fallback_mp = np.zeros(n, dtype=bool)  # fallback parents whose pieces needed MP (second pass)
+        self.kept = np.zeros(n, dtype=bool)
+        for w, wave in enumerate(waves):
+            if len(wave):
+                self._refine_wave(wave, labels, w)
+        # unmarked cells: themselves, all edges chain edges
+        un = np.flatnonzero(~marked)
+        if len(un):
+            keys, ce, qa, qb, sizes = self._cell_tokens(un, with_present=False)
+            self.blocks.append((un, np.ones(len(un), dtype=np.int64), sizes, keys, ce, qa, qb))
+        self.n_waves = len(waves)
+
+    def _cell_tokens(self, cells, with_present=True):
+        """Tokens of the input cells (as P* if ``with_present``): keys and chain data, per cell."""
+        mesh = self.mesh
+        sub, k = self.cells.take(cells)
+        offs = sub.offsets
+        keys = mesh.connectivity[k]
+        ce = mesh.cell_edges[k]
+        fwd = mesh.cell_edge_sign[k] > 0
+        qa = np.where(fwd, 0, 4)
+        qb = 4 - qa
+        if with_present:
+            keys, ce, qa, qb, offs = complete_keys(keys, ce, qa, qb, offs, self.present, self.kb)
+        return keys, ce, qa, qb, np.diff(offs)
+
+    def _refine_wave(self, cells, labels, wave):
+        keys, ce, qa, qb, sizes = self._cell_tokens(cells)
+        offs = offsets_from_sizes(sizes)
+        xy = self.coords(keys)
+        if not self.strategy.needs_classifier:
+            lab = sizes.copy()
+        else:
+            lab = labels[cells]
+        lp = np.minimum(lab, sizes)
+        self.used_labels[cells] = lab
+        # cells whose P* is the input cell itself: its cached area and centroid are P*'s
+        moff = self.mesh.offsets
+        unchanged = sizes == moff[cells + 1] - moff[cells]
+        new_keys = []
+        failed = []
+        # batches of equal (vertex count, effective label), in chunks that keep temporaries small
+        gkey = sizes * (int(lp.max()) + 1) + lp
+        order = np.argsort(gkey, kind="stable")
+        cuts = np.flatnonzero(np.diff(gkey[order])) + 1
+        for grp in np.split(order, cuts):
+            n_v, l = int(sizes[grp[0]]), int(lp[grp[0]])
+            for c0 in range(0, len(grp), GROUP_CHUNK):
+                sel = grp[c0 : c0 + GROUP_CHUNK]
+                idx = offs[sel][:, None] + np.arange(n_v)
+                known = None
+                if unchanged[sel].all():
+                    known = (self.mesh.centroids[cells[sel]] if self.center == "area" else None, self.mesh.areas[cells[sel]])
+                self._batch = (wave, 0, n_v, l)
+                bad = self._refine_group(cells[sel], xy[idx], keys[idx], ce[idx], qa[idx], qb[idx], l, new_keys, known)
+                failed.append(sel[bad])
+        failed = np.sort(np.concatenate(failed)) if failed else np.zeros(0, dtype=np.int64)
+        if len(failed):
+            # one fallback pass per wave over every cell whose children failed (docs/design.md §4.23)
+            sub, tk = Ragged(offs, check=False).take(failed)
+            if not self.fallback:
+                for j, i in enumerate(failed):
+                    t = tk[sub.offsets[j] : sub.offsets[j + 1]]
+                    self._keep(cells[i], keys[t], ce[t], qa[t], qb[t])
+            else:
+                self.fallback_cells[cells[failed]] = True
+                self._fallback(cells[failed], sub.offsets, xy[tk], keys[tk], ce[tk], qa[tk], qb[tk], new_keys, wave)
+        if new_keys:
+            nk = np.concatenate(new_keys)
+            nk = nk[(nk >= self.kb) & (nk < self.ki)] - self.kb
+            self.present[nk] = True
+
+    def _refine_group(self, cells, xy, pkeys, pce, pqa, pqb, lp, new_keys, known=None):
+        """Refine m polygons P* with n vertices and effective label lp (``known``: their (centres, areas) or None)."""
+        c, parea = known if known is not None else (None, None)
+        m, n, _ = xy.shape
+        if c is None:
+            c = _centres(xy, self.center)
+        if parea is None:
+            parea = geometry.signed_area(xy.reshape(-1, 2), np.arange(0, m * n + 1, n))
+        ch = _checked(self.strategy.children(xy, lp, c, parea), self.strategy, xy, parea)
+        ok = ch.valid.copy()
+        if ch.convex is None:  # a user strategy: docs/design.md §4.23, non-convex children must also shrink
+            cand = np.flatnonzero(ok & ~geometry.is_convex(xy.reshape(-1, 2), np.arange(0, m * n + 1, n)))
+            if len(cand):
+                ok[cand] = _shrinks(xy[cand], ch, cand, SHRINK_DIRECT)
+        good = np.flatnonzero(ok)
+        if len(good):
+            self._emit_children(cells, ch, good, pkeys, pce, pqa, pqb, new_keys)
+        return np.flatnonzero(~ok)
+
+    def _emit_children(self, cells, ch, good, pkeys, pce, pqa, pqb, new_keys):
+        m, n = pkeys.shape
+        crow = np.repeat(np.arange(len(ch.child_sizes)), ch.child_sizes)
+        tpar = ch.child_parent[crow]  # local parent of each token
+        if len(good) == m:
+            csizes, cpar, tok, chain, nxt = ch.child_sizes, ch.child_parent, ch.tokens, ch.chain, ch.next_tokens
+            gpos_t = tpar
+        else:
+            okp = np.zeros(m, dtype=bool)
+            okp[good] = True
+            sel_child = okp[ch.child_parent]
+            csizes, cpar = ch.child_sizes[sel_child], ch.child_parent[sel_child]
+            tok_sel = okp[tpar]
+            tok, chain, nxt, tpar = ch.tokens[tok_sel], ch.chain[tok_sel], ch.next_tokens[tok_sel], tpar[tok_sel]
+            gpos = np.full(m, -1, dtype=np.int64)
+            gpos[good] = np.arange(len(good))
+            gpos_t = gpos[tpar]
+        bnd = tok >= 0
+        p = np.maximum(tok, 0)
+        k = p >> 1
+        even = (p & 1) == 0
+        fi = tpar * n + k
+        e_k = pce.ravel()[fi]
+        qa_k, qb_k = pqa.ravel()[fi], pqb.ravel()[fi]
+        mid = (qa_k + qb_k) >> 1
+        odd = bnd & ~even
+        keys = 4 * e_k
+        keys += mid
+        keys += self.kb
+        np.copyto(keys, pkeys.ravel()[fi], where=even)
+        # interior points: one block of keys per good parent
+        n_spec = ch.special_xy.shape[1]
+        if n_spec:
+            k0 = self._new_interior(ch.special_xy[good].reshape(-1, 2), np.repeat(cells[good], n_spec))[0]
+            np.copyto(keys, (k0 - 1) + gpos_t * n_spec - tok, where=~bnd)
+        # chain data
+        ce = np.where(chain, e_k, -1)
+        qa = np.where(even, qa_k, mid)
+        qa *= chain
+        qb = np.where(even & (nxt == p + 1), mid, qb_k)
+        qb *= chain
+        self.blocks.append((cells[cpar], None, csizes, keys, ce, qa, qb))
+        new_keys.append(keys[odd])
+
+    # ----------------------------------------------------------- fallback
+    def _fallback(self, cells, offs, xy, pkeys, pce, pqa, pqb, new_keys, wave=0):
+        """Convex decomposition fallback (docs/design.md §4.23) of the parents P* ``cells`` (ragged: ``offs``).
+
+        Each parent is cut into convex pieces (:func:`.decompose.convex_pieces_batch`); the pieces of
+        all parents form one local mesh, refined in one simultaneous pass of the strategy (labels
+        from the classifier on the pieces). A parent whose pieces' children are invalid or do not
+        shrink (:data:`SHRINK`) is refined again with the fallback strategy (MP) on its pieces; a piece
+        MP cannot refine stays whole. Points on the diagonals are private to the parent.
+        """
+        polys = [xy[offs[i] : offs[i + 1]] for i in range(len(cells))]
+        pieces = convex_pieces_batch(polys)
+        todo = np.arange(len(cells))
+        mp = self.fallback_strategy
+        for strategy in (self.strategy, mp):
+            if not len(todo):
+                break
+            if strategy is mp:
+                self.fallback_mp[cells[todo]] = True
+            self._batch = (wave, 2 if strategy is mp else 1, 0, 0)
+            todo = self._refine_pieces(cells, offs, xy, pkeys, pce, pqa, pqb, new_keys, pieces, todo, strategy,
+                                       strategy is mp)
+
+    def _refine_pieces(self, cells, offs, xy, pkeys, pce, pqa, pqb, new_keys, pieces, todo, strategy, final):
+        """Refine the pieces of parents ``todo`` with ``strategy``; emit the parents whose children pass
+        (all of them if ``final``) and return the others."""
+        sub_r, tk = Ragged(offs, check=False).take(todo)
+        lstart = sub_r.offsets
+        owner = np.concatenate([np.full(len(pieces[i]), k) for k, i in enumerate(todo)])  # position in todo
+        conn = [p + lstart[k] for k, i in enumerate(todo) for p in pieces[i]]
+        lxy = xy[tk]
+        local = PolyMesh(lxy, conn)
+        labels = None
+        if strategy.needs_classifier:
+            labels = self.labeler([lxy[c] for c in conn])  # int64, checked by TimedLabeler
+        sub = Engine(local, strategy, self.center, self.labeler, self.fallback_strategy, fallback=False)
+        sub._run(np.ones(len(conn), dtype=bool), labels, "simultaneous")
+        lkeys, lce, lqa, lqb, loffs, lpar = sub.assemble()
+        # complete the diagonals locally (they are private to their parent)
+        diag = local.edge_cells[:, 1] >= 0
+        lkeys, lce, lqa, lqb, loffs = complete_keys(lkeys, lce, lqa, lqb, loffs, sub.present, sub.kb, complete_mask=diag)
+        sizes = np.diff(loffs)
+        cown = owner[lpar]  # position in todo of each child's parent
+        kept_par = np.bincount(owner, weights=sub.kept.astype(float), minlength=len(todo)) > 0
+        if not final:
+            # docs/design.md §4.23: every child at most SHRINK x the parent's diameter, no piece left whole
+            cd = diameters(sub.coords(lkeys), loffs)
+            pd = diameters(lxy, lstart)
+            fail = np.bincount(cown, weights=(cd > SHRINK * pd[cown]).astype(float), minlength=len(todo)) > 0
+            fail |= kept_par
+            if fail.any():
+                keep_child = ~fail[cown]
+                _, tsel = Ragged(loffs, check=False).take(np.flatnonzero(keep_child))
+                lkeys, lce, lqa, lqb = lkeys[tsel], lce[tsel], lqa[tsel], lqb[tsel]
+                sizes, cown = sizes[keep_child], cown[keep_child]
+        else:
+            fail = np.zeros(len(todo), dtype=bool)
+            self.kept[cells[todo[kept_par]]] = True
+        if len(sizes):
+            lnext = Ragged(lstart, check=False).next
+            self._emit_local(sub, local, lkeys, lce, lqa, lqb, sizes, cells[todo[cown]], diag, lnext,
+                             pkeys[tk], pce[tk], pqa[tk], pqb[tk], new_keys)
+        return todo[fail]
+
+    def _emit_local(self, sub, local, lkeys, lce, lqa, lqb, sizes, child_cell, diag, lnext, pkeys, pce, pqa, pqb,
+                    new_keys):
+        """Map the children of a local mesh of pieces (its points: the parents' P* vertices, ragged, with
+        ``lnext`` the next vertex of each) to global keys and emit them."""
+        ledges = local.edges
+        g = np.empty(len(lkeys), dtype=np.int64)
+        v = lkeys < sub.kb
+        g[v] = pkeys[lkeys[v]]
+        b = (lkeys >= sub.kb) & (lkeys < sub.ki)
+        le, lq = (lkeys - sub.kb) // 4, (lkeys - sub.kb) % 4
+        le = np.where(b, le, 0)
+        on_diag = b & diag[le]
+        on_bnd = b & ~on_diag
+        # a local boundary edge joins consecutive P* vertices: its start vertex and its direction
+        la, lb = ledges[le, 0], ledges[le, 1]
+        fwd = lnext[la] == lb
+        kk = np.where(fwd, la, lb)
+        frac4 = np.where(fwd, lq, 4 - lq)  # quarters from vertex kk
+        qg = pqa[kk] + (pqb[kk] - pqa[kk]) * frac4 // 4
+        g[on_bnd] = self.kb + 4 * pce[kk][on_bnd] + qg[on_bnd]
+        private = on_diag | (lkeys >= sub.ki)
+        if private.any():
+            uk, inv = np.unique(lkeys[private], return_inverse=True)
+            owner = np.empty(len(uk), dtype=np.int64)  # a private point belongs to one parent
+            owner[inv.ravel()] = np.repeat(child_cell, sizes)[private]
+            # numbered parent by parent (in cell order), so that a partitioned run can reproduce the numbering
+            perm = np.lexsort((uk, owner))
+            key = np.empty(len(uk), dtype=np.int64)
+            key[perm] = self._new_interior(sub.coords(uk[perm]), owner[perm])
+            g[private] = key[inv.ravel()]
+        # chain data: local boundary chain edges -> global; diagonals already completed
+        c = lce >= 0
+        lc = np.where(c, lce, 0)
+        cb = c & ~diag[lc]
+        la2, lb2 = ledges[lc, 0], ledges[lc, 1]
+        fwd2 = lnext[la2] == lb2
+        k2 = np.where(fwd2, la2, lb2)
+        fa = np.where(fwd2, lqa, 4 - lqa)
+        fb = np.where(fwd2, lqb, 4 - lqb)
+        gce = np.where(cb, pce[k2], -1)
+        gqa = np.where(cb, pqa[k2] + (pqb[k2] - pqa[k2]) * fa // 4, 0)
+        gqb = np.where(cb, pqa[k2] + (pqb[k2] - pqa[k2]) * fb // 4, 0)
+        self.blocks.append((child_cell, None, sizes, g, gce, gqa, gqb))
+        new_keys.append(g[on_bnd])
+
+    def _keep(self, cell, pkeys, pce, pqa, pqb):
+        self.kept[cell] = True
+        self.blocks.append((np.array([cell]), None, np.array([len(pkeys)]), pkeys, pce, pqa, pqb))
+
+    # ----------------------------------------------------------- output
+    def assemble(self):
+        """The children of all blocks in parent order: (keys, ce, qa, qb, offsets, parent).
+
+        Each parent's children sit in one block, so every block is scattered
+        straight to its final place (no concatenate-then-gather pass).
+        """
+        if not self.blocks:
+            z = np.zeros(0, dtype=np.int64)
+            return z, z, z, z, np.zeros(1, dtype=np.int64), z
+        par = np.concatenate([b[0] for b in self.blocks])
+        sizes = np.concatenate([b[2] for b in self.blocks])
+        perm = np.argsort(par, kind="stable")
+        inv = np.empty_like(perm)
+        inv[perm] = np.arange(len(perm))
+        noffs = offsets_from_sizes(sizes[perm])
+        total = int(noffs[-1])
+        out = [np.empty(total, dtype=np.int64) for _ in range(4)]
+        c0 = 0
+        for blk in self.blocks:
+            sz = np.asarray(blk[2], dtype=np.int64)
+            nb = len(sz)
+            shift = noffs[inv[c0 : c0 + nb]] - offsets_from_sizes(sz)[:-1]
+            dst = np.repeat(shift, sz) + np.arange(int(sz.sum()))
+            for arr, vals in zip(out, blk[3:7]):
+                arr[dst] = vals
+            c0 += nb
+        return out[0], out[1], out[2], out[3], noffs, par[perm]
+
+def _waves(mesh, marked):
+    """Sequential-order waves: lists of marked cells, each wave independent (see module docstring)."""
+    ec = mesh.edge_cells
+    inner = ec[:, 1] >= 0
+    a, b = ec[inner, 0], ec[inner, 1]
+    both = marked[a] & marked[b]
+    lo, hi = np.minimum(a[both], b[both]), np.maximum(a[both], b[both])
+    level = np.zeros(mesh.n_cells, dtype=np.int64)
+    while True:
+        new = level.copy()
+        np.maximum.at(new, hi, level[lo] + 1)
+        if np.array_equal(new, level):
+            break
+        level = new
+    cells = np.flatnonzero(marked)
+    lv = level[cells]
+    order = np.argsort(lv, kind="stable")
+    cells, lv = cells[order], lv[order]
+    cuts = np.flatnonzero(np.diff(lv)) + 1
+    return np.split(cells, cuts)
+
+
+# --------------------------------------------------------------------------- public entry
+class TimedLabeler:
+    """The classifier's ``predict``, timed and counted (what :class:`RefineResult` reports)."""
+
+    def __init__(self, predict):
+        self.predict = predict
+        self.seconds = 0.0
+        self.n_polygons = 0
+
+    def __call__(self, polygons):
+        t0 = time.perf_counter()
+        out = self.predict(polygons)
+        self.seconds += time.perf_counter() - t0
+        self.n_polygons += len(polygons)
+        # a label is a number of sides: strings, NaN, 3.5 or 1e20 are refused by name, never cast
+        return check_cell_labels(out, len(polygons))
+
+
+def classify_cells(mesh: PolyMesh, mask: np.ndarray, strategy, predict: Callable | None):
+    """Labels of the marked cells, shape (n_cells,) (-1 elsewhere), and the :class:`TimedLabeler`
+    that made them; ``(None, None)`` for a strategy that needs no classifier."""
+    if not strategy.needs_classifier:
+        return None, None
+    if predict is None:
+        raise InputError(f"strategy {strategy.name!r} needs a classifier")
+    labeler = TimedLabeler(predict)
+    labels = np.full(mesh.n_cells, -1, dtype=np.int64)
+    cells = np.flatnonzero(mask)
+    if len(cells):
+        xy, off = mesh.xy, mesh.offsets.tolist()
+        # slices (with Python-int bounds) are views: much cheaper than np.split for many cells
+        labels[cells] = labeler([xy[off[i] : off[i + 1]] for i in cells.tolist()])  # checked by TimedLabeler
+    return labels, labeler
+
+
+def mesh_scale(mesh: PolyMesh) -> tuple[float, float]:
+    """(extent, coordinate resolution) of the points the cells of ``mesh`` use: what the clearance
+    tolerances of :mod:`.validity` follow."""
+    used = mesh.points[geometry.unique_sorted(mesh.connectivity)] if mesh.n_cells else mesh.points
+    return geometry.length_scale(used), geometry.coordinate_resolution(used)
+
+
+def run_engine(mesh: PolyMesh, strategy, mask: np.ndarray, labels: np.ndarray | None, labeler: Callable | None,
+               order: str, center: str, fallback_strategy, scale: tuple[float, float] | None = None) -> BlockResult:
+    """:meth:`Engine.run` on ``mesh``, with the clearance tolerances of ``scale`` (default: the
+    :func:`mesh_scale` of ``mesh``; a block of a larger mesh passes the larger mesh's)."""
+    eng = Engine(mesh, strategy, center, labeler, fallback_strategy)
+    token = _MESH_SCALE.set(mesh_scale(mesh) if scale is None else scale)
+    try:
+        return eng.run(mask, labels, order)
+    finally:
+        _MESH_SCALE.reset(token)
+
+
+def merge_blocks(mesh: PolyMesh, blocks: Sequence[BlockResult]) -> RefineResult:
+    """The refined mesh of ``mesh`` from the blocks of a partition of its cells (:class:`BlockResult`).
+
+    Orders the children by parent, inserts on every chain edge the points created on its input edge
+    (:func:`complete_keys`) and numbers the points: input points keep their indices, then the new
+    points in key order, interior points in the single-process creation order (sorted by creation
+    key and owner). One block of :meth:`Engine.run` gives the mesh of :func:`refine_mesh`; blocks
+    refined separately in simultaneous order give the same mesh, bitwise.
+
+    Returns
+    -------
+    RefineResult
+        With empty ``timings`` (the caller's).
+    """
+    n = mesh.n_cells
+    np0 = mesh.n_points
+    kb, ki = np0, np0 + 4 * mesh.n_edges
+    if len(blocks) == 1 and len(blocks[0].cells) == n:
+        (blk,) = blocks
+        labels, fallback, kept = blk.labels, blk.fallback, blk.kept
+        present = np.zeros(4 * mesh.n_edges + 4, dtype=bool)
+        present[blk.present] = True
+        keys, ce, qa, qb, sizes, parent = blk.keys, blk.ce, blk.qa, blk.qb, blk.sizes, blk.parent
+        # one engine: its interior points are already in creation order
+        allint = blk.interior
+        n_int = len(allint)
+    else:
+        labels = np.full(n, -1, dtype=np.int64)
+        fallback = np.zeros(n, dtype=bool)
+        kept = np.zeros(n, dtype=bool)
+        present = np.zeros(4 * mesh.n_edges + 4, dtype=bool)
+        for blk in blocks:
+            labels[blk.cells] = blk.labels
+            fallback[blk.cells] = blk.fallback
+            kept[blk.cells] = blk.kept
+            present[blk.present] = True
+        owners = np.concatenate([blk.interior_owner for blk in blocks]) if blocks else np.zeros(0, dtype=np.int64)
+        n_int = len(owners)
+        if n_int:
+            batch = np.concatenate([blk.interior_batch for blk in blocks])
+            # stable: the points of one owner come from one block, in its creation order
+            gorder = np.lexsort((owners, batch[:, 3], batch[:, 2], batch[:, 1], batch[:, 0]))
+            newpos = np.empty(n_int, dtype=np.int64)
+            newpos[gorder] = np.arange(n_int)
+            allint = np.concatenate([blk.interior for blk in blocks])[gorder]
+        else:
+            newpos = np.zeros(0, dtype=np.int64)
+            allint = np.zeros((0, 2))
+        key_parts = []
+        base = 0
+        for blk in blocks:
+            k = blk.keys.copy()
+            c = k >= ki
+            k[c] = ki + newpos[base + (k[c] - ki)]
+            base += len(blk.interior_owner)
+            key_parts.append(k)
+        cat = lambda name, dtype=np.int64: (np.concatenate([getattr(blk, name) for blk in blocks]) if blocks
+                                            else np.zeros(0, dtype=dtype))
+        keys = np.concatenate(key_parts) if blocks else np.zeros(0, dtype=np.int64)
+        ce, qa, qb, sizes, parent = cat("ce"), cat("qa"), cat("qb"), cat("sizes"), cat("parent")
+        # children by parent (the children of one parent are consecutive, from one block)
+        perm = np.argsort(parent, kind="stable")
+        _, idx = Ragged.from_sizes(sizes).take(perm)
+        keys, ce, qa, qb, sizes, parent = keys[idx], ce[idx], qa[idx], qb[idx], sizes[perm], parent[perm]
+    offs = offsets_from_sizes(sizes)
+    keys, offs = complete_keys(keys, ce, qa, qb, offs, present, kb, keys_only=True)
+    # final point numbering: input points keep their indices, then new points in key order
+    used = np.zeros(ki + n_int, dtype=bool)
+    used[keys] = True
+    used[:np0] = True
+    newid = np.cumsum(used) - 1
+    newk = np.flatnonzero(used[np0:]) + np0
+    pts = np.concatenate([mesh.points, key_coords(mesh, newk, allint, is_sorted=True)])
+    conn = newid[keys]
+    # docs/design.md §2.3: children copy their parent's cell data; new points have no point data
+    cell_data = {k: v[parent] for k, v in mesh.cell_data.items()}
+    new = PolyMesh(pts, (conn, offs), parent=parent, cell_data=cell_data)
+    return RefineResult(new, labels, fallback, kept, max((blk.n_waves for blk in blocks), default=1), {},
+                        sum(blk.n_classified for blk in blocks), tuple(mesh.point_data))
+
+
+def refine_mesh(mesh: PolyMesh, strategy, marked=None, predict: Callable | None = None, order: str = "sequential",
+                center: str = "area", validate: bool = True, *, fallback_strategy) -> RefineResult:
+    """Refine the marked cells of ``mesh`` (the engine behind :func:`polyrefine.refinement.refine`).
+
+    The arguments are taken as checked by :func:`~polyrefine.refinement.refine`.
+
+    Parameters
+    ----------
+    mesh : PolyMesh
+    strategy : Strategy
+    marked : None, bool mask of shape (n_cells,), or index array
+    predict : callable(list of (k, 2) arrays) -> int labels
+        The classifier's ``predict``; required when ``strategy.needs_classifier``.
+    order : {"sequential", "simultaneous"}
+    center : {"area", "vertex-mean"}
+    validate : bool
+        Check the input mesh first (``mesh.is_valid(raise_=True, allow_holes=True)``: domains
+        with holes are fine, everything else that is_valid checks must hold).
+    fallback_strategy : Strategy
+        Refines the convex pieces the strategy could not (MP; module docstring).
+
+    Returns
+    -------
+    RefineResult
+    """
+    t0 = time.perf_counter()
+    if validate:
+        mesh.is_valid(raise_=True, allow_holes=True)
+    mask = normalize_marked(marked, mesh.n_cells)
+    t1 = time.perf_counter()
+    labels, labeler = classify_cells(mesh, mask, strategy, predict)
+    blk = run_engine(mesh, strategy, mask, labels, labeler, order, center, fallback_strategy)
+    res = merge_blocks(mesh, [blk])
+    t3 = time.perf_counter()
+    classify_s = blk.classify_s
+    log.info(
+        "refine %s (%s): %d cells, %d marked -> %d cells in %d wave(s); %d fallback(s); %.3f s",
+        strategy.name, order, mesh.n_cells, int(mask.sum()), res.mesh.n_cells, res.n_waves, res.n_fallback,
+        t3 - t1 - classify_s,
+    )
+    if res.dropped_point_data:
+        log.info("refine: point data %s dropped (the new points have no value)", ", ".join(res.dropped_point_data))
+    res.timings = {"validate": t1 - t0, "classify": classify_s, "refine": t3 - t1 - classify_s}
+    return res
+
+
+def normalize_marked(marked, n_cells):
+    """Bool mask of shape (n_cells,) from None, a bool mask or an index array.
+
+    An integer array of ``n_cells`` zeros and ones with repeats (``[1, 0, 1]``: a mask, or the
+    indices {0, 1} twice?) is refused as ambiguous; distinct values are indices.
+    """
+    if marked is None:
+        return np.ones(n_cells, dtype=bool)
+    arr = np.asarray(marked)
+    if arr.dtype == bool:
+        if arr.shape != (n_cells,):
+            raise InputError(f"marked mask has shape {arr.shape}, expected ({n_cells},)")
+        return arr.copy()
+    if arr.ndim != 1 or (arr.size and not np.issubdtype(arr.dtype, np.integer)):
+        raise InputError("marked must be None, a bool mask of shape (n_cells,) or a 1-D array of cell indices")
+    if (n_cells >= 2 and arr.shape == (n_cells,) and np.all((arr == 0) | (arr == 1))
+            and len(np.unique(arr)) < n_cells):
+        # [1, 0, 1] could be a mask or the indices {0, 1} (repeated): refuse rather than guess
+        raise InputError(f"marked is an integer array of {n_cells} zeros and ones, ambiguous between a mask and "
+                         "cell indices: pass a bool mask (marked.astype(bool)) or indices (np.flatnonzero(marked))")
+    if arr.size and (arr.min() < -n_cells or arr.max() >= n_cells):
+        raise InputError(f"marked cell index out of range for a mesh of {n_cells} cells")
+    mask = np.zeros(n_cells, dtype=bool)
+    mask[arr.astype(np.int64) % n_cells if arr.size else arr.astype(np.int64)] = True
+    return mask
