@@ -26,9 +26,9 @@ Prints
    parameters) and on cells of refined meshes with known labels
    (see :func:`refined_cells`), plus the label
    histogram of each classifier on Voronoi cells (no ground truth there);
-4. ``cnn4-ranked``'s decisions "rule" and "guarded" (labels alone and one
-   CNN-RP step, and the ratio: the cost of the guard), alone with
-   ``--only-decisions``.
+4. the cost of the engine's guard: one CNN-RP step with cnn4-ranked and cnn4,
+   guard on and off (``guard=False``), and the ratio, alone with
+   ``--only-guard``.
 
 PyTorch is needed only for the baseline (the extra ``train``).
 """
@@ -190,20 +190,25 @@ def refined_cells(n_voronoi, rng):
     }
 
 
-def compare_decisions(n):
-    """cnn4-ranked's decisions "rule" and "guarded" (docs/design.md §4.53) on ``n`` Voronoi cells: labels alone
-    and one CNN-RP step, best of 3, same process; the ratio is the guard's cost."""
+def compare_guard(n, repeat=3):
+    """The cost of the engine's guard (docs/design.md §4.53) on ``n`` Voronoi cells: one CNN-RP step (default,
+    sequential order; classification included) with the guard and with it off (``guard=False``), for cnn4-ranked
+    and cnn4, best of ``repeat``, interleaved in the same process; the ratio is the guard's cost."""
     mesh = meshes.voronoi(n, rng=5)
-    rows = {}
-    for d in ("rule", "guarded"):
-        clf = classify.load("cnn4-ranked", decision=d)
-        t_c, lab = timed(clf.predict, mesh)
-        t_r, _ = timed(lambda: pr.refine(mesh, "cnn-rp", classifier=clf))
-        rows[d] = (t_c, t_r, lab)
-        print(f"cnn4-ranked decision={d:8s}: classify {n / t_c:9,.0f} polygons/s, one CNN-RP step {t_r:6.2f} s")
-    (c0, r0, l0), (c1, r1, l1) = rows["rule"], rows["guarded"]
-    print(f"time guarded / rule: classify x{c1 / c0:.1f}, CNN-RP step x{r1 / r0:.2f}; labels changed on "
-          f"{np.mean(l0 != l1):.1%} of the cells")
+    for name in ("cnn4-ranked", "cnn4"):
+        clf = classify.load(name)
+        best = {True: np.inf, False: np.inf}
+        res = None
+        for _ in range(repeat):
+            for guard in (False, True):
+                t = time.perf_counter()
+                r = pr.refine(mesh, "cnn-rp", classifier=clf, guard=guard, result=True)
+                best[guard] = min(best[guard], time.perf_counter() - t)
+                if guard:
+                    res = r
+        print(f"{name:12s} one CNN-RP step of {n} cells: guard off {best[False]:6.3f} s, guard on {best[True]:6.3f} s, "
+              f"ratio x{best[True] / best[False]:.3f}; {int(res.guarded.sum())} cells guarded "
+              f"({res.guarded.mean():.2%}), {res.n_fallback} fallback")
 
 
 def main():
@@ -212,14 +217,14 @@ def main():
     ap.add_argument("--compare-cells", type=int, default=100000, help="Voronoi cells of the backend comparison")
     ap.add_argument("--only-compare", action="store_true", help="stop after the backend comparison")
     ap.add_argument("--quick", action="store_true", help="fewer cells and repeats")
-    ap.add_argument("--only-decisions", action="store_true",
-                    help="only cnn4-ranked's decisions 'rule' and 'guarded' on --cells Voronoi cells")
+    ap.add_argument("--only-guard", action="store_true",
+                    help="only the cost of the engine's guard (one CNN-RP step, cnn4-ranked and cnn4) on --cells Voronoi cells")
     args = ap.parse_args()
     n = 2000 if args.quick else args.cells
     rng = np.random.default_rng(0)
     print(f"usable cores: {len(os.sched_getaffinity(0))}, load average: {os.getloadavg()[0]:.2f}")
-    if args.only_decisions:
-        compare_decisions(n)
+    if args.only_guard:
+        compare_guard(n)
         return
     compare_backends(5000 if args.quick else args.compare_cells, args.quick)
     if args.only_compare:
@@ -295,7 +300,7 @@ def main():
         h = np.bincount(clf.predict(polys), minlength=7)[3:7]
         print(f"  {name:10s} " + "  ".join(f"{L}: {100 * c / n:5.1f}%" for L, c in zip(range(3, 7), h)))
     print()
-    compare_decisions(n)
+    compare_guard(n)
 
 
 if __name__ == "__main__":

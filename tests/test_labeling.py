@@ -298,45 +298,78 @@ def _hard_cells():
 
 
 def test_real_refinement_is_the_labelers_bound():
+    """On the labeler's own layout (normalized copies in one mesh), real_refinement is rank_cells' bound."""
     polys = _hard_cells()
     r = lb.rank_cells(polys)
+    xy, rag = pr.ragged.polygons(polys)
+    layout, _ = lb._normalized_layout(xy, rag)
     for j, L in enumerate(r.label_set):
-        got = lb.real_refinement(polys, np.full(len(polys), L))
+        got = lb.real_refinement(layout, np.full(len(polys), L))
         np.testing.assert_array_equal(got, np.isfinite(r.score[:, j]))
     # the check can fail: the 3-rule is no real refinement of some of these cells
     assert not np.isfinite(r.score[:, 0]).all()
     mixed = np.random.default_rng(0).choice(r.label_set, len(polys))
     want = np.isfinite(r.score[np.arange(len(polys)), np.searchsorted(r.label_set, mixed)])
-    np.testing.assert_array_equal(lb.real_refinement(polys, mixed), want)
+    np.testing.assert_array_equal(lb.real_refinement(layout, mixed), want)
     with pytest.raises(pr.InputError, match="one entry per polygon"):
         lb.real_refinement(polys, [3])
 
 
+def _real_alone(poly, label):
+    """The bound measured by hand: the polygon alone as a one-cell mesh, its rule under both strategies."""
+    m = pr.PolyMesh(poly, [np.arange(len(poly))])
+    for s in lb.STRATEGIES:
+        res = pr.refine(m, s, classifier=lb.ConstantLabel(label), order="simultaneous", guard=False)
+        if res.n_cells < 2 or res.diameters.max() > lb.RHO_MAX * m.diameters[0]:
+            return False
+    return True
+
+
+def test_real_refinement_measures_the_cell_as_given():
+    """Not a rescaled copy: the thin 19:1 rectangle keeps a child of its whole diameter under label 3 (the
+    triangle rule never shortens the long side), and every cell's answer is the cell's own refined alone."""
+    rect = np.array([[0.3, 0.02368421052631579], [0.35, 0.02368421052631579], [0.35, 0.02631578947368421],
+                     [0.3, 0.02631578947368421]])
+    assert not lb.real_refinement([rect], [3])[0]
+    assert not _real_alone(rect, 3)
+    assert lb.real_refinement([rect], [4])[0]
+    polys = _hard_cells()[::3]
+    for L in (3, 4, 5):
+        got = lb.real_refinement(polys, np.full(len(polys), L))
+        want = [_real_alone(p, L) for p in polys]
+        np.testing.assert_array_equal(got, want)
+        if L == 3:
+            assert not got.all()
+
+
 def test_guarded_choice_against_a_loop():
-    polys = _hard_cells()
-    r = lb.rank_cells(polys)
-    labels = np.asarray(r.label_set)
+    polys = _hard_cells()[::2]
+    labels = np.array([3, 4, 5, 6])
     nv = np.array([len(p) for p in polys])
     rng = np.random.default_rng(1)
     p = pr.classify.base.merge_equivalent(rng.dirichlet(np.ones(4) * 0.5, len(polys)), labels, nv)
     got = lb.guarded_choice(p, labels, polys)
     for i in range(len(polys)):
         tried = [j for j in np.argsort(-p[i], kind="stable") if p[i, j] > 0]
-        ok = [j for j in tried if np.isfinite(r.score[i, j])]
+        ok = [j for j in tried if _real_alone(polys[i], labels[j])]
         assert got[i] == labels[ok[0] if ok else tried[0]]
     assert np.any(got != labels[p.argmax(1)])
 
 
 def test_shipped_ranked_model_never_picks_a_rule_that_does_not_refine():
-    """On the paper's Voronoi grid, cnn4-ranked's most probable rule for two cells is the 3-rule, whose largest
-    child keeps 0.79-0.80 of the cell's diameter (the labeler's bound: 0.75); the guarded decision (the model's
-    default) takes the next rule."""
+    """On the paper's Voronoi grid, cnn4-ranked's most probable rule for some cells is the 3-rule, whose largest
+    child keeps more than 0.75 of the cell's diameter; the engine's guard (cnn4-ranked's decision "guarded")
+    rebuilds exactly those cells with another rule, and every child shrinks."""
     m = pr.meshes.paper_meshes()["voronoi"]
     net = pr.classify.load("cnn4-ranked")
     assert net.decision == "guarded"
     rule = pr.classify.load("cnn4-ranked", decision="rule").predict(m)
-    got = net.predict(m)
-    assert not lb.real_refinement(m, rule).all()
-    assert lb.real_refinement(m, got).all()
-    changed = np.flatnonzero(got != rule)
-    assert len(changed) and np.all(rule[changed] == 3)
+    np.testing.assert_array_equal(net.predict(m), rule)  # the classifier gives the rule; the engine guards
+    bad = ~lb.real_refinement(m, rule)
+    assert bad.any() and np.all(rule[bad] == 3)
+    guarded = np.zeros(m.n_cells, dtype=bool)
+    for s in lb.STRATEGIES:
+        res = pr.refine(m, s, classifier=net, order="simultaneous", result=True)
+        assert np.all(res.mesh.diameters <= 0.75 * m.diameters[res.mesh.parent])
+        guarded |= res.guarded
+    np.testing.assert_array_equal(guarded, bad)

@@ -220,9 +220,16 @@ def test_user_strategy_registration():
     pr.refine.register_strategy(Strategy("test-identity", whole, needs_classifier=False))
     try:
         m = grid_triangles(2)
-        r = pr.refine(m, "test-identity")
+        r = pr.refine(m, "test-identity", guard=False)
         assert r.n_cells == m.n_cells and r.parent.tolist() == list(range(m.n_cells))
         np.testing.assert_array_equal(r.points, m.points)
+        # one child per cell is no real refinement: the engine's guard refines every cell with MP instead
+        g = pr.refine(m, "test-identity", result=True)
+        assert g.guarded.all()
+        mp = pr.refine(m, "mp")
+        np.testing.assert_array_equal(g.mesh.points, mp.points)
+        np.testing.assert_array_equal(g.mesh.connectivity, mp.connectivity)
+        np.testing.assert_array_equal(g.mesh.offsets, mp.offsets)
         with pytest.raises(ValueError, match="built-in"):
             pr.refine.register_strategy(Strategy("mp", whole))
         with pytest.raises(ValueError, match="Strategy"):

@@ -23,9 +23,10 @@ def horseshoes(k=3):
 def block_of(mesh, strategy, order, classifier="corner"):
     strategy = pr.refinement.get_strategy(strategy)
     mask = np.ones(mesh.n_cells, dtype=bool)
-    predict = pr.classify.resolve(classifier).predict if strategy.needs_classifier else None
-    labels, labeler = engine.classify_cells(mesh, mask, strategy, predict)
-    return engine.run_engine(mesh, strategy, mask, labels, labeler, order, "area", STRATEGIES["mp"])
+    clf = pr.classify.resolve(classifier) if strategy.needs_classifier else None
+    labels, ranking, labeler = engine.classify_cells(mesh, mask, strategy, clf)
+    return engine.run_engine(mesh, strategy, mask, labels, labeler, order, "area", STRATEGIES["mp"],
+                             ranking=ranking)
 
 
 def assert_same(a, b):

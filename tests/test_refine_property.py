@@ -103,7 +103,10 @@ def test_single_random_star_polygon(n, label, seed, strategy):
             lp = min(label, n)
             if strategy == "cnn-rp":
                 expected = 4 if lp in (3, 4) else lp + 1
+            if res.guarded[0]:  # the label's rule is no real refinement: a constant classifier's next rule is MP
+                expected = n
             assert res.mesh.n_cells == expected
+        assert np.all(res.mesh.diameters <= 0.75 * mesh.diameters[0] * (1 + 1e-12))
 
 
 class _Const:

@@ -128,11 +128,11 @@ def _refine_block(payload):
     translated to the keys of the whole mesh, and the worker's refinement seconds."""
     (cells, upts, points, conn, offs, gce, gsign, mask, strategy, classifier, center, np_g, ne_g, scale) = payload
     sub = PolyMesh(points, (conn, offs))
-    predict = _classify.resolve(classifier).predict if strategy.needs_classifier else None
-    labels, labeler = _engine.classify_cells(sub, mask, strategy, predict)
+    clf = _classify.resolve(classifier) if strategy.needs_classifier else None
+    labels, ranking, labeler = _engine.classify_cells(sub, mask, strategy, clf)
     t0 = time.perf_counter()
     blk = _engine.run_engine(sub, strategy, mask, labels, labeler, "simultaneous", center, get_strategy("mp"),
-                             scale=scale)
+                             scale=scale, ranking=ranking)
     # local edge -> global edge, and whether the block's edge runs against the global one
     l2g = np.empty(sub.n_edges, dtype=np.int64)
     flip = np.empty(sub.n_edges, dtype=bool)

@@ -237,8 +237,13 @@ def _normalized_layout(xy, rag):
     side = int(np.ceil(np.sqrt(max(n, 1))))
     i = np.arange(n)
     shift = 2.0 * np.stack([i % side, i // side], axis=1).astype(np.float64)
-    pts = unit + shift[rag.owner]
-    # counter-clockwise, as the engine expects
+    return _cells_mesh(unit + shift[rag.owner], rag), unit
+
+
+def _cells_mesh(pts, rag):
+    """The cells ``pts`` (ragged ``rag``) as they are, each with its own points (they may overlap: no two
+    share an edge, so the engine refines each alone), counter-clockwise."""
+    n = rag.n
     area = np.add.reduceat(pts[:, 0] * pts[rag.next, 1] - pts[rag.next, 0] * pts[:, 1], rag.starts) if n else np.zeros(0)
     conn = np.arange(len(pts))
     if np.any(area < 0):
@@ -247,15 +252,17 @@ def _normalized_layout(xy, rag):
         rev = (sub.starts[sub.owner] + sub.ends[sub.owner] - 1 - np.arange(sub.n_idx))
         conn = conn.copy()
         conn[rows] = rows[rev]
-    return PolyMesh(pts, (conn, rag.offsets.copy())), unit
+    return PolyMesh(pts, (conn, rag.offsets.copy()))
 
 
-def _children(mesh, label, strategy):
-    """(child mesh, k, rho, largest child diameter) of every cell of ``mesh`` refined with one rule: ``k``
-    children, ``rho`` the largest child's diameter over the cell's."""
+def _children(mesh, label, strategy, marked=None):
+    """(child mesh, k, rho, largest child diameter) of every cell of ``mesh`` refined with one rule (the
+    cells ``marked``, default all): ``k`` children, ``rho`` the largest child's diameter over the cell's.
+    The engine's guard is off: this measures the rule itself."""
     from .refinement import refine
 
-    res = refine(mesh, strategy, classifier=ConstantLabel(label), order="simultaneous", validate=False, result=True)
+    res = refine(mesh, strategy, marked=marked, classifier=ConstantLabel(label), order="simultaneous",
+                 validate=False, result=True, guard=False)
     child = res.mesh
     n = mesh.n_cells
     k = np.bincount(child.parent, minlength=n)
@@ -365,11 +372,14 @@ def rank_cells(polygons, labels=(3, 4, 5, 6), *, beta=BETA, gamma=GAMMA, rho_max
 
 
 def real_refinement(polygons, labels, *, rho_max=RHO_MAX, strategies=STRATEGIES, batch=20000):
-    """Whether each cell's rule is a real refinement under every strategy: the labeler's bound (:func:`rank_cells`).
+    """Whether each cell's rule is a real refinement of it, as given, under every strategy (the labeler's bound).
 
     Parameters
     ----------
     polygons : PolyMesh, sequence of (k, 2) arrays or (xy, offsets)
+        A mesh's cells are refined as they sit in it (its points, its tolerances); other polygons as they
+        are, each alone (they may overlap), in their own coordinates: never a rescaled copy, because a
+        rule's children depend on the cell as the engine sees it.
     labels : array_like of shape (n,), int
         The label of each cell (its rule: ``L' = min(L, n)``).
     rho_max : float, default :data:`RHO_MAX`
@@ -380,25 +390,26 @@ def real_refinement(polygons, labels, *, rho_max=RHO_MAX, strategies=STRATEGIES,
     Returns
     -------
     ndarray of shape (n,), bool
-        True where, with every strategy, the cell refined alone by its rule has more than one child and the
-        largest child's diameter is at most ``rho_max`` times the cell's: the cells whose rule
-        :func:`rank_cells` scores finitely. One engine call per strategy and distinct label, on the cells of
-        that label only (normalized and laid out disjoint as in :func:`rank_cells`).
+        True where, with every strategy, the cell refined by its rule (simultaneous order, the engine's
+        guard off) has more than one child and the largest child's diameter is at most ``rho_max`` times
+        the cell's: the test of the engine's guard (docs/design.md §4.53). One engine call per strategy
+        and distinct label, on the cells of that label only.
     """
-    xy, rag = _polygons(polygons)
+    if isinstance(polygons, PolyMesh):
+        mesh = polygons
+    else:
+        xy, rag = _polygons(polygons)
+        mesh = _cells_mesh(xy, rag)
     labels = np.asarray(labels, dtype=np.int64).reshape(-1)
-    if labels.shape != (rag.n,):
-        raise InputError(f"labels must have one entry per polygon ({rag.n}), got shape {labels.shape}")
-    ok = np.ones(rag.n, dtype=bool)
+    if labels.shape != (mesh.n_cells,):
+        raise InputError(f"labels must have one entry per polygon ({mesh.n_cells}), got shape {labels.shape}")
+    ok = np.ones(mesh.n_cells, dtype=bool)
     for L in np.unique(labels):
-        cells = np.flatnonzero(labels == L)
-        for b0 in range(0, len(cells), batch):
-            idx = cells[b0 : b0 + batch]
-            sub, rows = rag.take(idx)
-            mesh, _ = _normalized_layout(xy[rows], sub)
+        for b0 in range(0, int((labels == L).sum()), batch):
+            cells = np.flatnonzero(labels == L)[b0 : b0 + batch]
             for s in strategies:
-                _, k, rho, _ = _children(mesh, int(L), s)
-                ok[idx] &= (k > 1) & (rho <= rho_max)
+                _, k, rho, _ = _children(mesh, int(L), s, marked=cells)
+                ok[cells] &= (k[cells] > 1) & (rho[cells] <= rho_max)
     return ok
 
 

@@ -10,9 +10,12 @@ from ..errors import InputError
 from ..raster import as_ragged
 
 __all__ = ["Classifier", "check_labels", "check_cell_labels", "MAX_LABEL", "ragged_input", "d4_transforms",
-           "orientation_invariant", "merge_equivalent", "decide", "DECISIONS"]
+           "orientation_invariant", "merge_equivalent", "rank_rules", "decide", "DECISIONS"]
 
 #: How a CNN turns its label probabilities into a label (:func:`decide`; docs/design.md §4.51, §4.53).
+#: ``"guarded"`` is ``"rule"`` here: the refinement engine guards every cell (it rejects a rule that is not a
+#: real refinement of the cell in the mesh and takes the cell's next rule from :func:`rank_rules`); the name
+#: stays accepted because shipped model metadata (cnn4-ranked) records it.
 DECISIONS = ("label", "rule", "guarded")
 
 #: The largest label :func:`check_cell_labels` accepts (labels are numbers of sides).
@@ -36,6 +39,10 @@ class Classifier(Protocol):
 
     def predict_proba(self, polygons) -> np.ndarray:
         """Class scores, ndarray of shape (n, len(labels)), rows summing to 1."""
+
+    # Optional: ``predict_ranked(polygons) -> (labels (n,), ranking (n, r))``, the labels of ``predict`` and
+    # each polygon's rules from the most probable down (:func:`rank_rules`). The refinement engine tries a
+    # cell's next rule when its first is not a real refinement; without the method it goes on with MP.
 
 
 def check_labels(labels):
@@ -139,6 +146,32 @@ def merge_equivalent(proba, labels, n_vertices):
     return np.where(~ge, p, np.where(first, tail, 0.0)).astype(p.dtype, copy=False)
 
 
+def rank_rules(proba, labels, n_vertices) -> np.ndarray:
+    """Each polygon's distinct refinement rules, from the most probable down (docs/design.md §4.51).
+
+    The probabilities of the labels that are one rule for an ``n``-gon are summed
+    (:func:`merge_equivalent`); a label repeating a smaller label's rule, and a rule of probability 0,
+    is left out. Ties go to the smaller label.
+
+    Parameters
+    ----------
+    proba : ndarray of shape (n, len(labels))
+    labels : sequence of int, increasing
+    n_vertices : ndarray of shape (n,), int
+
+    Returns
+    -------
+    ndarray of shape (n, len(labels)), int64
+        Labels, row by row in decreasing probability of their rule; -1 after the last rule of a row.
+    """
+    p = merge_equivalent(np.asarray(proba, dtype=np.float64), labels, n_vertices)
+    L = np.asarray(labels, dtype=np.int64)
+    order = np.argsort(-p, axis=1, kind="stable")
+    ranked = L[order]
+    ranked[np.take_along_axis(p, order, axis=1) <= 0] = -1
+    return ranked
+
+
 def _py(x):
     """A NumPy scalar as the Python value it holds (for messages)."""
     return x.item() if isinstance(x, np.generic) else x
@@ -178,9 +211,9 @@ def decide(proba, labels, polygons, decision):
     """Each polygon's label from the classifier's probabilities, by ``decision`` (:data:`DECISIONS`).
 
     ``"label"``: the most probable label (the paper's argmax). ``"rule"``: the most probable refinement rule
-    (:func:`merge_equivalent`). ``"guarded"``: the most probable rule that is a real refinement of the polygon
-    under both CNN strategies, the labeler's bound (:func:`polyrefine.labeling.guarded_choice`,
-    docs/design.md §4.53); it refines every polygon alone with its rules, so it costs engine calls.
+    (:func:`merge_equivalent`). ``"guarded"``: as ``"rule"``; the guard itself, the most probable rule that
+    is a real refinement of the cell in the mesh (docs/design.md §4.53), is the refinement engine's: it
+    takes the cell's next rule from :func:`rank_rules` for the cells whose rule fails.
 
     Parameters
     ----------
@@ -194,15 +227,10 @@ def decide(proba, labels, polygons, decision):
     -------
     ndarray of shape (n,), int64
     """
-    xy, offsets = polygons
+    _, offsets = polygons
     L = np.asarray(labels, dtype=np.int64)
     if decision == "label":
         return L[np.asarray(proba).argmax(axis=1)]
     if decision not in DECISIONS:
         raise ValueError(f"decision must be one of {', '.join(DECISIONS)}, got {decision!r}")
-    p = merge_equivalent(proba, labels, np.diff(offsets))
-    if decision == "rule":
-        return L[p.argmax(axis=1)]
-    from ..labeling import guarded_choice
-
-    return guarded_choice(p, labels, (xy, offsets))
+    return L[merge_equivalent(proba, labels, np.diff(offsets)).argmax(axis=1)]

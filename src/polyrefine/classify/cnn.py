@@ -21,7 +21,7 @@ from scipy.special import softmax
 from .. import raster
 from ..errors import InputError, ModelError
 from . import trust
-from .base import DECISIONS, check_labels, decide, ragged_input
+from .base import DECISIONS, check_labels, decide, ragged_input, rank_rules
 from . import native
 from .kernel import CNNKernel, pack_rows
 from .trust import FORMAT, sha256_file  # noqa: F401 (train.py imports sha256_file from here)
@@ -92,11 +92,11 @@ class CNNClassifier:
         How :meth:`predict` picks a label from the probabilities (:func:`polyrefine.classify.base.decide`):
         ``"label"``, the most probable label (the paper's argmax); ``"rule"``, the most probable refinement
         rule: for an n-gon the labels >= n are one rule and their probabilities are summed
-        (:func:`polyrefine.classify.base.merge_equivalent`, docs/design.md §4.51); ``"guarded"``, the most
-        probable rule that is a real refinement of the polygon, the labeler's bound
-        (:func:`polyrefine.labeling.guarded_choice`, §4.53; it refines each polygon alone with its rules,
-        which costs engine time). Default: the model's metadata ``"decision"``, else ``"label"``
-        (cnn4-ranked records ``"guarded"``; the paper's models ``"label"``).
+        (:func:`polyrefine.classify.base.merge_equivalent`, docs/design.md §4.51); ``"guarded"``, as
+        ``"rule"``, the refinement engine guarding each cell: it takes a cell's next rule
+        (:meth:`predict_ranked`) where the first is not a real refinement of the cell in the mesh (§4.53;
+        the engine does that for every classifier). Default: the model's metadata ``"decision"``, else
+        ``"label"`` (cnn4-ranked records ``"guarded"``; the paper's models ``"label"``).
     backend : {"auto", "native", "fast", "onnx"}, default "auto"
         ``"native"``: :class:`polyrefine.classify.native.NativeCNN`, the
         compiled kernel (64x64 images of the paper's architecture);
@@ -281,3 +281,12 @@ class CNNClassifier:
         the labels or over the distinct rules of each polygon (``decision``)."""
         xy, offsets = ragged_input(polygons)
         return decide(self.predict_proba((xy, offsets)), self.labels, (xy, offsets), self.decision)
+
+    def predict_ranked(self, polygons):
+        """``(labels, ranking)`` from one :meth:`predict_proba`: the labels of :meth:`predict`, shape (n,), and
+        each polygon's rules from the most probable down, shape (n, len(labels)), -1 padded
+        (:func:`polyrefine.classify.base.rank_rules`): what the refinement engine's guard tries next."""
+        xy, offsets = ragged_input(polygons)
+        p = self.predict_proba((xy, offsets))
+        return (decide(p, self.labels, (xy, offsets), self.decision),
+                rank_rules(p, self.labels, np.diff(offsets)))

@@ -32,6 +32,12 @@ Order: ``"sequential"`` (default, the paper's behaviour) or
 parent: the children of input cell 0 (or cell 0 itself if unmarked), then
 those of cell 1, and so on; input points keep their indices.
 
+Guard: a cell whose rule is not a real refinement of it as it sits in the mesh
+(fewer than two children, or a child of more than :data:`SHRINK` (0.75) of its
+diameter) takes its next most probable rule (a classifier with
+``predict_ranked``), then MP, then the convex-decomposition fallback below;
+only the failing cells are rebuilt, under every classifier.
+
 Every refined mesh is valid and conforming; a cell whose children would be
 invalid, or a non-convex cell whose children would not shrink to sqrt(0.75)
 of its diameter, goes through the convex-decomposition fallback
@@ -118,7 +124,7 @@ ORDERS = ("sequential", "simultaneous")
 
 def refine(mesh: PolyMesh, strategy: str | Strategy = "cnn-rp", marked: np.ndarray | None = None,
            classifier: str | os.PathLike | Any | None = None, order: str = "sequential", center: str = "area", *,
-           validate: bool = True, result: bool = False) -> PolyMesh | RefineResult:
+           validate: bool = True, result: bool = False, guard: bool = True) -> PolyMesh | RefineResult:
     """Refine the marked cells of a mesh.
 
     Parameters
@@ -132,12 +138,20 @@ def refine(mesh: PolyMesh, strategy: str | Strategy = "cnn-rp", marked: np.ndarr
     classifier : None, str, path or object with ``predict(polygons) -> labels``
         Resolved by :func:`polyrefine.classify.resolve` (None: the shipped
         "cnn4"); not used, and not loaded, when the strategy needs no classifier ("mp").
+        A classifier with ``predict_ranked`` (the CNN models) also gives each cell's next rules, which
+        the guard tries.
     order : {"sequential", "simultaneous"}
     center : {"area", "vertex-mean"}
     validate : bool
         Check the input mesh (``is_valid(raise_=True, allow_holes=True)``).
     result : bool
         Return the :class:`RefineResult` instead of the mesh.
+    guard : bool
+        The engine's guard (docs/design.md §4.53): a cell whose rule is not a real refinement of it as it
+        sits in the mesh (fewer than two children, or a child of more than :data:`SHRINK` of its
+        diameter) takes its next most probable rule, then MP, then the convex-decomposition fallback;
+        only those cells are rebuilt. False takes every cell's first rule whatever it gives (how
+        :mod:`polyrefine.labeling` measures rules).
 
     Returns
     -------
@@ -169,9 +183,9 @@ def refine(mesh: PolyMesh, strategy: str | Strategy = "cnn-rp", marked: np.ndarr
         raise InputError(f"order must be one of {', '.join(ORDERS)}, got {order!r}")
     if center not in CENTRES:
         raise InputError(f"center must be one of {', '.join(CENTRES)}, got {center!r}")
-    predict = _classify.resolve(classifier).predict if strategy.needs_classifier else None
-    res = refine_mesh(mesh, strategy, marked, predict, order, center, validate=validate,
-                      fallback_strategy=STRATEGIES["mp"])
+    clf = _classify.resolve(classifier) if strategy.needs_classifier else None
+    res = refine_mesh(mesh, strategy, marked, clf, order, center, validate=validate,
+                      fallback_strategy=STRATEGIES["mp"], guard=guard)
     return res if result else res.mesh
 
 

@@ -45,6 +45,20 @@ pieces are refined with the *fallback strategy* (MP, passed in by
 MP cannot refine either (below the mesh check's resolution) stays whole. No
 invalid child is ever emitted.
 
+Guard (docs/design.md §4.53)
+-----
+After building the children of a batch, the engine finds the cells whose rule is
+not a *real refinement* of the cell as it sits in the mesh (P\\* with its hanging
+nodes, real coordinates): fewer than two children, or a child of more than
+``SHRINK`` (0.75) of the cell's diameter. Only those cells are rebuilt: with
+their next rules from the classifier's ranking (``predict_ranked``: rules from
+the most probable down, a label repeating a tried rule skipped), then with the
+fallback strategy (MP), then through the convex-decomposition fallback. A
+classifier with ``predict`` only (a constant label included) goes from its
+label to MP. The rebuilt children are emitted inside the cell's wave, before
+a later wave sees its edges, so the sequential order stays exact. A cell
+whose first rule's children are invalid goes to the fallback directly.
+
 Strategies
 ----------
 The engine receives a :class:`~.strategy.Strategy` and calls its children
@@ -88,7 +102,7 @@ from ..mesh import PolyMesh
 from ..ragged import Ragged, offsets_from_sizes
 from .children import _centres, _checked
 from .decompose import convex_pieces_batch, diameters
-from .validity import _MESH_SCALE, SHRINK, SHRINK_DIRECT, _shrinks
+from .validity import _MESH_SCALE, SHRINK, SHRINK_DIRECT, _real_refinement, _shrinks
 
 log = logging.getLogger(__name__)
 
@@ -114,6 +128,10 @@ GROUP_CHUNK = 32_768
 
 CENTRES = ("area", "vertex-mean")
 """Accepted values of ``center``."""
+
+_PASS_MP = 1 << 20
+"""Creation pass of the guard's fallback-strategy children; the convex pieces' follow (+1, +2). A cell's
+own children are pass 0 and its guard's next rules passes 1, 2, ... (:class:`BlockResult`)."""
 
 
 @dataclass
@@ -144,6 +162,9 @@ class RefineResult:
         Polygons passed to the classifier (marked cells, plus the convex pieces of fallback cells).
     dropped_point_data : tuple of str
         Point-data fields of the input mesh that the refined mesh does not carry.
+    guarded : ndarray of shape (n_input_cells,), bool, optional
+        Cells whose first rule was not a real refinement of the cell in the mesh, and which the guard
+        rebuilt with another rule, MP or the fallback (docs/design.md §4.53).
     """
 
     mesh: PolyMesh
@@ -154,6 +175,7 @@ class RefineResult:
     timings: dict = field(default_factory=dict)
     n_classified: int = 0
     dropped_point_data: tuple = ()
+    guarded: np.ndarray | None = None
 
     @property
     def n_fallback(self) -> int:
@@ -188,15 +210,17 @@ class BlockResult:
         The input cell each interior point was made for.
     interior_batch : ndarray of shape (k, 4), int
         Creation key of each interior point: (wave, pass, vertex count, effective label), pass 0 for
-        a cell's own children, 1 for its convex pieces refined by the strategy, 2 by the fallback
-        strategy (vertex count and label 0 there). Points are created in the order of (creation
-        key, owner), and in the order of ``interior`` for one owner.
+        a cell's first rule, ``r`` for the guard's ``r``-th next rule, then the guard's fallback strategy
+        and the convex pieces (vertex count and label 0 there). Points are created in the order of
+        (creation key, owner), and in the order of ``interior`` for one owner.
     labels : ndarray of shape (b,), int
         Label used for each cell (-1 where unmarked).
-    fallback, fallback_mp, kept : ndarray of shape (b,), bool
+    fallback, fallback_mp, kept, guarded : ndarray of shape (b,), bool
         Cells that went through the fallback; those whose pieces needed the fallback strategy; cells
-        (or pieces of them) kept whole.
+        (or pieces of them) kept whole; cells whose first rule the guard rejected.
     n_waves : int
+    n_built : int
+        Cells passed to a children builder (a cell the guard rebuilt counts again).
     classify_s : float
         Seconds inside the classifier (the cells' labels and the fallback's pieces).
     n_classified : int
@@ -218,7 +242,9 @@ class BlockResult:
     fallback: np.ndarray
     fallback_mp: np.ndarray
     kept: np.ndarray
+    guarded: np.ndarray
     n_waves: int = 1
+    n_built: int = 0
     classify_s: float = 0.0
     n_classified: int = 0
 
@@ -356,10 +382,18 @@ class Engine:
         (MP, from the registry of :mod:`.strategy`).
     fallback : bool
         Send failing cells through the fallback (False: keep them whole; the engine of the pieces).
+    guard : bool
+        Reject a rule that is not a real refinement of the cell as it sits in the mesh (fewer than two
+        children, or a child of more than :data:`~.validity.SHRINK` of the cell's diameter) and try the
+        cell's next rule (``ranking``), then the fallback strategy, then the fallback (docs/design.md
+        §4.53). False: take each cell's first rule whatever it gives.
+    ranking : ndarray of shape (n_cells, r), int, optional
+        Each cell's rules from the most probable down, -1 padded (the classifier's ``predict_ranked``);
+        None: a cell has no rule but its label.
     """
 
     def __init__(self, mesh: PolyMesh, strategy, center: str, labeler: Callable | None, fallback_strategy,
-                 fallback: bool = True):
+                 fallback: bool = True, guard: bool = False, ranking: np.ndarray | None = None):
         self.mesh = mesh
         self.cells = mesh.ragged
         self.strategy = strategy
@@ -367,6 +401,10 @@ class Engine:
         self.labeler = labeler
         self.fallback = fallback
         self.fallback_strategy = fallback_strategy
+        self.guard = guard
+        self.ranking = ranking
+        self.n_built = 0  # cells passed to a children builder (rebuilt cells counted again)
+        self._diam = None
         self.np0 = mesh.n_points
         self.ne = mesh.n_edges
         self.kb = self.np0  # first boundary key
@@ -391,6 +429,12 @@ class Engine:
         self.n_interior += len(xy)
         return k
 
+    def _diameters(self):
+        """Diameters of the input cells, shape (n_cells,) (computed once, through the hull for large cells)."""
+        if self._diam is None:
+            self._diam = diameters(self.mesh.xy, self.mesh.offsets)
+        return self._diam
+
     def coords(self, keys, is_sorted=False):
         """Coordinates (k, 2) of point keys (k,); ``is_sorted``: the keys are known to increase."""
         return key_coords(self.mesh, keys, self.interior, is_sorted)
@@ -410,7 +454,7 @@ class Engine:
             interior_owner=np.concatenate(self.interior_owner) if n_int else np.zeros(0, dtype=np.int64),
             interior_batch=np.concatenate(self.interior_batch) if n_int else np.zeros((0, 4), dtype=np.int64),
             labels=self.used_labels, fallback=self.fallback_cells, fallback_mp=self.fallback_mp, kept=self.kept,
-            n_waves=self.n_waves,
+            guarded=self.guarded, n_waves=self.n_waves, n_built=self.n_built,
             classify_s=self.labeler.seconds if isinstance(self.labeler, TimedLabeler) else 0.0,
             n_classified=self.labeler.n_polygons if isinstance(self.labeler, TimedLabeler) else 0,
         )
@@ -423,6 +467,7 @@ class Engine:
         self.fallback_cells = np.zeros(n, dtype=bool)
         self.fallback_mp = np.zeros(n, dtype=bool)  # fallback parents whose pieces needed MP (second pass)
         self.kept = np.zeros(n, dtype=bool)
+        self.guarded = np.zeros(n, dtype=bool)  # cells whose first rule was not a real refinement
         for w, wave in enumerate(waves):
             if len(wave):
                 self._refine_wave(wave, labels, w)
@@ -461,23 +506,11 @@ class Engine:
         moff = self.mesh.offsets
         unchanged = sizes == moff[cells + 1] - moff[cells]
         new_keys = []
-        failed = []
-        # batches of equal (vertex count, effective label), in chunks that keep temporaries small
-        gkey = sizes * (int(lp.max()) + 1) + lp
-        order = np.argsort(gkey, kind="stable")
-        cuts = np.flatnonzero(np.diff(gkey[order])) + 1
-        for grp in np.split(order, cuts):
-            n_v, l = int(sizes[grp[0]]), int(lp[grp[0]])
-            for c0 in range(0, len(grp), GROUP_CHUNK):
-                sel = grp[c0 : c0 + GROUP_CHUNK]
-                idx = offs[sel][:, None] + np.arange(n_v)
-                known = None
-                if unchanged[sel].all():
-                    known = (self.mesh.centroids[cells[sel]] if self.center == "area" else None, self.mesh.areas[cells[sel]])
-                self._batch = (wave, 0, n_v, l)
-                bad = self._refine_group(cells[sel], xy[idx], keys[idx], ce[idx], qa[idx], qb[idx], l, new_keys, known)
-                failed.append(sel[bad])
-        failed = np.sort(np.concatenate(failed)) if failed else np.zeros(0, dtype=np.int64)
+        wv = (wave, cells, sizes, offs, xy, keys, ce, qa, qb, unchanged, new_keys)
+        failed, weak = self._build(wv, np.arange(len(cells)), lp, self.strategy, 0)
+        if len(weak):
+            failed = np.concatenate([failed, self._guard(wv, weak, lp)])
+        failed = np.sort(failed)
         if len(failed):
             # one fallback pass per wave over every cell whose children failed (docs/design.md §4.23)
             sub, tk = Ragged(offs, check=False).take(failed)
@@ -493,24 +526,111 @@ class Engine:
             nk = nk[(nk >= self.kb) & (nk < self.ki)] - self.kb
             self.present[nk] = True
 
-    def _refine_group(self, cells, xy, pkeys, pce, pqa, pqb, lp, new_keys, known=None):
-        """Refine m polygons P* with n vertices and effective label lp (``known``: their (centres, areas) or None)."""
+    def _build(self, wv, pos, lp, strategy, pass_no):
+        """Build, check and emit the children of the wave's cells ``pos`` (positions in the wave) with the
+        effective labels ``lp`` (one per position) and ``strategy``, in batches of equal (vertex count,
+        label). Returns the positions whose children are invalid and those whose valid children are not a
+        real refinement (the guard's, when it is on)."""
+        wave, cells, sizes, offs, xy, keys, ce, qa, qb, unchanged, new_keys = wv
+        invalid, weak = [], []
+        # batches of equal (vertex count, effective label), in chunks that keep temporaries small
+        gkey = sizes[pos] * (int(lp.max()) + 1) + lp
+        order = np.argsort(gkey, kind="stable")
+        cuts = np.flatnonzero(np.diff(gkey[order])) + 1
+        for grp in np.split(order, cuts):
+            n_v, l = int(sizes[pos[grp[0]]]), int(lp[grp[0]])
+            for c0 in range(0, len(grp), GROUP_CHUNK):
+                sel = pos[grp[c0 : c0 + GROUP_CHUNK]]
+                idx = offs[sel][:, None] + np.arange(n_v)
+                known = None
+                if unchanged[sel].all():
+                    known = (self.mesh.centroids[cells[sel]] if self.center == "area" else None, self.mesh.areas[cells[sel]])
+                self._batch = (wave, pass_no, n_v, l)
+                bad, wk = self._refine_group(cells[sel], xy[idx], keys[idx], ce[idx], qa[idx], qb[idx], l, new_keys,
+                                             known, strategy)
+                invalid.append(sel[bad])
+                weak.append(sel[wk])
+        z = np.zeros(0, dtype=np.int64)
+        return (np.concatenate(invalid) if invalid else z), (np.concatenate(weak) if weak else z)
+
+    def _guard(self, wv, weak, lp):
+        """The guard (docs/design.md §4.53) for the wave's cells ``weak``, whose rule was not a real
+        refinement: each takes its next rule (the classifier's ranking, a rule repeating a tried one
+        skipped), then the fallback strategy (MP); the positions accepted by none are returned (for the
+        convex-decomposition fallback). Only these cells are rebuilt."""
+        cells, sizes = wv[1], wv[2]
+        self.guarded[cells[weak]] = True
+        rank = self.ranking
+        if rank is None or not self.strategy.needs_classifier or rank.shape[1] == 0:
+            eff = np.zeros((len(weak), 0), dtype=np.int64)
+            ranked = eff
+        else:
+            ranked = rank[cells[weak]]
+            eff = np.where(ranked >= 0, np.minimum(ranked, sizes[weak][:, None]), -1)
+        # a candidate is new if it is a rule, not the first one and not one of the earlier candidates
+        new = (eff >= 0) & (eff != lp[weak][:, None])
+        for j in range(1, eff.shape[1]):
+            new[:, j] &= (eff[:, :j] != eff[:, j : j + 1]).all(axis=1)
+        todo = np.arange(len(weak))  # rows of weak still looking for a rule
+        ptr = np.full(len(weak), -1)
+        to_mp = []
+        cols = np.arange(eff.shape[1])
+        for round_no in range(1, eff.shape[1] + 1):
+            avail = new[todo] & (cols[None, :] > ptr[todo][:, None])
+            has = avail.any(axis=1)
+            to_mp.append(todo[~has])
+            todo = todo[has]
+            if not len(todo):
+                break
+            ptr[todo] = np.argmax(avail[has], axis=1)
+            l2 = eff[todo, ptr[todo]]
+            inv, wk = self._build(wv, weak[todo], l2, self.strategy, round_no)
+            rejected = np.isin(weak[todo], np.concatenate([inv, wk]))
+            acc = todo[~rejected]
+            self.used_labels[cells[weak[acc]]] = ranked[acc, ptr[acc]]
+            todo = todo[rejected]
+        to_mp.append(todo)
+        mp_rows = np.sort(np.concatenate(to_mp))
+        if not len(mp_rows) or self.strategy is self.fallback_strategy:
+            return weak[mp_rows]
+        pos = weak[mp_rows]
+        inv, wk = self._build(wv, pos, sizes[pos], self.fallback_strategy, _PASS_MP)
+        failed = np.sort(np.concatenate([inv, wk]))
+        acc = pos[~np.isin(pos, failed)]
+        self.used_labels[cells[acc]] = sizes[acc]
+        return failed
+
+    def _refine_group(self, cells, xy, pkeys, pce, pqa, pqb, lp, new_keys, known=None, strategy=None):
+        """Refine m polygons P* with n vertices and effective label lp (``known``: their (centres, areas) or
+        None) with ``strategy`` (default: the engine's); emit the accepted ones. Returns the rows whose
+        children are invalid, and those whose valid children are not a real refinement (with the guard on;
+        they are not emitted either)."""
+        strategy = self.strategy if strategy is None else strategy
         c, parea = known if known is not None else (None, None)
         m, n, _ = xy.shape
         if c is None:
             c = _centres(xy, self.center)
         if parea is None:
             parea = geometry.signed_area(xy.reshape(-1, 2), np.arange(0, m * n + 1, n))
-        ch = _checked(self.strategy.children(xy, lp, c, parea), self.strategy, xy, parea)
+        self.n_built += m
+        ch = _checked(strategy.children(xy, lp, c, parea), strategy, xy, parea)
         ok = ch.valid.copy()
         if ch.convex is None:  # a user strategy: docs/design.md §4.23, non-convex children must also shrink
             cand = np.flatnonzero(ok & ~geometry.is_convex(xy.reshape(-1, 2), np.arange(0, m * n + 1, n)))
             if len(cand):
                 ok[cand] = _shrinks(xy[cand], ch, cand, SHRINK_DIRECT)
+        bad = np.flatnonzero(~ok)
+        weak = np.zeros(0, dtype=np.int64)
+        if self.guard:
+            g = np.flatnonzero(ok)
+            if len(g):
+                # P*'s diameter is its input cell's: the points on its edges lie between their ends
+                weak = g[~_real_refinement(ch, g, self._diameters()[cells[g]])]
+                ok[weak] = False
         good = np.flatnonzero(ok)
         if len(good):
             self._emit_children(cells, ch, good, pkeys, pce, pqa, pqb, new_keys)
-        return np.flatnonzero(~ok)
+        return bad, weak
 
     def _emit_children(self, cells, ch, good, pkeys, pce, pqa, pqb, new_keys):
         m, n = pkeys.shape
@@ -575,7 +695,7 @@ class Engine:
                 break
             if strategy is mp:
                 self.fallback_mp[cells[todo]] = True
-            self._batch = (wave, 2 if strategy is mp else 1, 0, 0)
+            self._batch = (wave, _PASS_MP + (2 if strategy is mp else 1), 0, 0)
             todo = self._refine_pieces(cells, offs, xy, pkeys, pce, pqa, pqb, new_keys, pieces, todo, strategy,
                                        strategy is mp)
 
@@ -591,7 +711,7 @@ class Engine:
         labels = None
         if strategy.needs_classifier:
             labels = self.labeler([lxy[c] for c in conn])  # int64, checked by TimedLabeler
-        sub = Engine(local, strategy, self.center, self.labeler, self.fallback_strategy, fallback=False)
+        sub = Engine(local, strategy, self.center, self.labeler, self.fallback_strategy, fallback=False)  # unguarded
         sub._run(np.ones(len(conn), dtype=bool), labels, "simultaneous")
         lkeys, lce, lqa, lqb, loffs, lpar = sub.assemble()
         # complete the diagonals locally (they are private to their parent)
@@ -722,10 +842,19 @@ def _waves(mesh, marked):
 
 # --------------------------------------------------------------------------- public entry
 class TimedLabeler:
-    """The classifier's ``predict``, timed and counted (what :class:`RefineResult` reports)."""
+    """A classifier's ``predict`` (and ``predict_ranked``), timed and counted (what :class:`RefineResult`
+    reports), its labels checked.
 
-    def __init__(self, predict):
-        self.predict = predict
+    Parameters
+    ----------
+    classifier : object with ``predict(polygons) -> labels``, or that callable itself
+        Optionally with ``predict_ranked(polygons) -> (labels, ranking)``
+        (:class:`polyrefine.classify.base.Classifier`): the rules the engine's guard tries next.
+    """
+
+    def __init__(self, classifier):
+        self.classifier = classifier
+        self.predict = classifier.predict if callable(getattr(classifier, "predict", None)) else classifier
         self.seconds = 0.0
         self.n_polygons = 0
 
@@ -737,22 +866,51 @@ class TimedLabeler:
         # a label is a number of sides: strings, NaN, 3.5 or 1e20 are refused by name, never cast
         return check_cell_labels(out, len(polygons))
 
+    def ranked(self, polygons):
+        """``(labels (n,), ranking (n, r) or None)``: ``predict_ranked`` where the classifier has it."""
+        fn = getattr(self.classifier, "predict_ranked", None)
+        if not callable(fn):
+            return self(polygons), None
+        t0 = time.perf_counter()
+        out, ranking = fn(polygons)
+        self.seconds += time.perf_counter() - t0
+        n = len(polygons)
+        self.n_polygons += n
+        labels = check_cell_labels(out, n)
+        ranking = np.asarray(ranking)
+        if ranking.ndim != 2 or len(ranking) != n:
+            raise InputError(f"the classifier's predict_ranked returned a ranking of shape {ranking.shape} for {n} "
+                             "polygons, expected (n, r)")
+        ranking = ranking.astype(np.int64)
+        rules = ranking >= 0
+        check_cell_labels(ranking[rules], int(rules.sum()))
+        return labels, np.where(rules, ranking, -1)
 
-def classify_cells(mesh: PolyMesh, mask: np.ndarray, strategy, predict: Callable | None):
-    """Labels of the marked cells, shape (n_cells,) (-1 elsewhere), and the :class:`TimedLabeler`
-    that made them; ``(None, None)`` for a strategy that needs no classifier."""
+
+def classify_cells(mesh: PolyMesh, mask: np.ndarray, strategy, classifier, ranked: bool = True):
+    """Labels of the marked cells, shape (n_cells,) (-1 elsewhere), their rankings (shape (n_cells, r),
+    -1 padded, or None: :meth:`TimedLabeler.ranked`; only if ``ranked``) and the :class:`TimedLabeler`
+    that made them; ``(None, None, None)`` for a strategy that needs no classifier."""
     if not strategy.needs_classifier:
-        return None, None
-    if predict is None:
+        return None, None, None
+    if classifier is None:
         raise InputError(f"strategy {strategy.name!r} needs a classifier")
-    labeler = TimedLabeler(predict)
+    labeler = TimedLabeler(classifier)
     labels = np.full(mesh.n_cells, -1, dtype=np.int64)
+    ranking = None
     cells = np.flatnonzero(mask)
     if len(cells):
         xy, off = mesh.xy, mesh.offsets.tolist()
         # slices (with Python-int bounds) are views: much cheaper than np.split for many cells
-        labels[cells] = labeler([xy[off[i] : off[i + 1]] for i in cells.tolist()])  # checked by TimedLabeler
-    return labels, labeler
+        polys = [xy[off[i] : off[i + 1]] for i in cells.tolist()]
+        if ranked:
+            labels[cells], r = labeler.ranked(polys)  # checked by TimedLabeler
+            if r is not None:
+                ranking = np.full((mesh.n_cells, r.shape[1]), -1, dtype=np.int64)
+                ranking[cells] = r
+        else:
+            labels[cells] = labeler(polys)
+    return labels, ranking, labeler
 
 
 def mesh_scale(mesh: PolyMesh) -> tuple[float, float]:
@@ -763,10 +921,12 @@ def mesh_scale(mesh: PolyMesh) -> tuple[float, float]:
 
 
 def run_engine(mesh: PolyMesh, strategy, mask: np.ndarray, labels: np.ndarray | None, labeler: Callable | None,
-               order: str, center: str, fallback_strategy, scale: tuple[float, float] | None = None) -> BlockResult:
+               order: str, center: str, fallback_strategy, scale: tuple[float, float] | None = None, *,
+               guard: bool = True, ranking: np.ndarray | None = None) -> BlockResult:
     """:meth:`Engine.run` on ``mesh``, with the clearance tolerances of ``scale`` (default: the
-    :func:`mesh_scale` of ``mesh``; a block of a larger mesh passes the larger mesh's)."""
-    eng = Engine(mesh, strategy, center, labeler, fallback_strategy)
+    :func:`mesh_scale` of ``mesh``; a block of a larger mesh passes the larger mesh's); ``guard`` and
+    ``ranking`` as for :class:`Engine`."""
+    eng = Engine(mesh, strategy, center, labeler, fallback_strategy, guard=guard, ranking=ranking)
     token = _MESH_SCALE.set(mesh_scale(mesh) if scale is None else scale)
     try:
         return eng.run(mask, labels, order)
@@ -793,7 +953,7 @@ def merge_blocks(mesh: PolyMesh, blocks: Sequence[BlockResult]) -> RefineResult:
     kb, ki = np0, np0 + 4 * mesh.n_edges
     if len(blocks) == 1 and len(blocks[0].cells) == n:
         (blk,) = blocks
-        labels, fallback, kept = blk.labels, blk.fallback, blk.kept
+        labels, fallback, kept, guarded = blk.labels, blk.fallback, blk.kept, blk.guarded
         present = np.zeros(4 * mesh.n_edges + 4, dtype=bool)
         present[blk.present] = True
         keys, ce, qa, qb, sizes, parent = blk.keys, blk.ce, blk.qa, blk.qb, blk.sizes, blk.parent
@@ -804,11 +964,13 @@ def merge_blocks(mesh: PolyMesh, blocks: Sequence[BlockResult]) -> RefineResult:
         labels = np.full(n, -1, dtype=np.int64)
         fallback = np.zeros(n, dtype=bool)
         kept = np.zeros(n, dtype=bool)
+        guarded = np.zeros(n, dtype=bool)
         present = np.zeros(4 * mesh.n_edges + 4, dtype=bool)
         for blk in blocks:
             labels[blk.cells] = blk.labels
             fallback[blk.cells] = blk.fallback
             kept[blk.cells] = blk.kept
+            guarded[blk.cells] = blk.guarded
             present[blk.present] = True
         owners = np.concatenate([blk.interior_owner for blk in blocks]) if blocks else np.zeros(0, dtype=np.int64)
         n_int = len(owners)
@@ -852,11 +1014,11 @@ def merge_blocks(mesh: PolyMesh, blocks: Sequence[BlockResult]) -> RefineResult:
     cell_data = {k: v[parent] for k, v in mesh.cell_data.items()}
     new = PolyMesh(pts, (conn, offs), parent=parent, cell_data=cell_data)
     return RefineResult(new, labels, fallback, kept, max((blk.n_waves for blk in blocks), default=1), {},
-                        sum(blk.n_classified for blk in blocks), tuple(mesh.point_data))
+                        sum(blk.n_classified for blk in blocks), tuple(mesh.point_data), guarded)
 
 
-def refine_mesh(mesh: PolyMesh, strategy, marked=None, predict: Callable | None = None, order: str = "sequential",
-                center: str = "area", validate: bool = True, *, fallback_strategy) -> RefineResult:
+def refine_mesh(mesh: PolyMesh, strategy, marked=None, classifier=None, order: str = "sequential",
+                center: str = "area", validate: bool = True, *, fallback_strategy, guard: bool = True) -> RefineResult:
     """Refine the marked cells of ``mesh`` (the engine behind :func:`polyrefine.refinement.refine`).
 
     The arguments are taken as checked by :func:`~polyrefine.refinement.refine`.
@@ -866,8 +1028,9 @@ def refine_mesh(mesh: PolyMesh, strategy, marked=None, predict: Callable | None 
     mesh : PolyMesh
     strategy : Strategy
     marked : None, bool mask of shape (n_cells,), or index array
-    predict : callable(list of (k, 2) arrays) -> int labels
-        The classifier's ``predict``; required when ``strategy.needs_classifier``.
+    classifier : object with ``predict(list of (k, 2) arrays) -> int labels``, or that callable
+        Required when ``strategy.needs_classifier``; its ``predict_ranked``, where it has one, gives
+        the rules the guard tries next (:class:`TimedLabeler`).
     order : {"sequential", "simultaneous"}
     center : {"area", "vertex-mean"}
     validate : bool
@@ -875,6 +1038,8 @@ def refine_mesh(mesh: PolyMesh, strategy, marked=None, predict: Callable | None 
         with holes are fine, everything else that is_valid checks must hold).
     fallback_strategy : Strategy
         Refines the convex pieces the strategy could not (MP; module docstring).
+    guard : bool
+        The engine's guard (:class:`Engine`; False: every cell's first rule, as a labeler measures rules).
 
     Returns
     -------
@@ -885,8 +1050,9 @@ def refine_mesh(mesh: PolyMesh, strategy, marked=None, predict: Callable | None 
         mesh.is_valid(raise_=True, allow_holes=True)
     mask = normalize_marked(marked, mesh.n_cells)
     t1 = time.perf_counter()
-    labels, labeler = classify_cells(mesh, mask, strategy, predict)
-    blk = run_engine(mesh, strategy, mask, labels, labeler, order, center, fallback_strategy)
+    labels, ranking, labeler = classify_cells(mesh, mask, strategy, classifier, ranked=guard)
+    blk = run_engine(mesh, strategy, mask, labels, labeler, order, center, fallback_strategy, guard=guard,
+                     ranking=ranking)
     res = merge_blocks(mesh, [blk])
     t3 = time.perf_counter()
     classify_s = blk.classify_s

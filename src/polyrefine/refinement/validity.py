@@ -244,3 +244,34 @@ def _shrinks(xy, ch, rows, factor):
     pd = diameters(xy.reshape(-1, 2), np.arange(0, m * n + 1, n))
     par = pos[ch.child_parent[sel]]
     return np.bincount(par, weights=(cd > factor * pd[par]).astype(float), minlength=m) == 0
+
+
+def _real_refinement(ch, rows, diameter):
+    """Per parent ``rows`` of ``ch``, of diameters ``diameter`` (len(rows),): a real refinement, i.e. at least
+    two children, each of at most :data:`SHRINK` x the parent's diameter (the guard, docs/design.md §4.53).
+
+    A child whose bounding box has a diagonal within the bound passes without its diameter (the diagonal
+    bounds it); the others get the exact test.
+    """
+    m = len(rows)
+    offs = offsets_from_sizes(ch.child_sizes)
+    if m == len(ch.valid):  # every parent of the batch: no selection
+        cxy, coffs = ch.child_xy, offs
+        par = np.asarray(ch.child_parent)
+    else:
+        pos = np.full(len(ch.valid), -1, dtype=np.int64)
+        pos[rows] = np.arange(m)
+        sel = np.flatnonzero(pos[ch.child_parent] >= 0)
+        sub, index = Ragged(offs, check=False).take(sel)
+        cxy, coffs = ch.child_xy[index], sub.offsets
+        par = pos[ch.child_parent[sel]]
+    start = coffs[:-1]
+    ext = np.maximum.reduceat(cxy, start, axis=0) - np.minimum.reduceat(cxy, start, axis=0)
+    bound = SHRINK * diameter[par]
+    over = ext[:, 0] ** 2 + ext[:, 1] ** 2 > bound * bound
+    unsure = np.flatnonzero(over)
+    if len(unsure):
+        sub, index = Ragged(coffs, check=False).take(unsure)
+        over[unsure] = diameters(cxy[index], sub.offsets) > bound[unsure]
+    bad = np.bincount(par, weights=over.astype(float), minlength=m) > 0
+    return ~bad & (np.bincount(par, minlength=m) >= 2)
