@@ -191,24 +191,25 @@ def refined_cells(n_voronoi, rng):
 
 
 def compare_guard(n, repeat=3):
-    """The cost of the engine's guard (docs/design.md §4.53) on ``n`` Voronoi cells: one CNN-RP step (default,
-    sequential order; classification included) with the guard and with it off (``guard=False``), for cnn4-ranked
-    and cnn4, best of ``repeat``, interleaved in the same process; the ratio is the guard's cost."""
+    """The cost of the engine's guard (docs/design.md §4.53) on ``n`` Voronoi cells: one CNN-RP step (both
+    orders; classification included) with the guard and with it off (``guard=False``), for cnn4-ranked and
+    cnn4, best of ``repeat``, interleaved in the same process; the ratio is the guard's cost."""
     mesh = meshes.voronoi(n, rng=5)
     for name in ("cnn4-ranked", "cnn4"):
         clf = classify.load(name)
-        best = {True: np.inf, False: np.inf}
-        res = None
-        for _ in range(repeat):
-            for guard in (False, True):
-                t = time.perf_counter()
-                r = pr.refine(mesh, "cnn-rp", classifier=clf, guard=guard, result=True)
-                best[guard] = min(best[guard], time.perf_counter() - t)
-                if guard:
-                    res = r
-        print(f"{name:12s} one CNN-RP step of {n} cells: guard off {best[False]:6.3f} s, guard on {best[True]:6.3f} s, "
-              f"ratio x{best[True] / best[False]:.3f}; {int(res.guarded.sum())} cells guarded "
-              f"({res.guarded.mean():.2%}), {res.n_fallback} fallback")
+        for order in ("sequential", "simultaneous"):
+            best = {True: np.inf, False: np.inf}
+            res = None
+            for _ in range(repeat):
+                for guard in (False, True):
+                    t = time.perf_counter()
+                    r = pr.refine(mesh, "cnn-rp", classifier=clf, order=order, guard=guard, result=True)
+                    best[guard] = min(best[guard], time.perf_counter() - t)
+                    if guard:
+                        res = r
+            print(f"{name:12s} {order:12s} one CNN-RP step of {n} cells: guard off {best[False]:6.3f} s, guard on "
+                  f"{best[True]:6.3f} s, ratio x{best[True] / best[False]:.3f}; {int(res.guarded.sum())} cells guarded "
+                  f"({res.guarded.mean():.2%}), {res.n_fallback} fallback")
 
 
 def main():

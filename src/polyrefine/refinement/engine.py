@@ -102,7 +102,7 @@ from ..mesh import PolyMesh
 from ..ragged import Ragged, offsets_from_sizes
 from .children import _centres, _checked
 from .decompose import convex_pieces_batch, diameters
-from .validity import _MESH_SCALE, SHRINK, SHRINK_DIRECT, _real_refinement, _shrinks
+from .validity import _MESH_SCALE, SHRINK, SHRINK_DIRECT, _polygon_diameters, _real_refinement, _shrinks
 
 log = logging.getLogger(__name__)
 
@@ -404,7 +404,6 @@ class Engine:
         self.guard = guard
         self.ranking = ranking
         self.n_built = 0  # cells passed to a children builder (rebuilt cells counted again)
-        self._diam = None
         self.np0 = mesh.n_points
         self.ne = mesh.n_edges
         self.kb = self.np0  # first boundary key
@@ -428,12 +427,6 @@ class Engine:
         self.interior_batch.append(np.broadcast_to(np.array(self._batch, dtype=np.int64), (len(xy), 4)))
         self.n_interior += len(xy)
         return k
-
-    def _diameters(self):
-        """Diameters of the input cells, shape (n_cells,) (computed once, through the hull for large cells)."""
-        if self._diam is None:
-            self._diam = diameters(self.mesh.xy, self.mesh.offsets)
-        return self._diam
 
     def coords(self, keys, is_sorted=False):
         """Coordinates (k, 2) of point keys (k,); ``is_sorted``: the keys are known to increase."""
@@ -624,8 +617,7 @@ class Engine:
         if self.guard:
             g = np.flatnonzero(ok)
             if len(g):
-                # P*'s diameter is its input cell's: the points on its edges lie between their ends
-                weak = g[~_real_refinement(ch, g, self._diameters()[cells[g]])]
+                weak = g[~_real_refinement(ch, g, _polygon_diameters(xy[g]))]
                 ok[weak] = False
         good = np.flatnonzero(ok)
         if len(good):

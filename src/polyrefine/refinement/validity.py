@@ -246,6 +246,17 @@ def _shrinks(xy, ch, rows, factor):
     return np.bincount(par, weights=(cd > factor * pd[par]).astype(float), minlength=m) == 0
 
 
+def _polygon_diameters(xy):
+    """Diameters of polygons ``xy`` (m, n, 2): all vertex pairs at once while that is small, else through
+    the hull (:func:`.decompose.diameters`)."""
+    m, n, _ = xy.shape
+    if n > 32:
+        return diameters(xy.reshape(-1, 2), np.arange(0, m * n + 1, n))
+    i, j = np.triu_indices(n, 1)
+    d = xy[:, i] - xy[:, j]
+    return np.sqrt((d[..., 0] ** 2 + d[..., 1] ** 2).max(axis=1))
+
+
 def _real_refinement(ch, rows, diameter):
     """Per parent ``rows`` of ``ch``, of diameters ``diameter`` (len(rows),): a real refinement, i.e. at least
     two children, each of at most :data:`SHRINK` x the parent's diameter (the guard, docs/design.md §4.53).
