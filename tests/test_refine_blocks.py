@@ -38,6 +38,7 @@ def assert_same(a, b):
 
 MESHES = {
     "voronoi": lambda: pr.meshes.voronoi(120, rng=3),
+    "voronoi600": lambda: pr.meshes.voronoi(600, rng=5),  # cells the guard rebuilds under cnn4 and cnn4-ranked
     "nonconvex": lambda: pr.meshes.paper_meshes()["nonconvex"],
     "horseshoes": horseshoes,
 }
@@ -63,22 +64,26 @@ def test_creation_keys_sort_one_block_in_creation_order(name, order, strategy):
 
 
 @pytest.mark.parametrize("name", sorted(MESHES))
-@pytest.mark.parametrize("strategy", ["mp", "cnn-rp"])
-def test_partition_merges_into_the_single_process_mesh(name, strategy):
+@pytest.mark.parametrize("strategy,classifier", [("mp", None), ("cnn-rp", "corner"), ("cnn-rp", "cnn4-ranked"),
+                                                 ("cnn-mp", "cnn4")])
+def test_partition_merges_into_the_single_process_mesh(name, strategy, classifier):
     """Blocks of a partition (refined on their own sub-meshes, translated to the whole mesh's keys)
-    merge into the mesh of one process, in any order of the blocks."""
+    merge into the mesh of one process, in any order of the blocks (the guard's rebuilt cells too)."""
     mesh = MESHES[name]()
-    ref = pr.refine(mesh, strategy, classifier="corner", order="simultaneous", result=True)
+    ref = pr.refine(mesh, strategy, classifier=classifier, order="simultaneous", result=True)
     mask = np.ones(mesh.n_cells, dtype=bool)
     scale = engine.mesh_scale(mesh)
     strat = pr.refinement.get_strategy(strategy)
     parts = distributed.blocks(mesh, 4)
-    outs = [distributed._refine_block(distributed._block_payload(mesh, c, mask, strat, "corner", "area", scale))[0]
+    outs = [distributed._refine_block(distributed._block_payload(mesh, c, mask, strat, classifier, "area", scale))[0]
             for c in parts]
     for blocks in (outs, outs[::-1]):
         got = merge_blocks(mesh, blocks)
         assert_same(ref.mesh, got.mesh)
         assert np.array_equal(ref.labels, got.labels)
         assert np.array_equal(ref.fallback, got.fallback) and np.array_equal(ref.kept, got.kept)
+    np.testing.assert_array_equal(ref.guarded, got.guarded)
+    if name == "voronoi600" and classifier in ("cnn4", "cnn4-ranked"):
+        assert ref.guarded.sum() >= 5
     if name == "horseshoes":
         assert ref.fallback.all()  # the private points of the fallback come from several blocks
