@@ -117,7 +117,7 @@ def canonical_cells(mesh, decimals=10):
 
 def check_refined(old, new, marked=None):
     """Validity, area conservation per parent, children inside parents, unmarked cells untouched."""
-    from polyrefine.refinement.core import area_tolerance
+    from polyrefine.refinement import area_tolerance
 
     new.is_valid(raise_=True)
     assert new.parent is not None and len(new.parent) == new.n_cells
@@ -220,9 +220,16 @@ def test_user_strategy_registration():
     pr.refine.register_strategy(Strategy("test-identity", whole, needs_classifier=False))
     try:
         m = grid_triangles(2)
-        r = pr.refine(m, "test-identity")
+        r = pr.refine(m, "test-identity", guard=False)
         assert r.n_cells == m.n_cells and r.parent.tolist() == list(range(m.n_cells))
         np.testing.assert_array_equal(r.points, m.points)
+        # one child per cell is no real refinement: the engine's guard refines every cell with MP instead
+        g = pr.refine(m, "test-identity", result=True)
+        assert g.guarded.all()
+        mp = pr.refine(m, "mp")
+        np.testing.assert_array_equal(g.mesh.points, mp.points)
+        np.testing.assert_array_equal(g.mesh.connectivity, mp.connectivity)
+        np.testing.assert_array_equal(g.mesh.offsets, mp.offsets)
         with pytest.raises(ValueError, match="built-in"):
             pr.refine.register_strategy(Strategy("mp", whole))
         with pytest.raises(ValueError, match="Strategy"):
@@ -464,7 +471,7 @@ def test_cnn_rp_pentagon_inner_polygon_is_regular_and_aligned():
     np.testing.assert_allclose(el, el[0], rtol=1e-12)
     rad = np.hypot(*w.T)
     apothem = np.cos(np.pi / 5)
-    np.testing.assert_allclose(rad, pr.refinement.core.INNER_FRACTION * apothem, rtol=1e-12)
+    np.testing.assert_allclose(rad, pr.refinement.INNER_FRACTION * apothem, rtol=1e-12)
     # w_i points at the edge midpoints: angles differ by pi/5 + k 2pi/5 from the vertices'
     ang = np.mod(np.arctan2(w[:, 1], w[:, 0]) - 0.1 - np.pi / 5, 2 * np.pi / 5)
     assert np.allclose(np.minimum(ang, 2 * np.pi / 5 - ang), 0, atol=1e-12)
