@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from polyrefine import classify, raster, shapes
+from polyrefine.classify.base import ragged_input
 from polyrefine.classify import CNNClassifier, Classifier, CornerClassifier, ProcrustesClassifier
 from polyrefine.classify.procrustes import _preshape, resample
 
@@ -273,7 +274,7 @@ def test_d4_transforms_and_orientation_invariance():
 
     class Wide:  # label 4 for cells wider than tall, else 3: not invariant under quarter turns
         def predict(self, polygons):
-            xy, off = raster.as_ragged(polygons)
+            xy, off = ragged_input(polygons)
             w = np.array([np.ptp(xy[a:b, 0]) > np.ptp(xy[a:b, 1]) for a, b in zip(off[:-1], off[1:])])
             return np.where(w, 4, 3)
 

@@ -152,14 +152,6 @@ def test_bad_input_raises(bad):
         rasterize(bad)
 
 
-def test_as_ragged_is_a_deprecated_alias_of_the_coercer():
-    polys = [regular(3), regular(5)]
-    with pytest.warns(DeprecationWarning, match="ragged.polygons"):
-        xy, off = raster.as_ragged(polys)
-    xy2, rag = ragged.polygons(polys, check=True)
-    assert np.array_equal(xy, xy2) and np.array_equal(off, rag.offsets)
-
-
 def test_bad_size_raises():
     with pytest.raises(ValueError, match="size"):
         rasterize([regular(3)], size=0)

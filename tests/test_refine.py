@@ -12,6 +12,7 @@ try:  # generators of the meshes module (another part of the package)
     import polyrefine.meshes  # noqa: F401
 except ImportError:  # pragma: no cover
     pass
+from polyrefine.errors import MeshError
 from polyrefine.mesh import PolyMesh
 from polyrefine.refinement import approximating_polygon, build_children, convex_pieces, refinement_points, subset_score
 
@@ -673,7 +674,12 @@ def test_mesh_with_a_hole_is_refined():
     ]
     m = PolyMesh(pts, cells)
     assert m.is_valid(allow_holes=True) and not m.is_valid()
+    with pytest.raises(MeshError, match="gap"):  # an undeclared hole is a defect of the input
+        pr.refine(m, "mp")
+    m = PolyMesh(pts, cells, n_holes=1)
+    assert m.is_valid()
     for strategy in ["mp", "cnn-rp"]:
         r = pr.refine(m, strategy, classifier=CornerCount())
-        r.is_valid(raise_=True, allow_holes=True)
+        assert r.n_holes == 1
+        r.is_valid(raise_=True)  # the refined mesh declares the hole too
         assert r.areas.sum() == pytest.approx(8.0, rel=1e-13)

@@ -11,7 +11,7 @@ import pytest
 from polyrefine import geometry, validation
 from polyrefine.errors import InputError, MeshError
 from polyrefine.mesh import PolyMesh
-from polyrefine.refinement.core import area_tolerance
+from polyrefine.refinement import area_tolerance
 from polyrefine.validation import Defect, check, defects
 
 SQUARE = [[0, 0], [1, 0], [1, 1], [0, 1]]

@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import os
 import threading
-import warnings
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
@@ -34,7 +33,7 @@ from . import ragged
 from .errors import InputError
 from .ragged import Ragged
 
-__all__ = ["rasterize", "rasterize_rows", "as_ragged", "normalize"]
+__all__ = ["rasterize", "rasterize_rows", "normalize"]
 
 #: Polygons rasterized per internal batch; bounds the temporary memory to
 #: about ``_BATCH * size * (size + 1) * 8`` bytes (35 MB at size 64).
@@ -50,17 +49,6 @@ def default_threads():
         return max(1, min(4, len(os.sched_getaffinity(0))))
     except AttributeError:  # pragma: no cover - non-Linux
         return max(1, min(4, os.cpu_count() or 1))
-
-
-def as_ragged(polygons):
-    """Deprecated alias: use ``ragged.polygons(polygons, check=True)``, which returns ``(xy, Ragged)``.
-
-    Returns ``(xy, offsets)`` with ``offsets`` the ndarray ``Ragged.offsets``. Kept for one release.
-    """
-    warnings.warn("polyrefine.raster.as_ragged is deprecated; use polyrefine.ragged.polygons(polygons, check=True)",
-                  DeprecationWarning, stacklevel=2)
-    xy, rag = ragged.polygons(polygons, check=True)
-    return xy, rag.offsets
 
 
 def normalize(xy, offsets):

@@ -7,7 +7,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from ..errors import InputError
-from ..raster import as_ragged
+from ..ragged import polygons as _coerce
 
 __all__ = ["Classifier", "check_labels", "check_cell_labels", "MAX_LABEL", "ragged_input", "d4_transforms",
            "orientation_invariant", "merge_equivalent", "rank_rules", "decide", "DECISIONS"]
@@ -112,8 +112,9 @@ def check_cell_labels(labels, n):
 
 
 def ragged_input(polygons):
-    """``(xy, offsets)`` of any accepted polygon input (see :func:`polyrefine.raster.as_ragged`)."""
-    return as_ragged(polygons)
+    """``(xy, offsets)`` of any accepted polygon input (see :func:`polyrefine.ragged.polygons`)."""
+    xy, rag = _coerce(polygons, check=True)
+    return xy, rag.offsets
 
 
 def merge_equivalent(proba, labels, n_vertices):

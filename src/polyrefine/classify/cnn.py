@@ -238,7 +238,7 @@ class CNNClassifier:
         Parameters
         ----------
         polygons : list of ndarray of shape (k_i, 2), PolyMesh, or anything
-            :func:`polyrefine.raster.as_ragged` accepts.
+            :func:`polyrefine.ragged.polygons` accepts.
         """
         xy, offsets = ragged_input(polygons)
         n = len(offsets) - 1

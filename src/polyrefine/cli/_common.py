@@ -32,12 +32,12 @@ atomic_output = atomic_path
 def read_mesh(path, validate: bool = True):
     """Read a mesh file with :func:`polyrefine.io.read`; the mesh has ``cell_data``/``point_data``.
 
-    A mesh may cover a domain with holes (``polyrefine mesh --domain square-with-hole`` writes one), so
-    the check accepts several boundary loops, as :func:`polyrefine.refine` does.
+    A mesh may cover a domain with holes (``polyrefine mesh --domain square-with-hole`` writes one): the
+    file's own boundary declares them (``PolyMesh.n_holes``), and the check holds the mesh to it.
 
     Raises ``FileNotFoundError`` or :class:`~polyrefine.errors.InputError` naming the file.
     """
-    return read(path, validate=validate, allow_holes=True)
+    return read(path, validate=validate)
 
 
 def check_output(path, extensions=None, what="output"):

@@ -42,7 +42,7 @@ def run(args):
     check_output(args.output, io.FORMATS, "mesh")
     domain = getattr(args, "domain", "square")
     mesh = meshes.generate(args.kind, n=args.n, rng=args.seed, domain=domain)
-    mesh.is_valid(raise_=True, allow_holes=domain == "square-with-hole")
+    mesh.is_valid(raise_=True)
     path = io.write(args.output, mesh)
     print(f"wrote {path}: {mesh.n_cells} cells, {mesh.n_points} points")
     return 0

@@ -143,7 +143,7 @@ def refine(mesh: PolyMesh, strategy: str | Strategy = "cnn-rp", marked: np.ndarr
     order : {"sequential", "simultaneous"}
     center : {"area", "vertex-mean"}
     validate : bool
-        Check the input mesh (``is_valid(raise_=True, allow_holes=True)``).
+        Check the input mesh (``is_valid(raise_=True)``; its holes are the ones it declares, ``n_holes``).
     result : bool
         Return the :class:`RefineResult` instead of the mesh.
     guard : bool

@@ -1004,7 +1004,7 @@ def merge_blocks(mesh: PolyMesh, blocks: Sequence[BlockResult]) -> RefineResult:
     conn = newid[keys]
     # docs/design.md §2.3: children copy their parent's cell data; new points have no point data
     cell_data = {k: v[parent] for k, v in mesh.cell_data.items()}
-    new = PolyMesh(pts, (conn, offs), parent=parent, cell_data=cell_data)
+    new = PolyMesh(pts, (conn, offs), parent=parent, cell_data=cell_data, n_holes=mesh.n_holes)
     return RefineResult(new, labels, fallback, kept, max((blk.n_waves for blk in blocks), default=1), {},
                         sum(blk.n_classified for blk in blocks), tuple(mesh.point_data), guarded)
 
@@ -1026,8 +1026,8 @@ def refine_mesh(mesh: PolyMesh, strategy, marked=None, classifier=None, order: s
     order : {"sequential", "simultaneous"}
     center : {"area", "vertex-mean"}
     validate : bool
-        Check the input mesh first (``mesh.is_valid(raise_=True, allow_holes=True)``: domains
-        with holes are fine, everything else that is_valid checks must hold).
+        Check the input mesh first (``mesh.is_valid(raise_=True)``: a domain's holes must be declared,
+        ``PolyMesh.n_holes``; the refined mesh declares the same holes).
     fallback_strategy : Strategy
         Refines the convex pieces the strategy could not (MP; module docstring).
     guard : bool
@@ -1039,7 +1039,7 @@ def refine_mesh(mesh: PolyMesh, strategy, marked=None, classifier=None, order: s
     """
     t0 = time.perf_counter()
     if validate:
-        mesh.is_valid(raise_=True, allow_holes=True)
+        mesh.is_valid(raise_=True)
     mask = normalize_marked(marked, mesh.n_cells)
     t1 = time.perf_counter()
     labels, ranking, labeler = classify_cells(mesh, mask, strategy, classifier, ranked=guard)
