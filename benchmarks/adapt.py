@@ -47,19 +47,53 @@ def study(args):
     from polyrefine import studies
 
     t0 = time.perf_counter()
-    res = studies.lshape_study(max_ndofs=args.max_ndofs, theta=args.theta, classifier=args.model,
-                               mesh=studies.lshape_mesh(args.n, args.initial))
+    res = studies.lshape_study(
+        max_ndofs=args.max_ndofs,
+        theta=args.theta,
+        classifier=args.model,
+        mesh=studies.lshape_mesh(args.n, args.initial),
+    )
     took = time.perf_counter() - t0
-    print(f"L-shape, residual estimator + bulk (theta {args.theta}), up to {args.max_ndofs} dofs, "
-          f"{res['settings']['initial_cells']} initial {args.initial}, classifier {args.model}: {took:.1f} s")
-    head = ("method", "strategy", "steps", "ndofs", "uniform", "rate", "rate 2nd half", "est. rate", "eff L",
-            "band L", "eff smooth", "band smooth", "valid")
+    print(
+        f"L-shape, residual estimator + bulk (theta {args.theta}), up to {args.max_ndofs} dofs, "
+        f"{res['settings']['initial_cells']} initial {args.initial}, classifier {args.model}: {took:.1f} s"
+    )
+    head = (
+        "method",
+        "strategy",
+        "steps",
+        "ndofs",
+        "uniform",
+        "rate",
+        "rate 2nd half",
+        "est. rate",
+        "eff L",
+        "band L",
+        "eff smooth",
+        "band smooth",
+        "valid",
+    )
     print(" | ".join(head))
     for r in res["table"]:
-        print(" | ".join([r["method"], r["strategy"], str(r["steps"]), str(r["ndofs"]), _fmt(r["rate_uniform"]),
-                          _fmt(r["rate"]), _fmt(r["rate_asymptotic"]), _fmt(r["estimator_rate_asymptotic"]),
-                          _fmt(r["effectivity_lshape"]), _fmt(r["band_lshape"], 2), _fmt(r["effectivity_smooth"]),
-                          _fmt(r["band_smooth"], 2), str(r["final_valid"])]))
+        print(
+            " | ".join(
+                [
+                    r["method"],
+                    r["strategy"],
+                    str(r["steps"]),
+                    str(r["ndofs"]),
+                    _fmt(r["rate_uniform"]),
+                    _fmt(r["rate"]),
+                    _fmt(r["rate_asymptotic"]),
+                    _fmt(r["estimator_rate_asymptotic"]),
+                    _fmt(r["effectivity_lshape"]),
+                    _fmt(r["band_lshape"], 2),
+                    _fmt(r["effectivity_smooth"]),
+                    _fmt(r["band_smooth"], 2),
+                    str(r["final_valid"]),
+                ]
+            )
+        )
     res.pop("meshes")
     return res
 
@@ -80,8 +114,10 @@ def cost(args):
             t2 = time.perf_counter()
             best_solve, best_est = min(best_solve, t1 - t0), min(best_est, t2 - t1)
         out[label] = {"solve_s": best_solve, "estimate_s": best_est, "ratio": best_est / best_solve}
-        print(f"{label:7s} {mesh.n_cells} cells: solve (assemble + solve) {best_solve:.3f} s, "
-              f"estimate {best_est:.3f} s, ratio {best_est / best_solve:.2f}")
+        print(
+            f"{label:7s} {mesh.n_cells} cells: solve (assemble + solve) {best_solve:.3f} s, "
+            f"estimate {best_est:.3f} s, ratio {best_est / best_solve:.2f}"
+        )
     return out
 
 
@@ -90,8 +126,12 @@ def main():
     ap.add_argument("--max-ndofs", type=int, default=6000)
     ap.add_argument("--theta", type=float, default=0.5)
     ap.add_argument("--n", type=int, default=2, help="initial L-shape mesh: 3 n^2 squares")
-    ap.add_argument("--initial", default="squares", choices=["squares", "triangles"],
-                    help="initial L-shape mesh: squares or the squares split into triangles")
+    ap.add_argument(
+        "--initial",
+        default="squares",
+        choices=["squares", "triangles"],
+        help="initial L-shape mesh: squares or the squares split into triangles",
+    )
     ap.add_argument("--model", default="cnn4")
     ap.add_argument("--cells", type=int, default=20000, help="Voronoi cells of the cost part")
     ap.add_argument("--repeat", type=int, default=3)

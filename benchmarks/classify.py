@@ -103,7 +103,9 @@ def test_split(meta, quick):
     from polyrefine.shapes import split_indices
 
     srng = np.random.default_rng(meta["seed"])
-    data = shapes.generate(meta["labels"], meta["dataset"]["per_class"], params=shapes.ShapeParams(**meta["dataset"]["params"]), rng=srng)
+    data = shapes.generate(
+        meta["labels"], meta["dataset"]["per_class"], params=shapes.ShapeParams(**meta["dataset"]["params"]), rng=srng
+    )
     _, _, te = split_indices(data.labels, rng=srng)
     if quick:
         te = te[:2000]
@@ -117,9 +119,13 @@ def compare_backends(n_cells, quick):
 
     mesh = meshes.voronoi(n_cells, rng=0)
     cores = len(os.sched_getaffinity(0))
-    print(f"\n## classification backends vs the ONNX Runtime path, {n_cells} Voronoi cells, end to end (rasterize + classify)")
-    print(f"load average before: {os.getloadavg()[0]:.2f} on {cores} usable cores; compiled kernel: "
-          f"{native.variant() or 'not built'} ({native.library_path()})")
+    print(
+        f"\n## classification backends vs the ONNX Runtime path, {n_cells} Voronoi cells, end to end (rasterize + classify)"
+    )
+    print(
+        f"load average before: {os.getloadavg()[0]:.2f} on {cores} usable cores; compiled kernel: "
+        f"{native.variant() or 'not built'} ({native.library_path()})"
+    )
     # the path that shipped before the kernels: ONNX Runtime, one thread (the default before 0.3)
     paths = {"onnx, 1 thread": classify.load("cnn4", backend="onnx", threads=1)}
     if cores > 1:
@@ -141,9 +147,11 @@ def compare_backends(n_cells, quick):
     base = best["onnx, 1 thread"]
     for key, clf in paths.items():
         same = best.get(f"onnx, {clf.threads} threads" if clf.threads > 1 else "onnx, 1 thread", np.nan)
-        print(f"  cnn4 {key:24s}: {n_cells / best[key]:9,.0f} polygons/s, {base / best[key]:5.2f}x onnx 1 thread, "
-              f"{same / best[key]:5.2f}x onnx at {clf.threads} thread(s); same labels as onnx on "
-              f"{100 * np.mean(labels[key] == labels['onnx, 1 thread']):.3f}%")
+        print(
+            f"  cnn4 {key:24s}: {n_cells / best[key]:9,.0f} polygons/s, {base / best[key]:5.2f}x onnx 1 thread, "
+            f"{same / best[key]:5.2f}x onnx at {clf.threads} thread(s); same labels as onnx on "
+            f"{100 * np.mean(labels[key] == labels['onnx, 1 thread']):.3f}%"
+        )
     print(f"load average after: {os.getloadavg()[0]:.2f}")
     seen = {}
     backends = ["fast"] + (["native"] if native.available() else [])
@@ -157,10 +165,12 @@ def compare_backends(n_cells, quick):
         for backend in backends:
             fast = classify.load(name, backend=backend)
             lf, tf, pf = fast.predict(mesh), fast.predict(polys), fast.predict_proba(polys)
-            print(f"  {name:9s} {backend:6s}: same labels on {100 * np.mean(lf == lr):.3f}% of the Voronoi cells ({np.sum(lf != lr)} differ), "
-                  f"{100 * np.mean(tf == tr):.3f}% of the test split ({len(truth)}); test accuracy {backend} {100 * np.mean(tf == truth):.2f}% "
-                  f"onnx {100 * np.mean(tr == truth):.2f}% (metadata {100 * ref.metadata['test_accuracy']:.2f}%); "
-                  f"max |p - p_onnx| {np.abs(pf - pr_).max():.1e}")
+            print(
+                f"  {name:9s} {backend:6s}: same labels on {100 * np.mean(lf == lr):.3f}% of the Voronoi cells ({np.sum(lf != lr)} differ), "
+                f"{100 * np.mean(tf == tr):.3f}% of the test split ({len(truth)}); test accuracy {backend} {100 * np.mean(tf == truth):.2f}% "
+                f"onnx {100 * np.mean(tr == truth):.2f}% (metadata {100 * ref.metadata['test_accuracy']:.2f}%); "
+                f"max |p - p_onnx| {np.abs(pf - pr_).max():.1e}"
+            )
 
 
 def refined_cells(n_voronoi, rng):
@@ -191,7 +201,7 @@ def refined_cells(n_voronoi, rng):
 
 
 def compare_guard(n, repeat=3):
-    """The cost of the engine's guard (docs/design.md §4.53) on ``n`` Voronoi cells: one CNN-RP step (both
+    """The cost of the engine's guard (docs/design.md#rule-guard) on ``n`` Voronoi cells: one CNN-RP step (both
     orders; classification included) with the guard and with it off (``guard=False``), for cnn4-ranked and
     cnn4, best of ``repeat``, interleaved in the same process; the ratio is the guard's cost."""
     mesh = meshes.voronoi(n, rng=5)
@@ -207,9 +217,11 @@ def compare_guard(n, repeat=3):
                     best[guard] = min(best[guard], time.perf_counter() - t)
                     if guard:
                         res = r
-            print(f"{name:12s} {order:12s} one CNN-RP step of {n} cells: guard off {best[False]:6.3f} s, guard on "
-                  f"{best[True]:6.3f} s, ratio x{best[True] / best[False]:.3f}; {int(res.guarded.sum())} cells guarded "
-                  f"({res.guarded.mean():.2%}), {res.n_fallback} fallback")
+            print(
+                f"{name:12s} {order:12s} one CNN-RP step of {n} cells: guard off {best[False]:6.3f} s, guard on "
+                f"{best[True]:6.3f} s, ratio x{best[True] / best[False]:.3f}; {int(res.guarded.sum())} cells guarded "
+                f"({res.guarded.mean():.2%}), {res.n_fallback} fallback"
+            )
 
 
 def main():
@@ -218,8 +230,11 @@ def main():
     ap.add_argument("--compare-cells", type=int, default=100000, help="Voronoi cells of the backend comparison")
     ap.add_argument("--only-compare", action="store_true", help="stop after the backend comparison")
     ap.add_argument("--quick", action="store_true", help="fewer cells and repeats")
-    ap.add_argument("--only-guard", action="store_true",
-                    help="only the cost of the engine's guard (one CNN-RP step, cnn4-ranked and cnn4) on --cells Voronoi cells")
+    ap.add_argument(
+        "--only-guard",
+        action="store_true",
+        help="only the cost of the engine's guard (one CNN-RP step, cnn4-ranked and cnn4) on --cells Voronoi cells",
+    )
     args = ap.parse_args()
     n = 2000 if args.quick else args.cells
     rng = np.random.default_rng(0)
@@ -239,8 +254,10 @@ def main():
     t_r, _ = timed(raster.rasterize, polys)
     print(f"\nrasterize only, Voronoi cells: {n / t_r:,.0f} polygons/s")
     k = rng.integers(4, 13, n)
-    stars = [np.c_[r * np.cos(t), r * np.sin(t)] for t, r in
-             ((np.sort(rng.uniform(0, 2 * np.pi, kk)), rng.uniform(0.5, 1.0, kk)) for kk in k)]
+    stars = [
+        np.c_[r * np.cos(t), r * np.sin(t)]
+        for t, r in ((np.sort(rng.uniform(0, 2 * np.pi, kk)), rng.uniform(0.5, 1.0, kk)) for kk in k)
+    ]
     t_s, _ = timed(raster.rasterize, stars)
     print(f"rasterize only, random 4-12-gons: {n / t_s:,.0f} polygons/s")
 
@@ -267,7 +284,9 @@ def main():
     else:
         t_b, proba_b = timed(base, polys, repeat=1 if not args.quick else 2)
         agree = np.mean(np.asarray(classify.load("cnn4").labels)[proba_b.argmax(1)] == pred)
-        print(f"\neager PyTorch + per-polygon rasterization: {n / t_b:,.0f} polygons/s (same labels: {100 * agree:.2f}%)")
+        print(
+            f"\neager PyTorch + per-polygon rasterization: {n / t_b:,.0f} polygons/s (same labels: {100 * agree:.2f}%)"
+        )
         print(f"ratio shipped path (defaults) / baseline: {t_b / t_default:.1f}x")
 
     # 3. accuracy / speed table
@@ -276,7 +295,9 @@ def main():
     from polyrefine.shapes import split_indices
 
     srng = np.random.default_rng(m["seed"])
-    data = shapes.generate(m["labels"], m["dataset"]["per_class"], params=shapes.ShapeParams(**m["dataset"]["params"]), rng=srng)
+    data = shapes.generate(
+        m["labels"], m["dataset"]["per_class"], params=shapes.ShapeParams(**m["dataset"]["params"]), rng=srng
+    )
     _, _, te = split_indices(data.labels, rng=srng)
     if args.quick:
         te = te[:2000]
@@ -286,8 +307,12 @@ def main():
         sets.update(refined_cells(500 if args.quick else 2000, rng))
     except Exception as exc:  # refinement module not available or failing: say so, keep the rest
         print(f"(no refined-mesh cells: {type(exc).__name__}: {exc})")
-    clfs = {"cnn4": cnn4, "cnn4-weak": classify.load("cnn4-weak"), "procrustes": classify.ProcrustesClassifier(),
-            "corner": classify.CornerClassifier()}
+    clfs = {
+        "cnn4": cnn4,
+        "cnn4-weak": classify.load("cnn4-weak"),
+        "procrustes": classify.ProcrustesClassifier(),
+        "corner": classify.CornerClassifier(),
+    }
     print("\n| classifier | " + " | ".join(f"{k} acc." for k in sets) + " | polygons/s (test split) |")
     print("|---|" + "---|" * (len(sets) + 1))
     for name, clf in clfs.items():

@@ -56,8 +56,11 @@ def _report_lines(text):
     for line in text.splitlines():
         if line.startswith("## "):
             timing = line.startswith("## Timing")
-        if (line.startswith("Wall time of this run") or (timing and not line.startswith("## "))
-                or "*(machine dependent)*" in line):
+        if (
+            line.startswith("Wall time of this run")
+            or (timing and not line.startswith("## "))
+            or "*(machine dependent)*" in line
+        ):
             continue
         # the classification-share numbers of the differences section are timings too
         lines.append(re.sub(r"Classification share \(machine dependent\): .*", "Classification share ...", line))
@@ -81,8 +84,10 @@ def main(argv=None) -> int:
         print(f"expected {pat}: {len(found)} ({', '.join(kinds)})")
     for p, what in sorted(diffs):
         print(f"results.json {p}: {what}")
-    print(f"results.json: {len(diffs)} other differences ({'equal' if not diffs else 'DIFFERENT'} outside the "
-          "expected ones; timings by keys only)")
+    print(
+        f"results.json: {len(diffs)} other differences ({'equal' if not diffs else 'DIFFERENT'} outside the "
+        "expected ones; timings by keys only)"
+    )
     a = _report_lines((args.old / "report.md").read_text())
     b = _report_lines((args.new / "report.md").read_text())
     ud = list(difflib.unified_diff(a, b, "old/report.md", "new/report.md", n=0, lineterm=""))

@@ -1,5 +1,5 @@
 """The label study's count and quality targets (``benchmarks/labeling.py`` TARGETS) exclude each other on the paper's
-triangle grid (docs/design.md §4.52).
+triangle grid (docs/design.md#label-targets).
 
 Usage::
 
@@ -98,8 +98,11 @@ def enumerate_labellings(m0, strategy, steps):
             return
         cls = sorted(classes(mesh))
         for labels in itertools.product(*[range(3, c[0] + 1) for c in cls]):
-            walk(pr.refine(mesh, strategy, classifier=ByClass(dict(zip(cls, labels, strict=True)))), step + 1,
-                 chosen + (tuple(zip(cls, labels, strict=True)),))
+            walk(
+                pr.refine(mesh, strategy, classifier=ByClass(dict(zip(cls, labels, strict=True)))),
+                step + 1,
+                chosen + (tuple(zip(cls, labels, strict=True)),),
+            )
 
     walk(m0, 0, ())
     return out
@@ -149,12 +152,17 @@ def search_voronoi(sweeps=2, order="sequential"):
             m = pr.refine(m, strategy, classifier=clf, order=order)
             meshes.append(m)
         q = {k: float(np.mean(v)) for k, v in quality.metrics(m).items()}
-        return meshes, (m.n_cells <= budget, sum(q[k] >= ref_q[k] for k in q),
-                        sum(min(0.0, q[k] - ref_q[k]) for k in q)), q
+        return (
+            meshes,
+            (m.n_cells <= budget, sum(q[k] >= ref_q[k] for k in q), sum(min(0.0, q[k] - ref_q[k]) for k in q)),
+            q,
+        )
 
     meshes, best, q = run()
-    print(f"Voronoi, CNN-RP {order}: MP {mp.n_cells} cells, budget {budget:.0f} (MP / CNN-RP >= 3); cnn4 "
-          f"{ref.n_cells} cells; start (labeler, labeler, cnn4): {meshes[-1].n_cells} cells, {best[1]} of 6")
+    print(
+        f"Voronoi, CNN-RP {order}: MP {mp.n_cells} cells, budget {budget:.0f} (MP / CNN-RP >= 3); cnn4 "
+        f"{ref.n_cells} cells; start (labeler, labeler, cnn4): {meshes[-1].n_cells} cells, {best[1]} of 6"
+    )
     t0 = time.perf_counter()
     for sweep in range(sweeps):
         for step in (0, 1):
@@ -166,15 +174,20 @@ def search_voronoi(sweeps=2, order="sequential"):
                     new_meshes, score, new_q = run()
                     if score > best:
                         best, meshes, q = score, new_meshes, new_q
-                        print(f"  sweep {sweep} step {step + 1}: a cell -> {L}: {meshes[-1].n_cells} cells, "
-                              f"{score[1]} of 6 ({time.perf_counter() - t0:.0f} s)", flush=True)
+                        print(
+                            f"  sweep {sweep} step {step + 1}: a cell -> {L}: {meshes[-1].n_cells} cells, "
+                            f"{score[1]} of 6 ({time.perf_counter() - t0:.0f} s)",
+                            flush=True,
+                        )
                     elif old is None:
                         del tables[step][key]
                     else:
                         tables[step][key] = old
     n = meshes[-1].n_cells
-    print(f"found: {n} cells (MP / CNN-RP {mp.n_cells / n:.2f}), {best[1]} of 6 metrics at least cnn4's; "
-          "differences: " + " ".join(f"{k} {q[k] - ref_q[k]:+.4f}" for k in q))
+    print(
+        f"found: {n} cells (MP / CNN-RP {mp.n_cells / n:.2f}), {best[1]} of 6 metrics at least cnn4's; "
+        "differences: " + " ".join(f"{k} {q[k] - ref_q[k]:+.4f}" for k in q)
+    )
 
 
 def main(argv=None):
@@ -202,8 +215,10 @@ def main(argv=None):
     def n_better(q):
         return sum(abs(1 - q[k]) <= abs(1 - ref_q[k]) + 1e-12 for k in q)
 
-    print(f"triangles, {args.strategy}, {args.steps} steps: MP {mp.n_cells} cells, cnn4 {ref.n_cells} "
-          f"(MP / cnn4 {mp.n_cells / ref.n_cells:.2f}); {len(rows)} class-level labellings in {dt:.0f} s")
+    print(
+        f"triangles, {args.strategy}, {args.steps} steps: MP {mp.n_cells} cells, cnn4 {ref.n_cells} "
+        f"(MP / cnn4 {mp.n_cells / ref.n_cells:.2f}); {len(rows)} class-level labellings in {dt:.0f} s"
+    )
     print("cnn4's means: " + " ".join(f"{k} {v:.4f}" for k, v in ref_q.items()))
     count_ok = [r for r in rows if mp.n_cells / r[1] >= target]
     quality_ok = [r for r in rows if n_better(r[2]) >= 5]
@@ -211,16 +226,21 @@ def main(argv=None):
     print(f"count >= {target}: {len(count_ok)}; quality on >= 5 of 6: {len(quality_ok)}; both: {len(both)}")
     if count_ok:
         hist = collections.Counter(n_better(r[2]) for r in count_ok)
-        print("metrics at least cnn4's, among the count-meeting labellings: "
-              + ", ".join(f"{k} of 6: {hist[k]}" for k in sorted(hist)))
-        print("labellings among them with the metric below cnn4's: "
-              + " ".join(f"{k} {sum(r[2][k] < ref_q[k] - 1e-12 for r in count_ok)}" for k in ref_q))
+        print(
+            "metrics at least cnn4's, among the count-meeting labellings: "
+            + ", ".join(f"{k} of 6: {hist[k]}" for k in sorted(hist))
+        )
+        print(
+            "labellings among them with the metric below cnn4's: "
+            + " ".join(f"{k} {sum(r[2][k] < ref_q[k] - 1e-12 for r in count_ok)}" for k in ref_q)
+        )
         best = max(count_ok, key=lambda r: (n_better(r[2]), -r[1]))
-        print(f"best of them: {best[1]} cells (MP / CNN {mp.n_cells / best[1]:.2f}), differences from cnn4: "
-              + " ".join(f"{k} {best[2][k] - ref_q[k]:+.4f}" for k in ref_q))
+        print(
+            f"best of them: {best[1]} cells (MP / CNN {mp.n_cells / best[1]:.2f}), differences from cnn4: "
+            + " ".join(f"{k} {best[2][k] - ref_q[k]:+.4f}" for k in ref_q)
+        )
     for r in quality_ok:
-        print(f"quality-meeting labelling: {r[1]} cells (MP / CNN {mp.n_cells / r[1]:.2f}), "
-              f"{n_better(r[2])} of 6")
+        print(f"quality-meeting labelling: {r[1]} cells (MP / CNN {mp.n_cells / r[1]:.2f}), {n_better(r[2])} of 6")
 
 
 if __name__ == "__main__":

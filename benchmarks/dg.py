@@ -152,49 +152,67 @@ def compare_library():
     from polyrefine.vem import inv3
 
     def best(f, n=7):
-        ts=[]
+        ts = []
         for _ in range(n):
-            t0=time.perf_counter(); f(); ts.append(time.perf_counter()-t0)
+            t0 = time.perf_counter()
+            f()
+            ts.append(time.perf_counter() - t0)
         return min(ts)
 
-    rng=np.random.default_rng(0)
+    rng = np.random.default_rng(0)
     # --- Legendre: hand-written recurrence vs numpy.polynomial.legendre
-    t=rng.uniform(-1,1,(40000,12))
-    for p in (1,2,3,4):
-        scale=np.sqrt(2*np.arange(p+1)+1.0)
-        Dm=np.polynomial.legendre.legder(np.eye(p+1), axis=0)  # (p, p+1): derivative coefficients of each L_n
+    t = rng.uniform(-1, 1, (40000, 12))
+    for p in (1, 2, 3, 4):
+        scale = np.sqrt(2 * np.arange(p + 1) + 1.0)
+        Dm = np.polynomial.legendre.legder(np.eye(p + 1), axis=0)  # (p, p+1): derivative coefficients of each L_n
+
         def lib():
-            V=np.polynomial.legendre.legvander(t,p)
-            D=V[..., :p] @ Dm if p else np.zeros_like(V)
-            return np.moveaxis(V*scale,-1,0), np.moveaxis(D*scale,-1,0)
-        ours=lambda: basis.legendre(p,t)
-        a=ours(); b=lib()
-        same=all(np.array_equal(x,y) for x,y in zip(a,b)); err=max(np.abs(x-y).max() for x,y in zip(a,b))
+            V = np.polynomial.legendre.legvander(t, p)
+            D = V[..., :p] @ Dm if p else np.zeros_like(V)
+            return np.moveaxis(V * scale, -1, 0), np.moveaxis(D * scale, -1, 0)
+
+        ours = lambda: basis.legendre(p, t)
+        a = ours()
+        b = lib()
+        same = all(np.array_equal(x, y) for x, y in zip(a, b))
+        err = max(np.abs(x - y).max() for x, y in zip(a, b))
         to, tl = best(ours), best(lib)
-        print(f"legendre p={p}: ours {to*1e3:.2f} ms, numpy.polynomial.legendre {tl*1e3:.2f} ms, ratio lib/ours {tl/to:.2f}, identical {same} (max diff {err:.1e})")
+        print(
+            f"legendre p={p}: ours {to * 1e3:.2f} ms, numpy.polynomial.legendre {tl * 1e3:.2f} ms, ratio lib/ours {tl / to:.2f}, identical {same} (max diff {err:.1e})"
+        )
 
     # --- non-convex sub-triangulation: ear clipping vs shapely.constrained_delaunay_triangles
-    U=np.array([[0,0],[3,0],[3,3],[2,3],[2,1],[1,1],[1,3],[0,3]],float)  # U-shape: the centroid fan is invalid
-    C=np.array([[0,0],[4,0],[4,1],[1,1],[1,2],[4,2],[4,3],[0,3]],float)  # C-shape
-    shapes=[(U if i%2 else C)*rng.uniform(0.5,2)+rng.uniform(0,10,2) for i in range(20000)]
-    tri=Q.triangulate(shapes)
+    U = np.array(
+        [[0, 0], [3, 0], [3, 3], [2, 3], [2, 1], [1, 1], [1, 3], [0, 3]], float
+    )  # U-shape: the centroid fan is invalid
+    C = np.array([[0, 0], [4, 0], [4, 1], [1, 1], [1, 2], [4, 2], [4, 3], [0, 3]], float)  # C-shape
+    shapes = [(U if i % 2 else C) * rng.uniform(0.5, 2) + rng.uniform(0, 10, 2) for i in range(20000)]
+    tri = Q.triangulate(shapes)
     print("synthetic U/C cells:", len(shapes), "of which", int((~tri.fan).sum()), "need more than the fan")
     xy, rag = pr.ragged.polygons(shapes)
     off = np.asarray(rag.offsets)
+
     def ear():
         return Q.triangulate(xy, off, method="ear")
-    polys=shapely.polygons(shapes)
+
+    polys = shapely.polygons(shapes)
+
     def cdt():
-        g=shapely.constrained_delaunay_triangles(polys)
+        g = shapely.constrained_delaunay_triangles(polys)
         parts, index = shapely.get_parts(g, return_index=True)
-        return shapely.get_coordinates(parts).reshape(-1,4,2)[:, :3], index
+        return shapely.get_coordinates(parts).reshape(-1, 4, 2)[:, :3], index
+
     te, tc = best(ear), best(cdt)
-    print(f"non-fan cells: ear clipping {te*1e3:.1f} ms, shapely.constrained_delaunay_triangles (+ triangle coordinates) {tc*1e3:.1f} ms, ratio shapely/ours {tc/te:.2f}")
+    print(
+        f"non-fan cells: ear clipping {te * 1e3:.1f} ms, shapely.constrained_delaunay_triangles (+ triangle coordinates) {tc * 1e3:.1f} ms, ratio shapely/ours {tc / te:.2f}"
+    )
 
     # --- closed-form 3x3 inverse vs numpy.linalg.inv
-    G=rng.normal(size=(200000,3,3))+3*np.eye(3)
+    G = rng.normal(size=(200000, 3, 3)) + 3 * np.eye(3)
     ti, tn = best(lambda: inv3(G)), best(lambda: np.linalg.inv(G))
-    print(f"3x3 inverse of 2e5 matrices: adjugate {ti*1e3:.2f} ms, numpy.linalg.inv {tn*1e3:.2f} ms, ratio inv/adjugate {tn/ti:.2f}")
+    print(
+        f"3x3 inverse of 2e5 matrices: adjugate {ti * 1e3:.2f} ms, numpy.linalg.inv {tn * 1e3:.2f} ms, ratio inv/adjugate {tn / ti:.2f}"
+    )
 
 
 def main(argv=None):
@@ -204,16 +222,21 @@ def main(argv=None):
     ap.add_argument("--iterations", type=int, default=5, help="Lloyd iterations of the meshes")
     ap.add_argument("--reyna", default=None, help="python of a separate venv with reyna installed")
     ap.add_argument("--reyna-max", type=int, default=10000, help="largest mesh solved with reyna")
-    ap.add_argument("--compare-library", action="store_true",
-                    help="only time the hand-written kernels against numpy/shapely equivalents")
+    ap.add_argument(
+        "--compare-library",
+        action="store_true",
+        help="only time the hand-written kernels against numpy/shapely equivalents",
+    )
     args = ap.parse_args(argv)
     if args.compare_library:
         compare_library()
         return 0
     problem = pr.problems.get("sine")
     rows = {p: [] for p in args.degrees}
-    print(f"{'cells':>8} {'p':>2} {'ndofs':>8} {'asm cpu':>8} {'sol cpu':>8} {'asm s':>7} {'sol s':>7}"
-          f" {'l2':>10} {'h1':>10} {'dg':>10}")
+    print(
+        f"{'cells':>8} {'p':>2} {'ndofs':>8} {'asm cpu':>8} {'sol cpu':>8} {'asm s':>7} {'sol s':>7}"
+        f" {'l2':>10} {'h1':>10} {'dg':>10}"
+    )
     with tempfile.TemporaryDirectory() as tmp:
         for n in args.sizes:
             mesh = pr.meshes.smoothed_voronoi(n, rng=0, iterations=args.iterations)
@@ -222,9 +245,11 @@ def main(argv=None):
                 r = _ours(mesh, p, problem)
                 ours[p] = r
                 rows[p].append((mesh.n_cells, r["assemble_cpu"], r["solve_cpu"]))
-                print(f"{mesh.n_cells:8d} {p:2d} {r['ndofs']:8d} {r['assemble_cpu']:8.2f} {r['solve_cpu']:8.2f}"
-                      f" {r['assemble']:7.2f} {r['solve']:7.2f} {r['l2']:10.3e} {r['h1']:10.3e} {r['dg']:10.3e}",
-                      flush=True)
+                print(
+                    f"{mesh.n_cells:8d} {p:2d} {r['ndofs']:8d} {r['assemble_cpu']:8.2f} {r['solve_cpu']:8.2f}"
+                    f" {r['assemble']:7.2f} {r['solve']:7.2f} {r['l2']:10.3e} {r['h1']:10.3e} {r['dg']:10.3e}",
+                    flush=True,
+                )
             if args.reyna and mesh.n_cells <= args.reyna_max:
                 try:
                     rey = _reyna(args.reyna, mesh, args.degrees, tmp)
@@ -235,11 +260,14 @@ def main(argv=None):
                     a, b = ours[p], rey[p]
                     t_ours = a["assemble"] + a["solve"]
                     t_rey = b["geometry"] + b["assemble"] + b["solve"]
-                    print(f"# reyna {mesh.n_cells} cells p={p}: geometry {b['geometry']:.2f} s, assembly "
-                          f"{b['assemble']:.2f} s, solve {b['solve']:.2f} s; time ratio reyna/ours {t_rey / t_ours:.1f}"
-                          f" (assembly {(b['geometry'] + b['assemble']) / a['assemble']:.1f}, solve "
-                          f"{b['solve'] / a['solve']:.1f}); error ratio ours/reyna l2 {a['l2'] / b['l2']:.3f},"
-                          f" h1 {a['h1'] / b['h1']:.3f}", flush=True)
+                    print(
+                        f"# reyna {mesh.n_cells} cells p={p}: geometry {b['geometry']:.2f} s, assembly "
+                        f"{b['assemble']:.2f} s, solve {b['solve']:.2f} s; time ratio reyna/ours {t_rey / t_ours:.1f}"
+                        f" (assembly {(b['geometry'] + b['assemble']) / a['assemble']:.1f}, solve "
+                        f"{b['solve'] / a['solve']:.1f}); error ratio ours/reyna l2 {a['l2'] / b['l2']:.3f},"
+                        f" h1 {a['h1'] / b['h1']:.3f}",
+                        flush=True,
+                    )
     for p, r in rows.items():
         if len(r) >= 2:
             n, ta, ts = map(np.array, zip(*r))

@@ -26,7 +26,9 @@ from scipy.spatial import cKDTree
 import polyrefine as pr
 from polyrefine import io, meshes
 
-REAL = Path(os.environ.get("POLYREFINE_REAL_MESHES", Path(__file__).resolve().parents[2] / "shared" / "meshes" / "real"))
+REAL = Path(
+    os.environ.get("POLYREFINE_REAL_MESHES", Path(__file__).resolve().parents[2] / "shared" / "meshes" / "real")
+)
 REAL_NAMES = ("fvca5_mesh4_1_1", "fvca5_mesh6", "lymph_unitsquare_300", "vq_jenga3")
 
 ROT90 = np.array([[0.0, -1.0], [1.0, 0.0]])
@@ -102,8 +104,12 @@ def cases():
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--classifiers", nargs="+", default=["default", "cnn4-ranked"],
-                    help="classifier names ('default': pr.refine's own default)")
+    ap.add_argument(
+        "--classifiers",
+        nargs="+",
+        default=["default", "cnn4-ranked"],
+        help="classifier names ('default': pr.refine's own default)",
+    )
     ap.add_argument("--strategies", nargs="+", default=["cnn-mp", "cnn-rp"])
     ap.add_argument("--orders", nargs="+", default=["sequential"])
     ap.add_argument("--transforms", nargs="+", default=list(TRANSFORMS), choices=list(TRANSFORMS))

@@ -1,4 +1,4 @@
-"""The study behind the outcome-ranked labeler's criterion (docs/design.md §4.35, §4.50), and its targets.
+"""The study behind the outcome-ranked labeler's criterion (docs/design.md#ranked-labels, docs/design.md#error-per-unknown), and its targets.
 
 Usage::
 
@@ -71,7 +71,7 @@ def _sequence(mesh, strategy, clf, steps):
 def _classifier(spec):
     """A configuration's oracle; a shipped name; ``NAME:label`` / ``NAME:rule`` / ``NAME:guarded``, that model with
     the given
-    decision (docs/design.md §4.51)."""
+    decision (docs/design.md#corners-first)."""
     if isinstance(spec, dict):
         return labeling.RankedClassifier(**spec)
     if ":" in spec:
@@ -102,8 +102,13 @@ def _grid_job(args):
 def _real_job(args):
     name, spec, path = args
     m = io.read(path)
-    return (name, os.path.basename(path), _error(m, "vem")[1], _error(pr.refine(m, "mp"), "vem")[1],
-            _error(pr.refine(m, "cnn-rp", classifier=_classifier(spec)), "vem")[1])
+    return (
+        name,
+        os.path.basename(path),
+        _error(m, "vem")[1],
+        _error(pr.refine(m, "mp"), "vem")[1],
+        _error(pr.refine(m, "cnn-rp", classifier=_classifier(spec)), "vem")[1],
+    )
 
 
 #: The FVCA5 mesh of the strictest real-mesh target (skewed quadrilaterals).
@@ -129,8 +134,9 @@ def quality_vs(seeds, clf="cnn4-ranked", ref="cnn4"):
     q = seeds.get("quality", {})
     if clf not in q or ref not in q:
         return None
-    return {g: {s: [m for m in means if means[m] >= q[ref][g][s][m]] for s, means in by.items()}
-            for g, by in q[clf].items()}
+    return {
+        g: {s: [m for m in means if means[m] >= q[ref][g][s][m]] for s, means in by.items()} for g, by in q[clf].items()
+    }
 
 
 def _listed(what, bad):
@@ -157,14 +163,16 @@ def targets(results: dict, clf: str = "cnn4-ranked") -> dict:
 
     seeds = results.get("seeds") or {}
     v = (seeds.get("verdicts") or {}).get(clf)
-    for key, target, bound in (("count_ratio_mp_cnn_rp", TARGETS[0], 3.0),
-                               ("count_ratio_mp_cnn_mp", TARGETS[1], 4.5)):
+    for key, target, bound in (("count_ratio_mp_cnn_rp", TARGETS[0], 3.0), ("count_ratio_mp_cnn_mp", TARGETS[1], 4.5)):
         if v is None:
             add(target, "not computed", None)
             continue
         per = v[key]["per_mesh"]
-        add(target, ", ".join(f"{g} {d['mean']:.2f}" for g, d in per.items()),
-            all(d["mean"] >= bound for d in per.values()))
+        add(
+            target,
+            ", ".join(f"{g} {d['mean']:.2f}" for g, d in per.items()),
+            all(d["mean"] >= bound for d in per.values()),
+        )
     q = quality_vs(seeds, clf)
     if q is None:
         add(TARGETS[2], "not computed", None)
@@ -172,8 +180,10 @@ def targets(results: dict, clf: str = "cnn4-ranked") -> dict:
         pairs = [(g, s, len(ok)) for g, by in q.items() for s, ok in by.items()]
         bad = [f"{g} {s} {n}/6" for g, s, n in pairs if n < 5]
         add(TARGETS[2], f"{len(pairs) - len(bad)} of {len(pairs)} pairs" + _listed("misses", bad), not bad)
-    for key, target in (("poisson_uniform_vem_lower_error", TARGETS[3]),
-                        ("poisson_uniform_dg_lower_error", TARGETS[4])):
+    for key, target in (
+        ("poisson_uniform_vem_lower_error", TARGETS[3]),
+        ("poisson_uniform_dg_lower_error", TARGETS[4]),
+    ):
         if v is None:
             add(target, "not computed", None)
             continue
@@ -186,8 +196,12 @@ def targets(results: dict, clf: str = "cnn4-ranked") -> dict:
         if not study or meth not in study["ratios"]:
             add(target, "not computed", None)
             continue
-        items = [(m, s, pair[clf]) for norm in study["ratios"][meth].values() for m, by in norm.items()
-                 for s, pair in by.items()]
+        items = [
+            (m, s, pair[clf])
+            for norm in study["ratios"][meth].values()
+            for m, by in norm.items()
+            for s, pair in by.items()
+        ]
         bad = [f"{m} {s} {r:.3f}" for m, s, r in items if r is None or r > 1.0 + TOL]
         add(target, f"{len(items) - len(bad)} of {len(items)}" + _listed("above", bad), not bad)
     real = results.get("real_meshes") or {}
@@ -210,8 +224,13 @@ def targets(results: dict, clf: str = "cnn4-ranked") -> dict:
     else:
         add(TARGETS[9], ", ".join(f"{k} {100 * x:.1f}%" for k, x in share.items()), min(share.values()) >= 0.99)
     known = [r for r in rows if r["holds"] is not None]
-    return {"classifier": clf, "targets": rows, "n_hold": sum(r["holds"] for r in known), "n_known": len(known),
-            "n": len(rows)}
+    return {
+        "classifier": clf,
+        "targets": rows,
+        "n_hold": sum(r["holds"] for r in known),
+        "n_known": len(known),
+        "n": len(rows),
+    }
 
 
 def no_higher_than_mp(ranked_studies: dict, clf: str = "cnn4-ranked") -> dict:
@@ -220,8 +239,14 @@ def no_higher_than_mp(ranked_studies: dict, clf: str = "cnn4-ranked") -> dict:
     and with ``cnn4``; None when the run has no such studies."""
     if not (ranked_studies or {}).get("present"):
         return None
-    pairs = [p for d in ranked_studies["studies"].values() for by_norm in d["ratios"].values()
-             for by_grid in by_norm.values() for by_s in by_grid.values() for p in by_s.values()]
+    pairs = [
+        p
+        for d in ranked_studies["studies"].values()
+        for by_norm in d["ratios"].values()
+        for by_grid in by_norm.values()
+        for by_s in by_grid.values()
+        for p in by_s.values()
+    ]
     ok = lambda r: r is not None and r <= 1.0 + TOL  # noqa: E731
     return {"n_items": len(pairs), clf: sum(ok(p[clf]) for p in pairs), "cnn4": sum(ok(p["cnn4"]) for p in pairs)}
 
@@ -230,16 +255,21 @@ def print_targets(path) -> None:
     """Print the targets table of a ``polyrefine reproduce`` run's ``results.json``."""
     results = json.loads(open(path).read())
     T = targets(results)
-    print(f"Targets of the outcome-ranked labels (`{T['classifier']}`): {T['n_hold']} of {T['n_known']} hold"
-          + (f", {T['n'] - T['n_known']} not computed in this run" if T["n"] > T["n_known"] else "") + ".\n")
+    print(
+        f"Targets of the outcome-ranked labels (`{T['classifier']}`): {T['n_hold']} of {T['n_known']} hold"
+        + (f", {T['n'] - T['n_known']} not computed in this run" if T["n"] > T["n_known"] else "")
+        + ".\n"
+    )
     mark = {True: "holds", False: "**missed**", None: "not computed"}
     print("| target | this run | verdict |\n|---|---|---|")
     for t in T["targets"]:
         print(f"| {t['target']} | {t['value']} | {mark[t['holds']]} |")
     n = no_higher_than_mp(results.get("ranked_studies"))
     if n is not None:
-        print(f"\nEvery convergence study: error no higher than MP's (ratio <= 1 + {TOL:g}) on {n['cnn4-ranked']} of "
-              f"{n['n_items']} (study, norm, grid, strategy) items with cnn4-ranked (cnn4: {n['cnn4']}).")
+        print(
+            f"\nEvery convergence study: error no higher than MP's (ratio <= 1 + {TOL:g}) on {n['cnn4-ranked']} of "
+            f"{n['n_items']} (study, norm, grid, strategy) items with cnn4-ranked (cnn4: {n['cnn4']})."
+        )
 
 
 def parse_config(text):
@@ -255,10 +285,18 @@ def parse_config(text):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=10, help="initial grids per random grid (the paper's included)")
-    ap.add_argument("--configs", nargs="*", default=["default", "quality-only"],
-                    help=f"named ({', '.join(CONFIGS)}) or key=value[,key=value] arguments of rank_cells")
-    ap.add_argument("--classifiers", nargs="*", default=["cnn4", "cnn4-ranked"],
-                    help="shipped classifiers beside (NAME:label, NAME:rule or NAME:guarded sets the decision)")
+    ap.add_argument(
+        "--configs",
+        nargs="*",
+        default=["default", "quality-only"],
+        help=f"named ({', '.join(CONFIGS)}) or key=value[,key=value] arguments of rank_cells",
+    )
+    ap.add_argument(
+        "--classifiers",
+        nargs="*",
+        default=["cnn4", "cnn4-ranked"],
+        help="shipped classifiers beside (NAME:label, NAME:rule or NAME:guarded sets the decision)",
+    )
     ap.add_argument("--steps", type=int, default=3)
     ap.add_argument("--grids", nargs="*", default=None, help="a subset of the seeded grids (default: all four)")
     ap.add_argument("--no-real", action="store_true", help="skip the real meshes")
@@ -271,16 +309,22 @@ def main():
     grids = seed_grids(args.seeds)
     if args.grids:
         grids = {g: grids[g] for g in args.grids}
-    jobs = [(name, spec, g, i, m, args.steps) for name, spec in runs for g, lst in grids.items()
-            for i, (_, m) in enumerate(lst)]
+    jobs = [
+        (name, spec, g, i, m, args.steps)
+        for name, spec in runs
+        for g, lst in grids.items()
+        for i, (_, m) in enumerate(lst)
+    ]
     folder = real_meshes_folder()
     files = [] if args.no_real else sorted(glob.glob(str(folder / "*.npz")))
     t0 = time.perf_counter()
     with Pool(2) as pool:
         out = pool.map(_grid_job, jobs, chunksize=1)
         real = pool.map(_real_job, [(name, spec, f) for name, spec in runs for f in files], chunksize=1)
-    print(f"{args.seeds} seeds, {args.steps} steps, {time.perf_counter() - t0:.0f} s; "
-          f"q = means of {' '.join(quality.METRICS)} on the paper's grid")
+    print(
+        f"{args.seeds} seeds, {args.steps} steps, {time.perf_counter() - t0:.0f} s; "
+        f"q = means of {' '.join(quality.METRICS)} on the paper's grid"
+    )
     for name, _ in runs:
         print(f"== {name}")
         for g in grids:
@@ -290,16 +334,19 @@ def main():
                 c, v, d, de = (np.mean([r[s][k] for r in rows]) for k in ("count", "vem", "dg", "dg_end"))
                 sd = np.std([r[s]["count"] for r in rows])
                 q = next(r[s]["q"] for r in rows if "q" in r[s])
-                line += (f" | {s} cnt {c:.2f}±{sd:.2f} vem {v:.3f} dg {d:.3f} (end {de:.3f}) q "
-                         + " ".join(f"{q[k]:.3f}" for k in quality.METRICS))
+                line += f" | {s} cnt {c:.2f}±{sd:.2f} vem {v:.3f} dg {d:.3f} (end {de:.3f}) q " + " ".join(
+                    f"{q[k]:.3f}" for k in quality.METRICS
+                )
             print(line)
         rr = [r for r in real if r[0] == name]
         if not rr:
             print("  real meshes: skipped" if args.no_real else f"  real meshes: {folder} absent")
             continue
         m41 = next((r for r in rr if r[1].startswith("fvca5_mesh4_1")), None)
-        print(f"  real meshes: CNN-RP lowers the VEM H1 error on {sum(r[4] < r[2] for r in rr)}/{len(rr)}"
-              + (f"; mesh4_1 {m41[2]:.4f} -> {m41[4]:.4f} (MP {m41[3]:.4f})" if m41 else ""))
+        print(
+            f"  real meshes: CNN-RP lowers the VEM H1 error on {sum(r[4] < r[2] for r in rr)}/{len(rr)}"
+            + (f"; mesh4_1 {m41[2]:.4f} -> {m41[4]:.4f} (MP {m41[3]:.4f})" if m41 else "")
+        )
 
 
 if __name__ == "__main__":

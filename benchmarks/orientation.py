@@ -28,8 +28,9 @@ from polyrefine.classify.base import d4_transforms
 from polyrefine.ragged import Ragged
 from polyrefine.ragged import polygons as as_polygons
 
-REAL = Path(os.environ.get("POLYREFINE_REAL_MESHES",
-                           Path(__file__).resolve().parents[2] / "shared" / "meshes" / "real"))
+REAL = Path(
+    os.environ.get("POLYREFINE_REAL_MESHES", Path(__file__).resolve().parents[2] / "shared" / "meshes" / "real")
+)
 
 
 transforms = d4_transforms
@@ -107,8 +108,11 @@ def main(argv=None):
     print("| model | " + " | ".join(names) + " | time on voronoi cells (s) |")
     print("|---|" + "---|" * (len(names) + 1))
     for m in models:
-        print(f"| {m} | " + " | ".join(f"{100 * out['invariance'][m][n]:.1f}%" for n in names)
-              + f" | {out['seconds'][m][names[1]]:.3f} |")
+        print(
+            f"| {m} | "
+            + " | ".join(f"{100 * out['invariance'][m][n]:.1f}%" for n in names)
+            + f" | {out['seconds'][m][names[1]]:.3f} |"
+        )
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=1))
     return out

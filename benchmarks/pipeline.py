@@ -107,16 +107,27 @@ def _run_phase(phase: str, n: int, cache: Path, profile: bool = False) -> dict:
     elif phase.startswith("refine"):
         order = "simultaneous" if phase == "refine-sim" else "sequential"
         res = pr.refine(mesh, "cnn-rp", order=order, result=True)
-        info.update(cells_out=res.mesh.n_cells, fallback=res.n_fallback,
-                    **{k + "_s": round(v, 3) for k, v in res.timings.items()})
+        info.update(
+            cells_out=res.mesh.n_cells,
+            fallback=res.n_fallback,
+            **{k + "_s": round(v, 3) for k, v in res.timings.items()},
+        )
     elif phase == "vem":
         sol = pr.vem.solve_poisson(mesh, _f, 0.0)
-        info.update(solver=sol.solver, iterations=sol.iterations, ndofs=int(sol.ndofs),
-                    **{k + "_s": round(v, 3) for k, v in sol.timings.items()})
+        info.update(
+            solver=sol.solver,
+            iterations=sol.iterations,
+            ndofs=int(sol.ndofs),
+            **{k + "_s": round(v, 3) for k, v in sol.timings.items()},
+        )
     elif phase == "dg":
         sol = pr.dg.solve_poisson(mesh, _f, 0.0, degree=1)
-        info.update(solver=sol.solver, iterations=sol.iterations, ndofs=int(sol.ndofs),
-                    **{k + "_s": round(v, 3) for k, v in sol.timings.items()})
+        info.update(
+            solver=sol.solver,
+            iterations=sol.iterations,
+            ndofs=int(sol.ndofs),
+            **{k + "_s": round(v, 3) for k, v in sol.timings.items()},
+        )
     elif phase == "quality":
         q = pr.quality.metrics(mesh)
         info["mean_CR"] = round(float(q["CR"].mean()), 4)
@@ -138,8 +149,9 @@ def _run_phase(phase: str, n: int, cache: Path, profile: bool = False) -> dict:
         s2 = io.StringIO()
         pstats.Stats(prof, stream=s2).sort_stats("tottime").print_stats(15)
         info["profile"] = s.getvalue() + "\n" + s2.getvalue()
-    return dict(phase=phase, n=n, seconds=wall, cpu=cpu, peak_gb=_peak_gb(), input_gb=base,
-                load=os.getloadavg()[0], **info)
+    return dict(
+        phase=phase, n=n, seconds=wall, cpu=cpu, peak_gb=_peak_gb(), input_gb=base, load=os.getloadavg()[0], **info
+    )
 
 
 def _dask(n: int, cache: Path, workers: int, repeats: int) -> dict:
@@ -165,15 +177,27 @@ def _dask(n: int, cache: Path, workers: int, repeats: int) -> dict:
             t = time.perf_counter()
             got = distributed.refine(mesh, "cnn-rp", client=client, result=True)
             dist.append(time.perf_counter() - t)
-            same = (np.array_equal(ref.points, got.mesh.points) and np.array_equal(ref.connectivity, got.mesh.connectivity)
-                    and np.array_equal(ref.offsets, got.mesh.offsets) and np.array_equal(ref.parent, got.mesh.parent))
+            same = (
+                np.array_equal(ref.points, got.mesh.points)
+                and np.array_equal(ref.connectivity, got.mesh.connectivity)
+                and np.array_equal(ref.offsets, got.mesh.offsets)
+                and np.array_equal(ref.parent, got.mesh.parent)
+            )
             del ref
     finally:
         client.close()
         client.cluster.close()
-    return dict(n=n, workers=workers, single_s=min(single), dask_s=min(dist), speedup=min(single) / min(dist),
-                identical=bool(same), cluster_start_s=start, dask_timings={k: round(v, 2) for k, v in got.timings.items()},
-                load=os.getloadavg()[0])
+    return dict(
+        n=n,
+        workers=workers,
+        single_s=min(single),
+        dask_s=min(dist),
+        speedup=min(single) / min(dist),
+        identical=bool(same),
+        cluster_start_s=start,
+        dask_timings={k: round(v, 2) for k, v in got.timings.items()},
+        load=os.getloadavg()[0],
+    )
 
 
 def _child(args) -> int:
@@ -186,8 +210,20 @@ def _child(args) -> int:
 
 
 def _spawn(phase, n, cache, timeout, args, profile=False):
-    cmd = [sys.executable, __file__, "--child", phase, "--n", str(n), "--cache", str(cache),
-           "--workers", str(args.workers), "--repeats", str(args.repeats)]
+    cmd = [
+        sys.executable,
+        __file__,
+        "--child",
+        phase,
+        "--n",
+        str(n),
+        "--cache",
+        str(cache),
+        "--workers",
+        str(args.workers),
+        "--repeats",
+        str(args.repeats),
+    ]
     if profile:
         cmd.append("--profile-child")
     env = dict(os.environ)
@@ -213,7 +249,9 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", type=float, nargs="+", default=[1e4, 1e5, 1e6])
     ap.add_argument("--phases", nargs="+", default=list(PHASES), choices=PHASES)
-    ap.add_argument("--cap", type=float, default=600.0, help="seconds after which a phase is stopped (sequential refine)")
+    ap.add_argument(
+        "--cap", type=float, default=600.0, help="seconds after which a phase is stopped (sequential refine)"
+    )
     ap.add_argument("--cache", default=None, help="folder for the generated meshes (default: a temporary one)")
     ap.add_argument("--dask", action="store_true", help="also measure distributed.refine's speed-up at each size")
     ap.add_argument("--workers", type=int, default=2)
@@ -246,9 +284,16 @@ def main(argv=None) -> int:
             if r.get("seconds") is None:
                 print(f"{n:>8} {ph:<11} {r['skipped']}", flush=True)
                 continue
-            extra = {k: v for k, v in r.items() if k not in ("phase", "n", "seconds", "cpu", "peak_gb", "input_gb", "load", "profile")}
-            print(f"{n:>8} {ph:<11} {r['seconds']:8.2f} s  cpu {r['cpu']:8.2f} s  peak {r['peak_gb']:5.2f} GB  "
-                  f"(inputs {r['input_gb']:.2f})  load {r['load']:.1f}  {extra}", flush=True)
+            extra = {
+                k: v
+                for k, v in r.items()
+                if k not in ("phase", "n", "seconds", "cpu", "peak_gb", "input_gb", "load", "profile")
+            }
+            print(
+                f"{n:>8} {ph:<11} {r['seconds']:8.2f} s  cpu {r['cpu']:8.2f} s  peak {r['peak_gb']:5.2f} GB  "
+                f"(inputs {r['input_gb']:.2f})  load {r['load']:.1f}  {extra}",
+                flush=True,
+            )
         if args.dask:
             r = _spawn("dask", n, cache, 3600, args)
             results[("dask", n)] = r
@@ -258,8 +303,13 @@ def main(argv=None) -> int:
         print(r.get("profile", r))
     # table with exponents between consecutive sizes
     print()
-    print("| phase | " + " | ".join(f"{n:.0e} s / GB" for n in sizes) + " | exponent " + " | ".join(
-        f"{a:.0e}->{b:.0e}" for a, b in zip(sizes, sizes[1:])) + " |")
+    print(
+        "| phase | "
+        + " | ".join(f"{n:.0e} s / GB" for n in sizes)
+        + " | exponent "
+        + " | ".join(f"{a:.0e}->{b:.0e}" for a, b in zip(sizes, sizes[1:]))
+        + " |"
+    )
     print("|---" * (1 + len(sizes) + max(1, len(sizes) - 1)) + "|")
     for ph in args.phases:
         cells, exps = [], []
@@ -280,8 +330,10 @@ def main(argv=None) -> int:
             if r.get("seconds") is None:
                 print(f"  {name}: not measured")
                 continue
-            print(f"  {name}: {r['seconds']:.1f} s (target {ts:.0f}, x{r['seconds'] / ts:.2f}), "
-                  f"{r['peak_gb']:.2f} GB (target {tg:.0f}, x{r['peak_gb'] / tg:.2f})")
+            print(
+                f"  {name}: {r['seconds']:.1f} s (target {ts:.0f}, x{r['seconds'] / ts:.2f}), "
+                f"{r['peak_gb']:.2f} GB (target {tg:.0f}, x{r['peak_gb'] / tg:.2f})"
+            )
     if args.json:
         Path(args.json).write_text(json.dumps([v for v in results.values()], indent=1, default=str))
     if tmp is not None:

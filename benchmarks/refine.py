@@ -72,7 +72,9 @@ class _Fixed:
 def speed(sizes, model, repeat):
     clf, name = _classifier(model)
     print(f"# refinement speed, Voronoi meshes, classifier {name}; CPU s = best of {repeat} (wall s in brackets)")
-    print(f"{'cells':>9} {'strategy':>8} {'order':>12} {'out cells':>10} {'CPU s':>8} {'wall s':>8} {'in cells/s':>11} {'out cells/s':>11} {'waves':>6}")
+    print(
+        f"{'cells':>9} {'strategy':>8} {'order':>12} {'out cells':>10} {'CPU s':>8} {'wall s':>8} {'in cells/s':>11} {'out cells/s':>11} {'waves':>6}"
+    )
     rows = []
     for n in sizes:
         t = time.perf_counter()
@@ -83,8 +85,10 @@ def speed(sizes, model, repeat):
         tw = time.perf_counter()
         labels = np.asarray(clf.predict(mesh.polygons()))
         tc, tcw = time.process_time() - t, time.perf_counter() - tw
-        print(f"# n={n}: generated in {gen:.1f} s; classification of {n} cells: {tc:.2f} CPU s ({tcw:.2f} wall s), "
-              f"{n / max(tcw, 1e-9):.0f} cells/s wall; labels {np.bincount(labels)[3:].tolist()} for 3..")
+        print(
+            f"# n={n}: generated in {gen:.1f} s; classification of {n} cells: {tc:.2f} CPU s ({tcw:.2f} wall s), "
+            f"{n / max(tcw, 1e-9):.0f} cells/s wall; labels {np.bincount(labels)[3:].tolist()} for 3.."
+        )
         for strategy in ["mp", "cnn-rp"]:
             for order in ["simultaneous", "sequential"]:
                 best, bestw = np.inf, np.inf
@@ -95,7 +99,9 @@ def speed(sizes, model, repeat):
                     bestw = min(bestw, time.perf_counter() - tw)
                 out = res.mesh.n_cells
                 rows.append((n, strategy, order, best))
-                print(f"{n:>9} {strategy:>8} {order:>12} {out:>10} {best:>8.3f} {bestw:>8.3f} {n / best:>11.0f} {out / best:>11.0f} {res.n_waves:>6}")
+                print(
+                    f"{n:>9} {strategy:>8} {order:>12} {out:>10} {best:>8.3f} {bestw:>8.3f} {n / best:>11.0f} {out / best:>11.0f} {res.n_waves:>6}"
+                )
                 del res
     if len(sizes) > 1:
         print("# scaling exponent d log(CPU time) / d log(cells):")
@@ -215,7 +221,9 @@ def heuristic(per_case, seed=0):
         hits += int(opt.sum())
         total += per_case
         worst = min(worst, float((he / ex).min()))
-        print(f"{n:>4} {L:>3} {comb(n, L):>8} {100 * opt.mean():>10.2f} {(he / ex).min():>12.6f} {t1 - t0:>8.2f} {t2 - t1:>8.2f}")
+        print(
+            f"{n:>4} {L:>3} {comb(n, L):>8} {100 * opt.mean():>10.2f} {(he / ex).min():>12.6f} {t1 - t0:>8.2f} {t2 - t1:>8.2f}"
+        )
     print(f"# star polygons: optimal on {hits}/{total} ({100 * hits / total:.2f} %), worst ratio {worst:.6f}")
     # realistic family: regular k-gon with points inserted on its edges and 2% vertex noise
     print("# regular k-gons with n - k points inserted on random edges, Gaussian noise 2% of the circumradius, label L")
@@ -255,10 +263,18 @@ def table1(models, orders, centers=("area",)):
     """The paper's Table 1: cells after three uniform refinements of the four coarse grids."""
     grids = meshes.paper_meshes()
     names = list(grids)
-    print(f"# Table 1: cells after 3 uniform refinements; initial {[g.n_cells for g in grids.values()]} ({', '.join(names)})")
-    print(f"{'strategy':>8} {'classifier':>12} {'order':>12} {'centre':>11} | " + " ".join(f"{n[:12]:>12}" for n in names) + " | fallbacks")
+    print(
+        f"# Table 1: cells after 3 uniform refinements; initial {[g.n_cells for g in grids.values()]} ({', '.join(names)})"
+    )
+    print(
+        f"{'strategy':>8} {'classifier':>12} {'order':>12} {'centre':>11} | "
+        + " ".join(f"{n[:12]:>12}" for n in names)
+        + " | fallbacks"
+    )
     for strategy in ["mp", "cnn-rp", "cnn-mp"]:
-        print(f"{strategy:>8} {'paper':>12} {'':>12} {'':>11} | " + " ".join(f"{v:>12}" for v in PAPER_TABLE1[strategy]))
+        print(
+            f"{strategy:>8} {'paper':>12} {'':>12} {'':>11} | " + " ".join(f"{v:>12}" for v in PAPER_TABLE1[strategy])
+        )
         for model in models if strategy != "mp" else ["-"]:
             clf = None if model == "-" else _classifier(model)[0]
             for order in orders:
@@ -272,7 +288,11 @@ def table1(models, orders, centers=("area",)):
                             fb += res.n_fallback
                         m.is_valid(raise_=True)
                         counts.append(m.n_cells)
-                    print(f"{strategy:>8} {model:>12} {order:>12} {center:>11} | " + " ".join(f"{v:>12}" for v in counts) + f" | {fb}")
+                    print(
+                        f"{strategy:>8} {model:>12} {order:>12} {center:>11} | "
+                        + " ".join(f"{v:>12}" for v in counts)
+                        + f" | {fb}"
+                    )
 
 
 def _real_dir(path):
@@ -301,10 +321,14 @@ def real(model, steps, path, names, repeat):
     files = sorted(d.glob("*.npz"))
     if names:
         files = [f for f in files if f.stem in names]
-    print(f"# real meshes from {d}: {steps} uniform step(s), classifier {cname}; s/1000 = wall seconds per 1000 input "
-          f"cells per step (best of {repeat}, validation excluded); ratio = max descendant / ancestor diameter")
-    print(f"{'mesh':>26} {'strategy':>7} {'order':>12} {'cells':>6} {'out':>7} {'fallbk':>7} {'h0':>8} {'h':>8} "
-          f"{'ratio':>6} {'maxv':>5} {'s/1000':>7}")
+    print(
+        f"# real meshes from {d}: {steps} uniform step(s), classifier {cname}; s/1000 = wall seconds per 1000 input "
+        f"cells per step (best of {repeat}, validation excluded); ratio = max descendant / ancestor diameter"
+    )
+    print(
+        f"{'mesh':>26} {'strategy':>7} {'order':>12} {'cells':>6} {'out':>7} {'fallbk':>7} {'h0':>8} {'h':>8} "
+        f"{'ratio':>6} {'maxv':>5} {'s/1000':>7}"
+    )
     worst = 0.0
     for f in files:
         mesh = io.read(f)
@@ -326,8 +350,11 @@ def real(model, steps, path, names, repeat):
                 ratio = _descendant_ratio(mesh, m, origin)
                 h = float(geometry.diameter(m.xy, m.offsets).max())
                 worst = max(worst, best)
-                print(f"{f.stem:>26} {strategy:>7} {order:>12} {mesh.n_cells:>6} {m.n_cells:>7} {fb:>7} {h0:>8.4f} {h:>8.4f} "
-                      f"{ratio:>6.3f} {int(np.diff(m.offsets).max()):>5} {best:>7.3f}", flush=True)
+                print(
+                    f"{f.stem:>26} {strategy:>7} {order:>12} {mesh.n_cells:>6} {m.n_cells:>7} {fb:>7} {h0:>8.4f} {h:>8.4f} "
+                    f"{ratio:>6.3f} {int(np.diff(m.offsets).max()):>5} {best:>7.3f}",
+                    flush=True,
+                )
     print(f"# worst s/1000: {worst:.3f}")
 
 
@@ -374,10 +401,13 @@ def fallback_cost(sizes, repeat=3):
             ts = np.inf
             for _ in range(repeat):
                 t = time.perf_counter()
-                res = pr.refine(mesh, strategy, classifier=_Fixed(np.full(10 ** 5, 5)), validate=False, result=True)
+                res = pr.refine(mesh, strategy, classifier=_Fixed(np.full(10**5, 5)), validate=False, result=True)
                 ts = min(ts, time.perf_counter() - t)
             steps.append(ts)
-        print(f"{len(xy):>9} {tb:>12.4f} {len(pieces):>7} {steps[0]:>10.3f} {steps[1]:>14.3f} {res.mesh.n_cells:>9}", flush=True)
+        print(
+            f"{len(xy):>9} {tb:>12.4f} {len(pieces):>7} {steps[0]:>10.3f} {steps[1]:>14.3f} {res.mesh.n_cells:>9}",
+            flush=True,
+        )
 
 
 def main(argv=None):

@@ -26,7 +26,9 @@ import numpy as np
 import polyrefine as pr
 from polyrefine import io, meshes
 
-REAL = Path(os.environ.get("POLYREFINE_REAL_MESHES", Path(__file__).resolve().parents[2] / "shared" / "meshes" / "real"))
+REAL = Path(
+    os.environ.get("POLYREFINE_REAL_MESHES", Path(__file__).resolve().parents[2] / "shared" / "meshes" / "real")
+)
 
 
 def cases(quick=False):
@@ -63,13 +65,14 @@ def main(argv=None):
     t0 = time.perf_counter()
     for name, mesh in cases(args.quick).items():
         for strategy in ("mp", "cnn-mp", "cnn-rp"):
-            for classifier in (("-",) if strategy == "mp" else ("cnn4", "cnn4-ranked")):
+            for classifier in ("-",) if strategy == "mp" else ("cnn4", "cnn4-ranked"):
                 for order in ("sequential", "simultaneous"):
                     m = mesh
                     digests = []
                     for _ in range(args.steps):
-                        res = pr.refine(m, strategy, classifier=None if classifier == "-" else classifier,
-                                        order=order, result=True)
+                        res = pr.refine(
+                            m, strategy, classifier=None if classifier == "-" else classifier, order=order, result=True
+                        )
                         m = res.mesh
                         digests.append(fingerprint(res))
                     row = f"{name}\t{strategy}\t{classifier}\t{order}\t{m.n_cells}\t{' '.join(digests)}"

@@ -37,12 +37,23 @@ def main():
     print(f"CPU cores usable: {len(os.sched_getaffinity(0))}")
     for name in args.names:
         recipe = train.RECIPES[name]
-        meta = train.train(args.out, name=name, progress=args.progress, threads=args.threads, notes=f"recipe polyrefine.train.RECIPES[{name!r}]", **recipe)
+        meta = train.train(
+            args.out,
+            name=name,
+            progress=args.progress,
+            threads=args.threads,
+            notes=f"recipe polyrefine.train.RECIPES[{name!r}]",
+            **recipe,
+        )
         t = meta["time_s"]
-        print(f"{name}: labels {meta['labels']}, {meta['dataset']['per_class']} per class, "
-              f"steps {meta['training']['steps']} ({meta['training']['stopped']}), test accuracy {100 * meta['test_accuracy']:.2f}%")
-        print(f"  time: dataset {t['dataset']:.1f} s + train {t['train']:.1f} s + test {t['test']:.1f} s = {t['total']:.1f} s "
-              f"(process CPU time {t['cpu']:.1f} s, {args.threads} thread(s))")
+        print(
+            f"{name}: labels {meta['labels']}, {meta['dataset']['per_class']} per class, "
+            f"steps {meta['training']['steps']} ({meta['training']['stopped']}), test accuracy {100 * meta['test_accuracy']:.2f}%"
+        )
+        print(
+            f"  time: dataset {t['dataset']:.1f} s + train {t['train']:.1f} s + test {t['test']:.1f} s = {t['total']:.1f} s "
+            f"(process CPU time {t['cpu']:.1f} s, {args.threads} thread(s))"
+        )
 
 
 if __name__ == "__main__":

@@ -63,8 +63,12 @@ def ratios(n_cells, repeat):
         print(f"{name:18s} {c:8.3f} s  ({w:.3f} s)")
     r1 = best["is_valid"][0] / best["refine"][0]
     r2 = best["refine+validate"][0] / best["refine"][0]
-    print(f"is_valid / MP step               {r1:.3f}   (target <= 0.3; wall {best['is_valid'][1] / best['refine'][1]:.3f})")
-    print(f"refine validated / unvalidated   {r2:.3f}   (target <= 1.3; wall {best['refine+validate'][1] / best['refine'][1]:.3f})")
+    print(
+        f"is_valid / MP step               {r1:.3f}   (target <= 0.3; wall {best['is_valid'][1] / best['refine'][1]:.3f})"
+    )
+    print(
+        f"refine validated / unvalidated   {r2:.3f}   (target <= 1.3; wall {best['refine+validate'][1] / best['refine'][1]:.3f})"
+    )
 
 
 def scaling(sizes, repeat):

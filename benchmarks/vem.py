@@ -143,14 +143,20 @@ def main(argv=None):
     ap.add_argument("--repeat", type=int, default=1, help="assembly repetitions (best time reported)")
     ap.add_argument("--fealpy-python", default="/tmp/fealpy-venv/bin/python")
     ap.add_argument("--no-fealpy", action="store_true")
-    ap.add_argument("--fealpy-max-cells", type=float, default=2e5,
-                    help="time fealpy only on meshes up to this size (it loops over cells in Python)")
+    ap.add_argument(
+        "--fealpy-max-cells",
+        type=float,
+        default=2e5,
+        help="time fealpy only on meshes up to this size (it loops over cells in Python)",
+    )
     ap.add_argument("--fealpy-timeout", type=float, default=900, help="seconds before giving up on fealpy")
     args = ap.parse_args(argv)
     prob = problems.get("sine")
     rows = []
-    print(f"{'cells':>9} {'ndofs':>9} {'mesh s':>8} {'assemble s':>11} {'us/cell':>8} {'solve s':>8} {'solver':>7} {'its':>4} "
-          f"{'h1 error':>10} {'l2 error':>10}")
+    print(
+        f"{'cells':>9} {'ndofs':>9} {'mesh s':>8} {'assemble s':>11} {'us/cell':>8} {'solve s':>8} {'solver':>7} {'its':>4} "
+        f"{'h1 error':>10} {'l2 error':>10}"
+    )
     for n in args.sizes:
         t0 = time.perf_counter()
         mesh = voronoi_mesh(int(n))
@@ -163,8 +169,11 @@ def main(argv=None):
         sol = vem.solve_poisson(mesh, prob.f, 0.0, solver=args.solver)
         err = sol.errors(prob)
         rows.append((mesh.n_cells, best, sol.timings["solve"], mesh))
-        print(f"{mesh.n_cells:>9d} {sol.ndofs:>9d} {t_mesh:>8.2f} {best:>11.3f} {1e6 * best / mesh.n_cells:>8.2f} "
-              f"{sol.timings['solve']:>8.3f} {sol.solver:>7} {sol.iterations or '-':>4} {err['h1']:>10.3e} {err['l2']:>10.3e}", flush=True)
+        print(
+            f"{mesh.n_cells:>9d} {sol.ndofs:>9d} {t_mesh:>8.2f} {best:>11.3f} {1e6 * best / mesh.n_cells:>8.2f} "
+            f"{sol.timings['solve']:>8.3f} {sol.solver:>7} {sol.iterations or '-':>4} {err['h1']:>10.3e} {err['l2']:>10.3e}",
+            flush=True,
+        )
     for (n0, a0, s0, _), (n1, a1, s1, _) in zip(rows, rows[1:]):
         ea = np.log(a1 / a0) / np.log(n1 / n0)
         es = np.log(s1 / s0) / np.log(n1 / n0)
@@ -179,9 +188,11 @@ def main(argv=None):
         if "error" in res:
             print(f"fealpy ({n_cells} cells): not timed: {res['error']}")
             continue
-        print(f"fealpy {res['version']} ({n_cells} cells, ndofs {res['ndofs']}): k=1 VEM stiffness "
-              f"{res['stiffness']:.3f} s + load {res['load']:.3f} s = {res['assemble']:.3f} s; polyrefine "
-              f"stiffness + load {ours:.3f} s: ratio fealpy / polyrefine = {res['assemble'] / ours:.1f}")
+        print(
+            f"fealpy {res['version']} ({n_cells} cells, ndofs {res['ndofs']}): k=1 VEM stiffness "
+            f"{res['stiffness']:.3f} s + load {res['load']:.3f} s = {res['assemble']:.3f} s; polyrefine "
+            f"stiffness + load {ours:.3f} s: ratio fealpy / polyrefine = {res['assemble'] / ours:.1f}"
+        )
     return 0
 
 

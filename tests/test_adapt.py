@@ -1,4 +1,4 @@
-"""Uniform and fixed-fraction adaptive loops (docs/design.md §4.12) on the real refiners and solvers."""
+"""Uniform and fixed-fraction adaptive loops (docs/design.md#adaptivity) on the real refiners and solvers."""
 
 import json
 import math
@@ -29,8 +29,8 @@ def test_mark_largest_fraction_with_ceil():
     err = np.array([0.1, 0.5, 0.3, 0.9, 0.2, 0.7, 0.0, 0.4, 0.6, 0.8])
     # 0.3 * 10 is 3.0000000000000004 in floating point: still 3 cells, not 4
     assert adapt.mark(err, 0.3).tolist() == [3, 5, 9]
-    assert adapt.mark(err, 0.25).tolist() == [3, 5, 9]      # ceil(2.5) = 3
-    assert adapt.mark(err, 0.01).tolist() == [3]            # at least one cell
+    assert adapt.mark(err, 0.25).tolist() == [3, 5, 9]  # ceil(2.5) = 3
+    assert adapt.mark(err, 0.01).tolist() == [3]  # at least one cell
     assert adapt.mark(err, 1.0).tolist() == list(range(10))
 
 
@@ -128,7 +128,7 @@ def test_adaptive_marks_the_largest_local_errors(corner):
         children = np.bincount(nxt.parent, minlength=m.n_cells)
         is_marked = np.zeros(m.n_cells, bool)
         is_marked[marked] = True
-        assert np.all(children[~is_marked] == 1)      # unmarked cells stay one cell
+        assert np.all(children[~is_marked] == 1)  # unmarked cells stay one cell
         assert np.all(children[is_marked] >= 2)
         assert nxt.is_valid()
     assert hist.marked[-1] is None and hist[-1].n_marked == 0
@@ -139,16 +139,18 @@ def test_adaptive_marks_the_largest_local_errors(corner):
 
 
 def test_adaptive_advection_dg_reduces_error(corner):
-    hist = adapt.run(pr.meshes.triangles(4), "advection", method="dg", strategy="cnn-mp", steps=2, fraction=0.3,
-                     classifier=corner)
+    hist = adapt.run(
+        pr.meshes.triangles(4), "advection", method="dg", strategy="cnn-mp", steps=2, fraction=0.3, classifier=corner
+    )
     assert hist.settings["kind"] == "advection" and hist.settings["norm"] == "dg"
     assert np.all(np.diff(hist.error("dg")) < 0)
     assert np.all(np.diff(hist.n_cells) > 0)
 
 
 def test_stokes_dg_velocity_and_pressure(corner):
-    hist = adapt.run(pr.meshes.triangles(4), "stokes", method="dg", strategy="cnn-rp", steps=1, fraction=0.4,
-                     classifier=corner)
+    hist = adapt.run(
+        pr.meshes.triangles(4), "stokes", method="dg", strategy="cnn-rp", steps=1, fraction=0.4, classifier=corner
+    )
     assert hist.settings["degree"] == 2
     for key in ("velocity_h1", "pressure_l2"):
         e = hist.error(key)
@@ -226,12 +228,12 @@ def test_bulk_marks_a_minimal_set(seed):
 
 def test_bulk_and_max_marking_edge_cases():
     eta = np.array([1.0, 3.0, 2.0, 3.0])
-    assert adapt.mark_bulk(eta, 0.5).tolist() == [1, 3]        # 9 + 9 >= 0.5 * 23
-    assert adapt.mark_bulk(eta, 0.3).tolist() == [1]            # tie: the lower index first
+    assert adapt.mark_bulk(eta, 0.5).tolist() == [1, 3]  # 9 + 9 >= 0.5 * 23
+    assert adapt.mark_bulk(eta, 0.3).tolist() == [1]  # tie: the lower index first
     assert adapt.mark_bulk(np.zeros(3), 0.5).size == 0
     assert adapt.mark_bulk(np.zeros(0), 0.5).size == 0
     assert adapt.mark_bulk([0.0, 2.0, 0.0, 1.0], 1.0).tolist() == [1, 3]  # theta = 1: every non-zero cell
-    assert adapt.mark_max(eta, 0.5).tolist() == [1, 2, 3]       # eta >= 1.5
+    assert adapt.mark_max(eta, 0.5).tolist() == [1, 2, 3]  # eta >= 1.5
     assert adapt.mark_max(eta, 1.0).tolist() == [1, 3]
     assert adapt.mark_max(np.zeros(3), 0.5).size == 0
     np.testing.assert_array_equal(adapt.select(eta, "fraction", fraction=0.5), adapt.mark(eta, 0.5))
@@ -339,15 +341,30 @@ def lshape():
     return studies.lshape_mesh(2), studies.lshape_problem()
 
 
-@pytest.mark.parametrize("method, strategy, expected", [
-    ("vem", "cnn-rp", 0.45), ("dg", "cnn-rp", 0.45),
-    # MP degrades the cells around hanging nodes: better than uniform (1/3), short of 0.45 (measured 0.39 / 0.43)
-    ("vem", "mp", 0.37), ("dg", "mp", 0.40),
-])
+@pytest.mark.parametrize(
+    "method, strategy, expected",
+    [
+        ("vem", "cnn-rp", 0.45),
+        ("dg", "cnn-rp", 0.45),
+        # MP degrades the cells around hanging nodes: better than uniform (1/3), short of 0.45 (measured 0.39 / 0.43)
+        ("vem", "mp", 0.37),
+        ("dg", "mp", 0.40),
+    ],
+)
 def test_lshape_estimator_driven_rate(lshape, corner, method, strategy, expected):
     mesh, prob = lshape
-    hist = adapt.run(mesh, prob, method, strategy, steps=40, classifier=corner, estimator="residual",
-                     marking="bulk", theta=0.5, max_ndofs=3000)
+    hist = adapt.run(
+        mesh,
+        prob,
+        method,
+        strategy,
+        steps=40,
+        classifier=corner,
+        estimator="residual",
+        marking="bulk",
+        theta=0.5,
+        max_ndofs=3000,
+    )
     norm = hist.settings["norm"]
     rate = -hist.rate(norm, start=len(hist) // 2)
     assert rate >= expected, rate

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from polyrefine import classify, raster, shapes
+from polyrefine.classify import Classifier, CNNClassifier, CornerClassifier, ProcrustesClassifier
 from polyrefine.classify.base import ragged_input
-from polyrefine.classify import CNNClassifier, Classifier, CornerClassifier, ProcrustesClassifier
 from polyrefine.classify.procrustes import _preshape, resample
 
 
@@ -136,7 +136,9 @@ def test_load_errors(tmp_path):
     (tmp_path / "m.json").write_text(json.dumps({"labels": [3, 4]}))
     with pytest.raises(ValueError, match="onnx_file"):
         classify.load(tmp_path)
-    (tmp_path / "m.json").write_text(json.dumps({"labels": [3, 4], "onnx_file": "m.onnx", "sha256": "0", "image_size": 64}))
+    (tmp_path / "m.json").write_text(
+        json.dumps({"labels": [3, 4], "onnx_file": "m.onnx", "sha256": "0", "image_size": 64})
+    )
     with pytest.raises(ValueError, match="does not exist"):
         classify.load(tmp_path / "m.json")
 
@@ -240,8 +242,7 @@ def test_polymesh_input(cnn4):
 
 
 def test_cli_classify(tmp_path, capsys):
-    from polyrefine import io
-    from polyrefine import meshes
+    from polyrefine import io, meshes
     from polyrefine.cli import main
 
     mesh = meshes.triangles(3)
@@ -301,7 +302,7 @@ def test_merge_equivalent_sums_the_labels_of_one_rule():
             ref[ge[1:]] = 0.0
         np.testing.assert_allclose(out[i], ref, rtol=1e-15)
     np.testing.assert_allclose(out.sum(axis=1), p.sum(axis=1))
-    # the quadrilateral of docs/design.md §4.51: label 3 by argmax, rule 4 by 0.61
+    # the quadrilateral of docs/design.md#corners-first: label 3 by argmax, rule 4 by 0.61
     q = np.array([[0.39, 0.37, 0.24, 0.0]])
     assert merge_equivalent(q, labels, [4]).argmax() == 1 and merge_equivalent(q, labels, [5]).argmax() == 0
     with pytest.raises(ValueError, match="does not match"):
@@ -318,10 +319,15 @@ def test_cnn_decision_rule_on_cells_with_hanging_nodes():
     with pytest.raises(ValueError, match="unknown decision"):
         classify.load("cnn4", decision="vote")
     rng = np.random.default_rng(4)
-    polys = [regular_with_nodes(L, int(rng.integers(0, 3)), rng) * rng.uniform(0.5, 2) for L in (3, 4, 5, 6)
-             for _ in range(60)]
-    polys += [np.array([[0, 0], [1, 0], [1 + 3 * np.cos(a), 3 * np.sin(a)], [3 * np.cos(a), 3 * np.sin(a)]])
-              for a in np.radians(np.linspace(8, 40, 60))]
+    polys = [
+        regular_with_nodes(L, int(rng.integers(0, 3)), rng) * rng.uniform(0.5, 2)
+        for L in (3, 4, 5, 6)
+        for _ in range(60)
+    ]
+    polys += [
+        np.array([[0, 0], [1, 0], [1 + 3 * np.cos(a), 3 * np.sin(a)], [3 * np.cos(a), 3 * np.sin(a)]])
+        for a in np.radians(np.linspace(8, 40, 60))
+    ]
     p = m.predict_proba(polys)
     n = np.array([len(q) for q in polys])
     by_label = np.asarray(m.labels)[p.argmax(1)]

@@ -35,16 +35,23 @@ def test_table_is_the_first_block(name):
     w, b = weights[conv[1]], weights[conv[2]]
     rng = np.random.default_rng(1)
     # random pixels (every code appears with its padding variants) and real cells
-    images = np.concatenate([(rng.random((40, 64, 64)) < p).astype(np.uint8) for p in (0.2, 0.5, 0.8)]
-                            + [raster.rasterize(meshes.voronoi(60, rng=2))])
+    images = np.concatenate(
+        [(rng.random((40, 64, 64)) < p).astype(np.uint8) for p in (0.2, 0.5, 0.8)]
+        + [raster.rasterize(meshes.voronoi(60, rng=2))]
+    )
     table = kernel.first_block_table(w, b)
     got = table[kernel.patch_codes(images).astype(np.intp)].transpose(0, 3, 1, 2)
     np.testing.assert_allclose(got, first_block_reference(images, w, b), rtol=1e-6, atol=1e-6)
     # every one of the 65536 patches, in float64 with the 3x3 windows summed by einsum
     assert table.shape == (65536, len(b)) and table.dtype == np.float32
     patch = ((np.arange(1 << 16)[:, None] >> np.arange(16)) & 1).reshape(-1, 4, 4).astype(np.float64)
-    conv = np.stack([np.einsum("nij,cij->nc", patch[:, a : a + 3, c : c + 3], w[:, 0].astype(np.float64))
-                     for a in range(2) for c in range(2)])
+    conv = np.stack(
+        [
+            np.einsum("nij,cij->nc", patch[:, a : a + 3, c : c + 3], w[:, 0].astype(np.float64))
+            for a in range(2)
+            for c in range(2)
+        ]
+    )
     np.testing.assert_allclose(table, np.maximum(conv.max(axis=0) + b, 0.0), rtol=1e-6, atol=1e-6)
 
 
@@ -62,10 +69,16 @@ def test_codes_from_bits_equal_codes_from_images():
 def test_rasterize_rows_is_rasterize_bitpacked():
     rng = np.random.default_rng(4)
     k = rng.integers(3, 14, 300)
-    stars = [np.c_[r * np.cos(t), r * np.sin(t)] for t, r in
-             ((np.sort(rng.uniform(0, 2 * np.pi, kk)), rng.uniform(0.2, 1.0, kk)) for kk in k)]
-    sets = [meshes.voronoi(500, rng=5), stars, [shapes.regular_polygon(L) for L in range(3, 12)],
-            [np.array([[0, 0], [1, 0], [1, 1e-3]]), np.array([[0, 0], [2, 0], [2, 1], [1, 1], [0, 1]])]]
+    stars = [
+        np.c_[r * np.cos(t), r * np.sin(t)]
+        for t, r in ((np.sort(rng.uniform(0, 2 * np.pi, kk)), rng.uniform(0.2, 1.0, kk)) for kk in k)
+    ]
+    sets = [
+        meshes.voronoi(500, rng=5),
+        stars,
+        [shapes.regular_polygon(L) for L in range(3, 12)],
+        [np.array([[0, 0], [1, 0], [1, 1e-3]]), np.array([[0, 0], [2, 0], [2, 1], [1, 1], [0, 1]])],
+    ]
     for polys in sets:
         for size in (64, 37, 8):
             bits = raster.rasterize_rows(polys, size=size)
@@ -86,7 +99,11 @@ def test_fast_equals_onnx(pairs, name):
     m = classify.load("cnn4").metadata  # synthetic polygons (cnn4-ranked's dataset is made of mesh cells)
     data = shapes.generate(fast.labels, per_class=150, params=shapes.ShapeParams(**m["dataset"]["params"]), rng=6)
     rng = np.random.default_rng(7)
-    for polys in (meshes.voronoi(3000, rng=8), data.polygons(), [shapes.regular_polygon(L, rng.uniform(0, 7)) for L in range(3, 9)]):
+    for polys in (
+        meshes.voronoi(3000, rng=8),
+        data.polygons(),
+        [shapes.regular_polygon(L, rng.uniform(0, 7)) for L in range(3, 9)],
+    ):
         p_fast, p_ref = fast.predict_proba(polys), ref.predict_proba(polys)
         assert p_fast.dtype == np.float32 and p_fast.shape == p_ref.shape
         np.testing.assert_allclose(p_fast, p_ref, atol=1e-5)
@@ -100,7 +117,7 @@ def test_fast_equals_onnx(pairs, name):
 def test_fast_path_is_deterministic_over_threads_and_batches(pairs):
     # Bit for bit over threads and packing (the same batches reach the BLAS). Over batch sizes only to
     # round-off: a BLAS may sum a row of a product in an order that depends on the matrix's shape and the
-    # row's place in it (OpenBLAS 0.3.31 on an AVX2 EPYC: rows 6-11 of every 12; docs/design.md §4.42).
+    # row's place in it (OpenBLAS 0.3.31 on an AVX2 EPYC: rows 6-11 of every 12; docs/design.md#cnn-backends).
     fast, _ = pairs["cnn4"]
     mesh = meshes.voronoi(1500, rng=9)
     p = fast.predict_proba(mesh)
@@ -156,8 +173,13 @@ def test_canonical_layer_is_the_graphs():
     np.testing.assert_array_equal(weights["canonical.perm"], kernel.d4_permutations(64))
     assert classify.load("cnn4", backend="fast")._kernel.canonical_keys is None
     rng = np.random.default_rng(13)
-    images = np.concatenate([raster.rasterize(meshes.voronoi(50, rng=14)), (rng.random((20, 64, 64)) < 0.5).astype(np.uint8),
-                             raster.rasterize([shapes.regular_polygon(4), shapes.regular_polygon(6)])])  # symmetric: ties
+    images = np.concatenate(
+        [
+            raster.rasterize(meshes.voronoi(50, rng=14)),
+            (rng.random((20, 64, 64)) < 0.5).astype(np.uint8),
+            raster.rasterize([shapes.regular_polygon(4), shapes.regular_polygon(6)]),
+        ]
+    )  # symmetric: ties
     pose = clf._kernel.canonical_images(images)
     for t in range(8):
         moved = np.rot90(images if t < 4 else images.transpose(0, 2, 1), t % 4, axes=(1, 2))

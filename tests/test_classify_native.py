@@ -16,7 +16,9 @@ MODELS = ("cnn4", "cnn6", "cnn4-weak", "cnn4-ranked")
 # CI builds the library (.ci/run sets POLYREFINE_REQUIRE_NATIVE=1): there a missing build fails here
 if os.environ.get("POLYREFINE_REQUIRE_NATIVE") == "1":
     assert native.variant() is not None, f"compiled kernel not built (looked beside {native.__file__})"
-pytestmark = pytest.mark.skipif(native.variant() is None, reason="compiled CNN kernel not built (no C compiler at install)")
+pytestmark = pytest.mark.skipif(
+    native.variant() is None, reason="compiled CNN kernel not built (no C compiler at install)"
+)
 
 
 def supported_variants():
@@ -34,9 +36,15 @@ def sample_images():
     corners = np.zeros((4, 64, 64), np.uint8)
     for k, (r, c) in enumerate([(0, 0), (0, 63), (63, 0), (63, 63)]):
         corners[k, r, c] = 1
-    return np.concatenate([(rng.random((30, 64, 64)) < p).astype(np.uint8) for p in (0.1, 0.5, 0.9)]
-                          + [np.ones((1, 64, 64), np.uint8), np.zeros((1, 64, 64), np.uint8), corners,
-                             raster.rasterize(meshes.voronoi(200, rng=12))])
+    return np.concatenate(
+        [(rng.random((30, 64, 64)) < p).astype(np.uint8) for p in (0.1, 0.5, 0.9)]
+        + [
+            np.ones((1, 64, 64), np.uint8),
+            np.zeros((1, 64, 64), np.uint8),
+            corners,
+            raster.rasterize(meshes.voronoi(200, rng=12)),
+        ]
+    )
 
 
 @pytest.mark.parametrize("name", MODELS)
@@ -140,15 +148,26 @@ def test_a_damaged_library_falls_back_to_the_numpy_kernel(tmp_path):
     pkg = tmp_path / "polyrefine"
     import shutil
 
-    shutil.copytree(os.path.dirname(classify.__file__).rsplit(os.sep, 1)[0], pkg,
-                    ignore=shutil.ignore_patterns("*.so", "__pycache__"))
+    shutil.copytree(
+        os.path.dirname(classify.__file__).rsplit(os.sep, 1)[0],
+        pkg,
+        ignore=shutil.ignore_patterns("*.so", "__pycache__"),
+    )
     import importlib.machinery
 
     (pkg / "classify" / f"_cnn{importlib.machinery.EXTENSION_SUFFIXES[0]}").write_bytes(b"not an ELF file")
-    code = ("from polyrefine import classify; from polyrefine.classify import native; "
-            "print(native.variant(), classify.load('cnn4').backend)")
+    code = (
+        "from polyrefine import classify; from polyrefine.classify import native; "
+        "print(native.variant(), classify.load('cnn4').backend)"
+    )
     env = {k: v for k, v in os.environ.items() if k != "POLYREFINE_NATIVE"}
-    out = subprocess.run([sys.executable, "-c", code], env={**env, "PYTHONPATH": str(tmp_path)}, capture_output=True,
-                         text=True, check=True, cwd=tmp_path)
+    out = subprocess.run(
+        [sys.executable, "-c", code],
+        env={**env, "PYTHONPATH": str(tmp_path)},
+        capture_output=True,
+        text=True,
+        check=True,
+        cwd=tmp_path,
+    )
     assert out.stdout.split() == ["None", "fast"]
     assert "cannot be loaded" in out.stderr

@@ -17,11 +17,42 @@ def files(folder):
 
 def test_adapt_lshape_writes_every_output(tmp_path, capsys):
     out = tmp_path / "run"
-    assert main(["adapt", "lshape", "--problem", "lshape", "--method", "vem", "--strategy", "mp",
-                 "--estimator", "residual", "--marking", "bulk", "--theta", "0.5", "--steps", "3",
-                 "-o", str(out), "--no-progress"]) == 0
-    assert files(out) == [".polyrefine-adapt", "convergence.png", "history.csv", "history.json",
-                          "step_0.vtu", "step_1.vtu", "step_2.vtu", "step_3.vtu"]
+    assert (
+        main(
+            [
+                "adapt",
+                "lshape",
+                "--problem",
+                "lshape",
+                "--method",
+                "vem",
+                "--strategy",
+                "mp",
+                "--estimator",
+                "residual",
+                "--marking",
+                "bulk",
+                "--theta",
+                "0.5",
+                "--steps",
+                "3",
+                "-o",
+                str(out),
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
+    assert files(out) == [
+        ".polyrefine-adapt",
+        "convergence.png",
+        "history.csv",
+        "history.json",
+        "step_0.vtu",
+        "step_1.vtu",
+        "step_2.vtu",
+        "step_3.vtu",
+    ]
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temporary folder left
     doc = json.loads((out / "history.json").read_text())
     steps = doc["steps"]
@@ -47,8 +78,20 @@ def test_adapt_lshape_writes_every_output(tmp_path, capsys):
 def test_adapt_from_a_mesh_file_with_dg_and_replaces_a_previous_output(tmp_path):
     mesh_path = io.write(tmp_path / "m.vtu", pr.meshes.voronoi(20, rng=1))
     out = tmp_path / "run"
-    args = ["adapt", str(mesh_path), "--problem", "sine", "--method", "dg", "--strategy", "mp", "--marking", "max",
-            "-o", str(out)]
+    args = [
+        "adapt",
+        str(mesh_path),
+        "--problem",
+        "sine",
+        "--method",
+        "dg",
+        "--strategy",
+        "mp",
+        "--marking",
+        "max",
+        "-o",
+        str(out),
+    ]
     assert main(args + ["--steps", "1"]) == 0
     first = json.loads((out / "history.json").read_text())
     assert main(args + ["--steps", "2"]) == 0  # a previous output is replaced
@@ -59,24 +102,48 @@ def test_adapt_from_a_mesh_file_with_dg_and_replaces_a_previous_output(tmp_path)
 
 def test_adapt_exact_fraction_marking(tmp_path):
     out = tmp_path / "run"
-    assert main(["adapt", "square", "--problem", "boundary_layer", "--estimator", "exact", "--marking", "fraction",
-                 "--fraction", "0.3", "--strategy", "mp", "--steps", "1", "-o", str(out)]) == 0
+    assert (
+        main(
+            [
+                "adapt",
+                "square",
+                "--problem",
+                "boundary_layer",
+                "--estimator",
+                "exact",
+                "--marking",
+                "fraction",
+                "--fraction",
+                "0.3",
+                "--strategy",
+                "mp",
+                "--steps",
+                "1",
+                "-o",
+                str(out),
+            ]
+        )
+        == 0
+    )
     doc = json.loads((out / "history.json").read_text())
     assert doc["steps"][0]["estimator"] is None and doc["steps"][0]["error"] > 0
     m = io.read(out / "step_0.vtu")
     assert "error" in m.cell_data and "estimator" not in m.cell_data
 
 
-@pytest.mark.parametrize("extra, match", [
-    (["--theta", "0"], "--theta"),
-    (["--fraction", "2"], "--fraction"),
-    (["--steps", "-1"], "--steps"),
-    (["--max-ndofs", "0"], "--max-ndofs"),
-    (["--problem", "nope"], "unknown problem"),
-    (["--strategy", "nope"], "strategy"),
-    (["--method", "vem", "--problem", "advection"], "advection"),
-    (["--method", "dg", "--problem", "stokes"], "Stokes"),
-])
+@pytest.mark.parametrize(
+    "extra, match",
+    [
+        (["--theta", "0"], "--theta"),
+        (["--fraction", "2"], "--fraction"),
+        (["--steps", "-1"], "--steps"),
+        (["--max-ndofs", "0"], "--max-ndofs"),
+        (["--problem", "nope"], "unknown problem"),
+        (["--strategy", "nope"], "strategy"),
+        (["--method", "vem", "--problem", "advection"], "advection"),
+        (["--method", "dg", "--problem", "stokes"], "Stokes"),
+    ],
+)
 def test_adapt_bad_input_is_one_line(tmp_path, capsys, extra, match):
     out = tmp_path / "run"
     assert main(["adapt", "lshape", "--strategy", "mp", "--steps", "1", "-o", str(out)] + extra) == 2
@@ -96,7 +163,7 @@ def test_adapt_refuses_a_foreign_folder_and_a_missing_mesh(tmp_path, capsys):
 
 
 def test_a_mesh_of_a_domain_with_a_hole_goes_through_refine_and_solve(tmp_path):
-    """The CLI reads meshes of domains with holes (docs/design.md §4.30): mesh -> refine -> solve."""
+    """The CLI reads meshes of domains with holes (docs/design.md#domains): mesh -> refine -> solve."""
     m, r, u = (str(tmp_path / f) for f in ("h.vtu", "r.vtu", "u.vtu"))
     assert main(["mesh", "voronoi", "-n", "120", "--domain", "square-with-hole", "-o", m]) == 0
     assert main(["refine", m, "-o", r, "--strategy", "mp"]) == 0

@@ -70,6 +70,7 @@ BAD_INPUTS = {
     "m.stl": "unknown mesh file extension",
 }
 
+
 @pytest.mark.parametrize("command", ["quality", "plot"])
 @pytest.mark.parametrize("name", list(BAD_INPUTS))
 def test_bad_input_one_line_exit_2_no_output(tmp_path, capsys, command, name):

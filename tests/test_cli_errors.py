@@ -33,9 +33,16 @@ def _patch_run(monkeypatch, exc):
     monkeypatch.setattr(q, "run", run)
 
 
-@pytest.mark.parametrize("exc", [ZeroDivisionError("division by zero"), KeyError("cell_data"),
-                                 TypeError("unsupported operand"), ValueError("a bug, not bad input"),
-                                 RuntimeError("solver state")])
+@pytest.mark.parametrize(
+    "exc",
+    [
+        ZeroDivisionError("division by zero"),
+        KeyError("cell_data"),
+        TypeError("unsupported operand"),
+        ValueError("a bug, not bad input"),
+        RuntimeError("solver state"),
+    ],
+)
 def test_a_bug_propagates(monkeypatch, mesh_file, capsys, exc):
     _patch_run(monkeypatch, exc)
     with pytest.raises(type(exc)):
@@ -43,15 +50,18 @@ def test_a_bug_propagates(monkeypatch, mesh_file, capsys, exc):
     assert capsys.readouterr().err == ""  # nothing printed that would pass for a one-line input error
 
 
-@pytest.mark.parametrize("exc, text", [
-    (InputError("bad number of steps"), "bad number of steps"),
-    (MeshError("cell 3 is clockwise"), "cell 3 is clockwise"),
-    (ModelError("model file x.onnx does not exist"), "x.onnx"),
-    (CLIError("--steps must be at least 1"), "--steps must be at least 1"),
-    (FileNotFoundError(2, "No such file or directory", "/nowhere/m.vtu"), "/nowhere/m.vtu"),
-    (PermissionError(13, "Permission denied", "/ro/out.vtu"), "/ro/out.vtu"),
-    (InputError("a message\nwith two lines"), "a message with two lines"),
-])
+@pytest.mark.parametrize(
+    "exc, text",
+    [
+        (InputError("bad number of steps"), "bad number of steps"),
+        (MeshError("cell 3 is clockwise"), "cell 3 is clockwise"),
+        (ModelError("model file x.onnx does not exist"), "x.onnx"),
+        (CLIError("--steps must be at least 1"), "--steps must be at least 1"),
+        (FileNotFoundError(2, "No such file or directory", "/nowhere/m.vtu"), "/nowhere/m.vtu"),
+        (PermissionError(13, "Permission denied", "/ro/out.vtu"), "/ro/out.vtu"),
+        (InputError("a message\nwith two lines"), "a message with two lines"),
+    ],
+)
 def test_bad_input_is_one_line_exit_2(monkeypatch, mesh_file, capsys, exc, text):
     _patch_run(monkeypatch, exc)
     assert main(["quality", str(mesh_file)]) == 2
@@ -82,31 +92,40 @@ def _cli(code, *args):
 
 def test_a_bug_shows_its_traceback_and_exits_1(mesh_file):
     # the console script: sys.exit(main()); a bug is an uncaught exception
-    code = ("import sys, polyrefine.cli.quality as q\n"
-            "def run(args):\n    return {}['missing']\n"
-            "q.run = run\n"
-            "from polyrefine.cli import main\nsys.exit(main(sys.argv[1:]))\n")
+    code = (
+        "import sys, polyrefine.cli.quality as q\n"
+        "def run(args):\n    return {}['missing']\n"
+        "q.run = run\n"
+        "from polyrefine.cli import main\nsys.exit(main(sys.argv[1:]))\n"
+    )
     r = _cli(code, "quality", str(mesh_file))
     assert r.returncode == 1
     assert "Traceback" in r.stderr and "KeyError: 'missing'" in r.stderr
 
 
 def test_bad_input_through_the_module_entry_point(tmp_path):
-    r = subprocess.run([sys.executable, "-m", "polyrefine.cli", "quality", str(tmp_path / "none.vtu")],
-                       capture_output=True, text=True, env={**os.environ, "PYTHONPATH": SRC, "MPLBACKEND": "Agg"},
-                       timeout=120)
+    r = subprocess.run(
+        [sys.executable, "-m", "polyrefine.cli", "quality", str(tmp_path / "none.vtu")],
+        capture_output=True,
+        text=True,
+        env={**os.environ, "PYTHONPATH": SRC, "MPLBACKEND": "Agg"},
+        timeout=120,
+    )
     assert r.returncode == 2
     assert r.stderr.strip().splitlines() == [f"polyrefine quality: error: {tmp_path / 'none.vtu'}: no such file"]
 
 
-@pytest.mark.parametrize("argv, command, text", [
-    (["nope"], "polyrefine", "invalid choice: 'nope'"),
-    (["plot", "x.vtu"], "polyrefine plot", "required: -o/--output"),
-    (["refine", "a.vtu", "-o", "b.vtu", "--steps", "two"], "polyrefine refine", "invalid int value: 'two'"),
-    (["refine", "a.vtu", "-o", "b.vtu", "--order", "random"], "polyrefine refine", "invalid choice: 'random'"),
-    (["quality", "a.vtu", "--no-such-option"], "polyrefine", "unrecognized arguments: --no-such-option"),
-    (["reproduce"], "polyrefine reproduce", "required: --out"),
-])
+@pytest.mark.parametrize(
+    "argv, command, text",
+    [
+        (["nope"], "polyrefine", "invalid choice: 'nope'"),
+        (["plot", "x.vtu"], "polyrefine plot", "required: -o/--output"),
+        (["refine", "a.vtu", "-o", "b.vtu", "--steps", "two"], "polyrefine refine", "invalid int value: 'two'"),
+        (["refine", "a.vtu", "-o", "b.vtu", "--order", "random"], "polyrefine refine", "invalid choice: 'random'"),
+        (["quality", "a.vtu", "--no-such-option"], "polyrefine", "unrecognized arguments: --no-such-option"),
+        (["reproduce"], "polyrefine reproduce", "required: --out"),
+    ],
+)
 def test_argparse_errors_are_one_line(capsys, argv, command, text):
     assert main(argv) == 2
     captured = capsys.readouterr()

@@ -27,7 +27,13 @@ def polynomial(degree, rng):
         return gx + 0 * x, gy + 0 * x
 
     def lap(x, y):
-        return sum(ci * (a * (a - 1) * mono(x, y, a - 2, b) + b * (b - 1) * mono(x, y, a, b - 2)) for ci, (a, b) in zip(c, ab, strict=True)) + 0 * x
+        return (
+            sum(
+                ci * (a * (a - 1) * mono(x, y, a - 2, b) + b * (b - 1) * mono(x, y, a, b - 2))
+                for ci, (a, b) in zip(c, ab, strict=True)
+            )
+            + 0 * x
+        )
 
     return u, grad, lap
 
@@ -290,8 +296,15 @@ def _max_kb_brute_force(mesh):
     return out
 
 
-@pytest.mark.parametrize("make", [lambda: pr.meshes.nonconvex(5), lambda: pr.meshes.nonconvex(4, amplitude=0.9),
-                                  lambda: u_shapes(2), lambda: pr.meshes.paper_meshes()["nonconvex"]])
+@pytest.mark.parametrize(
+    "make",
+    [
+        lambda: pr.meshes.nonconvex(5),
+        lambda: pr.meshes.nonconvex(4, amplitude=0.9),
+        lambda: u_shapes(2),
+        lambda: pr.meshes.paper_meshes()["nonconvex"],
+    ],
+)
 def test_max_kb_matches_brute_force_on_nonconvex_cells(make):
     mesh = make()
     assert not pr.geometry.is_convex(mesh.xy, mesh.offsets).all()

@@ -80,8 +80,14 @@ def _boundary_ordered(rect, pts):
     x0, y0, x1, y1 = rect
     tol = 1e-12
     on = (
-        ((np.abs(pts[:, 1] - y0) < tol) | (np.abs(pts[:, 1] - y1) < tol)) & (pts[:, 0] > x0 - tol) & (pts[:, 0] < x1 + tol)
-    ) | (((np.abs(pts[:, 0] - x0) < tol) | (np.abs(pts[:, 0] - x1) < tol)) & (pts[:, 1] > y0 - tol) & (pts[:, 1] < y1 + tol))
+        ((np.abs(pts[:, 1] - y0) < tol) | (np.abs(pts[:, 1] - y1) < tol))
+        & (pts[:, 0] > x0 - tol)
+        & (pts[:, 0] < x1 + tol)
+    ) | (
+        ((np.abs(pts[:, 0] - x0) < tol) | (np.abs(pts[:, 0] - x1) < tol))
+        & (pts[:, 1] > y0 - tol)
+        & (pts[:, 1] < y1 + tol)
+    )
     q = pts[on]
     w, h = x1 - x0, y1 - y0
     # perimeter parameter: bottom, right, top, left
@@ -127,7 +133,22 @@ def u_shapes(n):
             x0, y0 = i * h, j * h
             a, b = x0 + h / 3, x0 + 2 * h / 3
             c, top = y0 + h / 3, y0 + h
-            polys.append(np.array([(x0, y0), (a, y0), (b, y0), (x0 + h, y0), (x0 + h, top), (b, top), (b, c), (a, c), (a, top), (x0, top)]))
+            polys.append(
+                np.array(
+                    [
+                        (x0, y0),
+                        (a, y0),
+                        (b, y0),
+                        (x0 + h, y0),
+                        (x0 + h, top),
+                        (b, top),
+                        (b, c),
+                        (a, c),
+                        (a, top),
+                        (x0, top),
+                    ]
+                )
+            )
             polys.append(np.array([(a, c), (b, c), (b, top), (a, top)]))
     return PolyMesh.from_polygons(polys)
 

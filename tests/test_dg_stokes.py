@@ -49,8 +49,6 @@ def stokes_polynomial(p, rng):
     )
 
 
-
-
 @pytest.mark.parametrize("name", list(MESHES))
 @pytest.mark.parametrize("p", [1, 2, 3])
 def test_stokes_reproduces_polynomial_pairs(name, p):
@@ -63,8 +61,11 @@ def test_stokes_reproduces_polynomial_pairs(name, p):
     # the discrete pressure has zero mean; the exact one need not
     space = sol.space
     quad = space.volume_quadrature(2 * p)
-    ph = np.einsum("tqi,ti->tq", space.eval(quad.tri_points, quad.tri_cell[:, None], gradient=False)[..., : sol.pressure.shape[1]],
-                   sol.pressure[quad.tri_cell])
+    ph = np.einsum(
+        "tqi,ti->tq",
+        space.eval(quad.tri_points, quad.tri_cell[:, None], gradient=False)[..., : sol.pressure.shape[1]],
+        sol.pressure[quad.tri_cell],
+    )
     assert abs((quad.tri_weights * ph).sum()) < 1e-10
     nb = (p + 1) * (p + 2) // 2
     assert sol.ndofs == mesh.n_cells * (2 * nb + p * (p + 1) // 2)
@@ -76,7 +77,9 @@ def test_stokes_not_exact_beyond_its_spaces():
     q = Poly.random(2, 5)
     f0 = prob.f
     prob2 = pr.problems.Problem(
-        u=prob.u, grad=prob.grad, p=lambda x, y: prob.p(x, y) + q(x, y),
+        u=prob.u,
+        grad=prob.grad,
+        p=lambda x, y: prob.p(x, y) + q(x, y),
         f=lambda x, y: (f0(x, y)[0] + q.dx()(x, y), f0(x, y)[1] + q.dy()(x, y)),
     )
     err = dg.solve_stokes(MESHES["voronoi"](), prob2.f, prob2.u, degree=2).errors(prob2)

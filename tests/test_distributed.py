@@ -69,8 +69,7 @@ def test_marked_subset_and_other_strategies(client, strategy):
     m = pr.meshes.voronoi(600, rng=2)
     marked = np.random.default_rng(0).random(m.n_cells) < 0.4  # unmarked neighbours receive midpoints
     ref = pr.refine(m, strategy, marked=marked, classifier="corner", order="simultaneous", result=True)
-    got = distributed.refine(m, strategy, client=client, n_blocks=3, marked=marked, classifier="corner",
-                             result=True)
+    got = distributed.refine(m, strategy, client=client, n_blocks=3, marked=marked, classifier="corner", result=True)
     assert_same(ref.mesh, got.mesh)
     assert np.array_equal(ref.labels, got.labels)
     # hanging midpoints were inserted into unmarked cells across block boundaries
@@ -83,8 +82,9 @@ def test_fallback_cells_across_blocks(client):
     for strategy in ["mp", "cnn-rp"]:
         ref = pr.refine(m, strategy, classifier="corner", order="simultaneous", center="vertex-mean", result=True)
         assert ref.n_fallback >= 1
-        got = distributed.refine(m, strategy, client=client, n_blocks=3, classifier="corner",
-                                 center="vertex-mean", result=True)
+        got = distributed.refine(
+            m, strategy, client=client, n_blocks=3, classifier="corner", center="vertex-mean", result=True
+        )
         assert_same(ref.mesh, got.mesh)
         assert np.array_equal(ref.fallback, got.fallback)
 
@@ -156,8 +156,10 @@ def test_reproduce_jobs_go_to_the_cluster_inside_on_cluster(client, monkeypatch)
     from polyrefine.reproduce.jobs import SequenceJob, Task
 
     m = pr.meshes.voronoi(40, rng=2)
-    tasks = [Task(("seq", s), c, SequenceJob(m, s, 2, None if s == "mp" else "cnn4", "simultaneous"))
-             for s, c in (("mp", 1.0), ("cnn-rp", 4.0))]
+    tasks = [
+        Task(("seq", s), c, SequenceJob(m, s, 2, None if s == "mp" else "cnn4", "simultaneous"))
+        for s, c in (("mp", 1.0), ("cnn-rp", 4.0))
+    ]
     here = jobs.execute(tasks, 1)
     sent = []
     real = distributed.run_tasks
@@ -171,4 +173,3 @@ def test_reproduce_jobs_go_to_the_cluster_inside_on_cluster(client, monkeypatch)
         for a, b in zip(meshes, there[key][0]):
             np.testing.assert_array_equal(a.points, b.points)
             np.testing.assert_array_equal(a.connectivity, b.connectivity)
-

@@ -47,10 +47,16 @@ def test_vem_estimator_vanishes_for_linear_solution(mesh):
 # polynomials of degree p with their Laplacians and gradients
 POLY = {
     1: (lambda x, y: 1 + 2 * x - 3 * y, lambda x, y: 0 * x, lambda x, y: (2 + 0 * x, -3 + 0 * x)),
-    2: (lambda x, y: x * x - 2 * x * y + 0.5 * y * y + x, lambda x, y: 3.0 + 0 * x,
-        lambda x, y: (2 * x - 2 * y + 1, -2 * x + y)),
-    3: (lambda x, y: x**3 - 3 * x * y * y + y**3 + x * y, lambda x, y: 6 * x - 6 * x + 6 * y,
-        lambda x, y: (3 * x * x - 3 * y * y + y, -6 * x * y + 3 * y * y + x)),
+    2: (
+        lambda x, y: x * x - 2 * x * y + 0.5 * y * y + x,
+        lambda x, y: 3.0 + 0 * x,
+        lambda x, y: (2 * x - 2 * y + 1, -2 * x + y),
+    ),
+    3: (
+        lambda x, y: x**3 - 3 * x * y * y + y**3 + x * y,
+        lambda x, y: 6 * x - 6 * x + 6 * y,
+        lambda x, y: (3 * x * x - 3 * y * y + y, -6 * x * y + 3 * y * y + x),
+    ),
 }
 
 

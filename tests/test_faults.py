@@ -42,9 +42,16 @@ def start(argv, cwd, code=None):
     cmd = [sys.executable, "-c", code] if code else [sys.executable, "-m", "polyrefine.cli", *argv]
     # SIGINT at its default disposition in the child, as in a terminal: a test run started in the background
     # of a shell without job control inherits it ignored, and Python then never installs its Ctrl-C handler
-    return subprocess.Popen(cmd, cwd=cwd, env=env(), start_new_session=True, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True,
-                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    return subprocess.Popen(
+        cmd,
+        cwd=cwd,
+        env=env(),
+        start_new_session=True,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
 
 
 def group(pgid):
@@ -55,7 +62,7 @@ def group(pgid):
             text = Path(stat).read_text()
         except OSError:
             continue
-        fields = text[text.rindex(")") + 2:].split()
+        fields = text[text.rindex(")") + 2 :].split()
         if int(fields[2]) == pgid and fields[0] != "Z":
             pids.append(int(stat.split("/")[2]))
     return pids
@@ -88,14 +95,20 @@ def old_report(tmp_path):
 
 
 def started_with_workers(p, folder, name, n=2):
-    wait_for(lambda: p.poll() is not None or (len(group(p.pid)) >= n + 1 and leftovers(folder, name)), 90,
-             "the run to start its workers")
+    wait_for(
+        lambda: p.poll() is not None or (len(group(p.pid)) >= n + 1 and leftovers(folder, name)),
+        90,
+        "the run to start its workers",
+    )
     assert p.poll() is None, p.communicate()
 
 
 # ------------------------------------------------------------------ reproduce: SIGTERM, SIGKILL
-@pytest.mark.parametrize("sig, to_group", [(signal.SIGTERM, False), (signal.SIGTERM, True), (signal.SIGINT, True)],
-                         ids=["TERM-parent", "TERM-group", "INT-group"])
+@pytest.mark.parametrize(
+    "sig, to_group",
+    [(signal.SIGTERM, False), (signal.SIGTERM, True), (signal.SIGINT, True)],
+    ids=["TERM-parent", "TERM-group", "INT-group"],
+)
 def test_sigterm_during_reproduce_keeps_the_old_report(tmp_path, old_report, sig, to_group):
     # SIGINT to the group is Ctrl-C in a terminal; SIGTERM to the group is what timeout(1) and service managers send
     p = start(["reproduce", "--out", str(old_report), "--quick", "--no-progress", "-j", "2"], tmp_path)
@@ -168,8 +181,14 @@ sys.exit(main(sys.argv[1:]))
 
 def test_sigkill_inside_an_atomic_write_is_swept_by_the_next_write(tmp_path, refine_input):
     src, old, before = refine_input
-    p = subprocess.run([sys.executable, "-c", KILLED_WRITE, "refine", str(src), "-o", str(old), "--strategy", "mp"],
-                       cwd=tmp_path, env=env(), capture_output=True, text=True, timeout=120)
+    p = subprocess.run(
+        [sys.executable, "-c", KILLED_WRITE, "refine", str(src), "-o", str(old), "--strategy", "mp"],
+        cwd=tmp_path,
+        env=env(),
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert p.returncode == -signal.SIGKILL
     assert old.read_bytes() == before  # the old output intact
     assert len(leftovers(tmp_path, "r")) == 1  # the killed write's temporary file...
@@ -230,10 +249,14 @@ print(bad, seen)
 
 def test_concurrent_replacements_always_leave_a_complete_folder(tmp_path):
     out = tmp_path / "rep"
-    reproduce.publish(out, lambda tmp: [(tmp / f"part{i}.txt").write_text("0") for i in range(20)]
-                      and (tmp / "report.md").write_text("0"))
+    reproduce.publish(
+        out,
+        lambda tmp: [(tmp / f"part{i}.txt").write_text("0") for i in range(20)] and (tmp / "report.md").write_text("0"),
+    )
     stop = tmp_path / "stop"
-    watcher = start([], tmp_path, WATCHER.replace("sys.argv[1]", repr(str(out))).replace("sys.argv[2]", repr(str(stop))))
+    watcher = start(
+        [], tmp_path, WATCHER.replace("sys.argv[1]", repr(str(out))).replace("sys.argv[2]", repr(str(stop)))
+    )
     code = PUBLISHER.replace("sys.argv[1]", repr(str(out))).replace("int(sys.argv[3])", "25")
     writers = [start([], tmp_path, code.replace("sys.argv[2]", repr(tag))) for tag in ("a", "b", "c")]
     for w in writers:
@@ -261,8 +284,17 @@ sys.exit(main(sys.argv[1:]))
 @pytest.mark.slow
 def test_two_concurrent_reproduce_runs_into_one_folder_both_succeed(tmp_path, old_report):
     argv = ["reproduce", "--out", str(old_report), "--quick", "--no-progress", "-j", "1"]
-    runs = [subprocess.Popen([sys.executable, "-c", TINY, *argv], cwd=tmp_path, env=env(),
-                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for _ in range(2)]
+    runs = [
+        subprocess.Popen(
+            [sys.executable, "-c", TINY, *argv],
+            cwd=tmp_path,
+            env=env(),
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for _ in range(2)
+    ]
     for r in runs:
         _, err = r.communicate(timeout=300)
         assert r.returncode == 0, err
@@ -295,8 +327,10 @@ HOSTILE = {
     "truncated onnx": dict(onnx_bytes=GOOD[: len(GOOD) // 2]),
     "empty onnx": dict(onnx_bytes=b""),
     "random onnx": dict(onnx_bytes=np.random.default_rng(0).bytes(5000)),
-    "flipped byte, old hash": dict(meta_changes={"sha256": pr.classify.trust.sha256_file(classify.MODELS_DIR / "cnn4.onnx")},
-                                   onnx_bytes=GOOD[:-10] + bytes([GOOD[-10] ^ 0xFF]) + GOOD[-9:]),
+    "flipped byte, old hash": dict(
+        meta_changes={"sha256": pr.classify.trust.sha256_file(classify.MODELS_DIR / "cnn4.onnx")},
+        onnx_bytes=GOOD[:-10] + bytes([GOOD[-10] ^ 0xFF]) + GOOD[-9:],
+    ),
     "not json": dict(raw_json="{labels: [3, 4"),
     "json list": dict(raw_json="[3, 4, 5, 6]"),
     "binary json": dict(raw_json="\x00\xff\xfe"),
@@ -330,8 +364,11 @@ def test_hostile_model_files_are_one_line_model_errors(tmp_path, capsys, case):
 
 
 # ------------------------------------------------------------------ transformed meshes (hypothesis)
-BASE = {"triangles": meshes.generate("triangles", n=2), "voronoi": meshes.generate("voronoi", n=8, rng=3),
-        "nonconvex": meshes.generate("nonconvex", n=2)}
+BASE = {
+    "triangles": meshes.generate("triangles", n=2),
+    "voronoi": meshes.generate("voronoi", n=8, rng=3),
+    "nonconvex": meshes.generate("nonconvex", n=2),
+}
 EPS = np.finfo(float).eps
 
 
@@ -360,8 +397,14 @@ def tiling_errors(old, new):
 
 
 @settings(max_examples=40, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
-@given(kind=st.sampled_from(sorted(BASE)), strategy=st.sampled_from(["mp", "cnn-mp", "cnn-rp"]),
-       log_scale=st.floats(-6, 6), angle=st.floats(0, 2 * np.pi), shift=st.floats(-1e7, 1e7), steps=st.integers(1, 2))
+@given(
+    kind=st.sampled_from(sorted(BASE)),
+    strategy=st.sampled_from(["mp", "cnn-mp", "cnn-rp"]),
+    log_scale=st.floats(-6, 6),
+    angle=st.floats(0, 2 * np.pi),
+    shift=st.floats(-1e7, 1e7),
+    steps=st.integers(1, 2),
+)
 @example(kind="triangles", strategy="mp", log_scale=0.0, angle=0.9, shift=1e7, steps=1)  # the case
 @example(kind="triangles", strategy="cnn-rp", log_scale=0.0, angle=0.9, shift=483.0, steps=2)
 def test_scaled_shifted_rotated_meshes_refine_valid_and_conserve_area(kind, strategy, log_scale, angle, shift, steps):

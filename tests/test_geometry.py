@@ -203,8 +203,16 @@ def test_ragged_offsets_give_the_same_results(stars):
     from polyrefine.ragged import polygons
 
     xy, rag = polygons(stars)
-    for f in (geometry.signed_area, geometry.centroid, geometry.perimeter, geometry.diameter,
-              geometry.interior_angles, geometry.is_convex, geometry.is_simple, geometry.bounding_boxes):
+    for f in (
+        geometry.signed_area,
+        geometry.centroid,
+        geometry.perimeter,
+        geometry.diameter,
+        geometry.interior_angles,
+        geometry.is_convex,
+        geometry.is_simple,
+        geometry.bounding_boxes,
+    ):
         np.testing.assert_array_equal(f(xy, rag), f(xy, np.asarray(rag.offsets)), err_msg=f.__name__)
         np.testing.assert_array_equal(f(stars), f(xy, rag), err_msg=f.__name__)
 

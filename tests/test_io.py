@@ -102,7 +102,8 @@ def test_reads_foreign_meshio_file(tmp_path):
     # blocks grouped by type, as other tools write them: cell order is block order
     pts = np.array([[0, 0, 0], [1, 0, 0], [2, 0, 0], [0, 1, 0], [1, 1, 0], [2, 1, 0.0]])
     m = meshio.Mesh(
-        pts, [("quad", np.array([[0, 1, 4, 3]])), ("triangle", np.array([[1, 2, 5], [1, 5, 4]]))],
+        pts,
+        [("quad", np.array([[0, 1, 4, 3]])), ("triangle", np.array([[1, 2, 5], [1, 5, 4]]))],
         cell_data={"k": [np.array([4.0]), np.array([3.0, 3.5])]},
     )
     m.write(tmp_path / "f.vtu")
@@ -266,8 +267,14 @@ def test_off_writes_geometry_only_and_refuses_given_data(tmp_path):
 def test_read_checks_data_lengths_at_construction(tmp_path):
     mesh = hexagon_mesh()
     path = tmp_path / "bad.npz"
-    np.savez(path, format=np.array("polyrefine-mesh-1"), points=mesh.points, connectivity=mesh.connectivity,
-             offsets=mesh.offsets, **{"cell_data:k": np.zeros(3)})
+    np.savez(
+        path,
+        format=np.array("polyrefine-mesh-1"),
+        points=mesh.points,
+        connectivity=mesh.connectivity,
+        offsets=mesh.offsets,
+        **{"cell_data:k": np.zeros(3)},
+    )
     with pytest.raises(InputError, match=r"bad.npz: cell data 'k' has 3 entries for 4 cells"):
         io.read(path)
 
@@ -279,8 +286,12 @@ def _holed_mesh(holes=((1, 1),), n=5):
     """n x n unit squares without the squares ``holes`` (column, row), declaring them."""
     x = np.arange(n + 1.0)
     pts = np.array([[a, b] for b in x for a in x])
-    cells = [[j * (n + 1) + i, j * (n + 1) + i + 1, (j + 1) * (n + 1) + i + 1, (j + 1) * (n + 1) + i]
-             for j in range(n) for i in range(n) if (i, j) not in holes]
+    cells = [
+        [j * (n + 1) + i, j * (n + 1) + i + 1, (j + 1) * (n + 1) + i + 1, (j + 1) * (n + 1) + i]
+        for j in range(n)
+        for i in range(n)
+        if (i, j) not in holes
+    ]
     return PolyMesh(pts, cells, n_holes=len(holes))
 
 

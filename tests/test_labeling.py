@@ -161,10 +161,25 @@ def test_ranked_classifier_and_bad_input():
             lb.rank_cells([SQUARE], **kw)
 
 
-SMALL = dict(seeds=(1,), triangles=(2,), distorted=(4,), distortion=(0.12,), voronoi=(12,), smoothed_voronoi=(), nonconvex=(2,), quads=(3,),
-             quad_noise=(0.2,), skew=(0.5,), aspects=(1.0, 3.0), levels=1, max_per_source=60,
-             large_voronoi=(), large_lloyd=(),
-             sheared_aspects=(4.0,), sheared_skews=(6.0,))
+SMALL = dict(
+    seeds=(1,),
+    triangles=(2,),
+    distorted=(4,),
+    distortion=(0.12,),
+    voronoi=(12,),
+    smoothed_voronoi=(),
+    nonconvex=(2,),
+    quads=(3,),
+    quad_noise=(0.2,),
+    skew=(0.5,),
+    aspects=(1.0, 3.0),
+    levels=1,
+    max_per_source=60,
+    large_voronoi=(),
+    large_lloyd=(),
+    sheared_aspects=(4.0,),
+    sheared_skews=(6.0,),
+)
 
 
 def test_dataset_is_deduplicated_balanced_and_seeded():
@@ -236,7 +251,9 @@ def test_distorted_grids_have_near_flat_corners():
     rng = np.random.default_rng(0)
     m = lb._distorted_grid(16, 0.15, rng)
     assert m is not None and m.is_valid() and m.n_cells == 256
-    np.testing.assert_allclose(m.areas.sum(), 1.0, rtol=1e-12)  # periodic map: opposite sides move alike, the total area stays 1
+    np.testing.assert_allclose(
+        m.areas.sum(), 1.0, rtol=1e-12
+    )  # periodic map: opposite sides move alike, the total area stays 1
     worst = []
     for p in m.polygons():
         e_in, e_out = p - np.roll(p, 1, axis=0), np.roll(p, -1, axis=0) - p
@@ -291,8 +308,11 @@ def _hard_cells():
     """Voronoi cells, their refinements (hanging nodes), thin parallelograms and long rectangles."""
     m = pr.meshes.voronoi(40, rng=3)
     fine = pr.refine(m, "cnn-rp", classifier=lb.ConstantLabel(3), order="sequential")
-    thin = [np.array([[0, 0], [r, 0], [r + np.cos(a), np.sin(a)], [np.cos(a), np.sin(a)]])
-            for a in np.radians([10, 25, 60]) for r in (1, 4, 8)]
+    thin = [
+        np.array([[0, 0], [r, 0], [r + np.cos(a), np.sin(a)], [np.cos(a), np.sin(a)]])
+        for a in np.radians([10, 25, 60])
+        for r in (1, 4, 8)
+    ]
     rects = [np.array([[0, 0], [a, 0], [a, 1], [0, 1]], float) for a in (1, 3, 6)]
     return m.polygons() + fine.polygons()[:80] + thin + rects
 
@@ -328,8 +348,14 @@ def _real_alone(poly, label):
 def test_real_refinement_measures_the_cell_as_given():
     """Not a rescaled copy: the thin 19:1 rectangle keeps a child of its whole diameter under label 3 (the
     triangle rule never shortens the long side), and every cell's answer is the cell's own refined alone."""
-    rect = np.array([[0.3, 0.02368421052631579], [0.35, 0.02368421052631579], [0.35, 0.02631578947368421],
-                     [0.3, 0.02631578947368421]])
+    rect = np.array(
+        [
+            [0.3, 0.02368421052631579],
+            [0.35, 0.02368421052631579],
+            [0.35, 0.02631578947368421],
+            [0.3, 0.02631578947368421],
+        ]
+    )
     assert not lb.real_refinement([rect], [3])[0]
     assert not _real_alone(rect, 3)
     assert lb.real_refinement([rect], [4])[0]

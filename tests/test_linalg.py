@@ -1,4 +1,4 @@
-"""linalg's "auto" choice and the block AMG-CG of the PolyDG SIPG system (docs/design.md §4.20)."""
+"""linalg's "auto" choice and the block AMG-CG of the PolyDG SIPG system (docs/design.md#linear-solvers)."""
 
 import numpy as np
 import pytest
@@ -13,8 +13,10 @@ from polyrefine.errors import InputError
 
 def sipg(n_cells, degree=1, rng=0):
     m = pr.meshes.voronoi(n_cells, rng=rng)
+
     def f(x, y):
         return 2 * np.pi**2 * np.sin(np.pi * x) * np.sin(np.pi * y)
+
     space = DGSpace(m, degree, 10.0)
     s = assemble(space, f, 0.0)
     return m, space, s.A, s.b
@@ -68,8 +70,9 @@ def test_block_amg_iterations_nearly_mesh_independent():
     its = []
     for n in (1500, 6000):
         m, space, A, b = sipg(n)
-        _, info = linalg.solve(A, b, "amg-cg", blocksize=3, near_nullspace=dg_poisson._near_nullspace(space),
-                               rtol=1e-12, return_info=True)
+        _, info = linalg.solve(
+            A, b, "amg-cg", blocksize=3, near_nullspace=dg_poisson._near_nullspace(space), rtol=1e-12, return_info=True
+        )
         its.append(info["iterations"])
     # measured 4x the cells: 67 -> 76 at rtol 1e-12 (and 77 -> 78 from 3 x 10^4 to 10^5 cells at 1e-10);
     # a scalar smoothed aggregation grows far faster (352 iterations at 10^4 cells, > 1000 at 10^5)
@@ -78,8 +81,10 @@ def test_block_amg_iterations_nearly_mesh_independent():
 
 def test_auto_switches_above_threshold(monkeypatch):
     m = pr.meshes.voronoi(800, rng=3)
+
     def f(x, y):
         return 2 * np.pi**2 * np.sin(np.pi * x) * np.sin(np.pi * y)
+
     lu = dg.solve_poisson(m, f, 0.0)
     assert lu.solver == "nested-dissection"
     # below the threshold "auto" is the nested-dissection LU to the bit
@@ -106,8 +111,10 @@ def test_vem_amg_iterations_stay_flat():
     Measured (Voronoi): 3000 -> 30000 cells 16 -> 19 iterations (pyamg's default threshold 0: 20 -> 32),
     10^6 cells 24 (default: 54).
     """
+
     def f(x, y):
         return 2 * np.pi**2 * np.sin(np.pi * x) * np.sin(np.pi * y)
+
     its = []
     for n in (3000, 30000):
         sol = pr.vem.solve_poisson(pr.meshes.voronoi(n, rng=0), f, 0.0, solver="amg-cg")

@@ -165,9 +165,7 @@ def test_topology_is_cached():
 
 def test_valid_meshes():
     assert grid(4).is_valid(raise_=True)
-    lshape = PolyMesh(
-        [[0, 0], [2, 0], [2, 1], [1, 1], [1, 2], [0, 2], [2, 2]], [[0, 1, 2, 3, 4, 5], [3, 2, 6, 4]]
-    )
+    lshape = PolyMesh([[0, 0], [2, 0], [2, 1], [1, 1], [1, 2], [0, 2], [2, 2]], [[0, 1, 2, 3, 4, 5], [3, 2, 6, 4]])
     assert lshape.is_valid(raise_=True)  # non-convex cell
     assert grid(4).validate() is not None
 
@@ -568,8 +566,15 @@ def test_topology_equals_the_stable_sort_construction():
     cases = [meshes.voronoi(300, rng=2), meshes.nonconvex(4), meshes.triangles(5)]
     for _ in range(100):  # random cells: edges used once, twice or more, in any direction
         npts = int(rng.integers(7, 30))
-        cases.append(PolyMesh(rng.random((npts, 2)), [rng.choice(npts, size=int(rng.integers(3, 7)), replace=False)
-                                                      for _ in range(int(rng.integers(1, 60)))]))
+        cases.append(
+            PolyMesh(
+                rng.random((npts, 2)),
+                [
+                    rng.choice(npts, size=int(rng.integers(3, 7)), replace=False)
+                    for _ in range(int(rng.integers(1, 60)))
+                ],
+            )
+        )
     for m in cases:
         for got, want in zip(m._topology, reference(m)):
             assert np.array_equal(got, want)

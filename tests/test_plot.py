@@ -82,7 +82,11 @@ def test_plot_metrics_panels(tmp_path, kind):
     if kind == "box":
         # the median lines sit at the medians of the data
         for ax, key in zip(axes, quality.METRICS, strict=True):
-            medians = [ln.get_ydata()[0] for ln in ax.lines if len(ln.get_xdata()) == 2 and ln.get_ydata()[0] == ln.get_ydata()[1]]
+            medians = [
+                ln.get_ydata()[0]
+                for ln in ax.lines
+                if len(ln.get_xdata()) == 2 and ln.get_ydata()[0] == ln.get_ydata()[1]
+            ]
             for s in by:
                 assert any(np.isclose(m, np.median(by[s][key])) for m in medians)
     plot.savefig(fig, tmp_path / f"{kind}.png", dpi=50)

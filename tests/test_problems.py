@@ -46,10 +46,13 @@ def test_scalar_problem_vanishes_on_boundary(name):
 def test_stokes_problem():
     prob = problems.get("stokes")
     assert prob.is_stokes
+
     def u1(x, y):
         return prob.u(x, y)[0]
+
     def u2(x, y):
         return prob.u(x, y)[1]
+
     (a, b), (c, d) = prob.grad(X, Y)
     np.testing.assert_allclose(np.stack([a, b]), np.stack(_fd_grad(u1, X, Y)), atol=1e-5)
     np.testing.assert_allclose(np.stack([c, d]), np.stack(_fd_grad(u2, X, Y)), atol=1e-5)
@@ -66,7 +69,9 @@ def test_stokes_problem():
 
 
 def test_user_problem_and_constant_g():
-    prob = pr.problems.Problem(u=lambda x, y: x + y, grad=lambda x, y: (1 + 0 * x, 1 + 0 * y), f=lambda x, y: 0 * x, g=2.0)
+    prob = pr.problems.Problem(
+        u=lambda x, y: x + y, grad=lambda x, y: (1 + 0 * x, 1 + 0 * y), f=lambda x, y: 0 * x, g=2.0
+    )
     np.testing.assert_array_equal(prob.g(np.zeros(3), np.ones(3)), 2.0)
     assert problems.Problem(u=prob.u, grad=prob.grad, f=prob.f).g is prob.u
 

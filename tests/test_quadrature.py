@@ -40,17 +40,13 @@ def _star(k, rng, spread=0.6):
 # non-convex polygons whose area centroid lies outside (the fan is invalid) or sees all edges
 L_SHAPE = np.array([[0, 0], [2, 0], [2, 1], [1, 1], [1, 2], [0, 2]], float)
 C_SHAPE = np.array([[0, 0], [3, 0], [3, 0.5], [0.5, 0.5], [0.5, 2.5], [3, 2.5], [3, 3], [0, 3]], float)
-COMB = np.array(
-    [[0, 0], [5, 0], [5, 3], [4, 3], [4, 1], [3, 1], [3, 3], [2, 3], [2, 1], [1, 1], [1, 3], [0, 3]], float
-)
+COMB = np.array([[0, 0], [5, 0], [5, 3], [4, 3], [4, 1], [3, 1], [3, 3], [2, 3], [2, 1], [1, 1], [1, 3], [0, 3]], float)
 SPIRAL = np.array(
     [[0, 0], [4, 0], [4, 4], [1, 4], [1, 2], [2, 2], [2, 3], [3, 3], [3, 1], [0.5, 1], [0.5, 4.5], [0, 4.5]], float
 )
 # a square with 5 aligned vertices on each side (hanging nodes)
 _s = np.linspace(0, 1, 7)[:-1]
-ALIGNED = np.concatenate(
-    [np.c_[_s, 0 * _s], np.c_[1 + 0 * _s, _s], np.c_[1 - _s, 1 + 0 * _s], np.c_[0 * _s, 1 - _s]]
-)
+ALIGNED = np.concatenate([np.c_[_s, 0 * _s], np.c_[1 + 0 * _s, _s], np.c_[1 - _s, 1 + 0 * _s], np.c_[0 * _s, 1 - _s]])
 # an L-shape with aligned vertices on its edges, including the re-entrant ones
 ALIGNED_L = np.array(
     [[0, 0], [1, 0], [2, 0], [2, 0.5], [2, 1], [1.5, 1], [1, 1], [1, 1.5], [1, 2], [0.5, 2], [0, 2], [0, 1]], float

@@ -33,7 +33,9 @@ def one(poly):
         # centre (r, r), sqrt(2) (1 - r) = r -> r = 2 - sqrt(2); diameter 2 sqrt(2) (corner to corner)
         (
             L_SHAPE,
-            dict(UF=1, CR=(2 - np.sqrt(2)) / np.sqrt(2), APR=4 * np.pi * 3 / 64, MA=0.5, ER=0.5, NPD=1 / (2 * np.sqrt(2))),
+            dict(
+                UF=1, CR=(2 - np.sqrt(2)) / np.sqrt(2), APR=4 * np.pi * 3 / 64, MA=0.5, ER=0.5, NPD=1 / (2 * np.sqrt(2))
+            ),
         ),
         # the aligned vertex halves the bottom edge (ER, NPD) but changes neither CR, APR nor MA
         (ALIGNED, dict(UF=1, CR=np.sqrt(0.5), APR=np.pi / 4, MA=0.5, ER=0.5, NPD=0.5 / np.sqrt(2))),

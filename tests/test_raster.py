@@ -107,7 +107,10 @@ def test_aligned_vertices_do_not_change_the_image():
 
 def test_batches_threads_and_input_forms_agree(monkeypatch):
     rng = np.random.default_rng(5)
-    polys = [regular(int(k), a, s) for k, a, s in zip(rng.integers(3, 12, 300), rng.uniform(0, 6, 300), rng.uniform(0.1, 5, 300), strict=True)]
+    polys = [
+        regular(int(k), a, s)
+        for k, a, s in zip(rng.integers(3, 12, 300), rng.uniform(0, 6, 300), rng.uniform(0.1, 5, 300), strict=True)
+    ]
     monkeypatch.setattr(raster, "_BATCH", 64)
     monkeypatch.setenv("POLYREFINE_THREADS", "2")
     many = rasterize(polys, size=16)

@@ -2,10 +2,10 @@
 
 Every step must give a valid mesh (``is_valid``), conserve the area of
 every input cell, and after two uniform steps every descendant has at most
-0.75 of its ancestor's diameter (docs/design.md §4.23); a child never has
+0.75 of its ancestor's diameter (docs/design.md#shrink-rule); a child never has
 more than ``2 n + 4`` vertices, ``n`` being its parent's vertex count in the
 step's input mesh (P* may hold one more point per edge in sequential order),
-and no cell has more than ``n_input + 8`` after two steps (§4.25).
+and no cell has more than ``n_input + 8`` after two steps (docs/design.md#child-vertex-counts).
 
 The files are third-party data read from ``../shared`` (never copied into
 the repository); the module is skipped only when that folder is absent.
@@ -13,6 +13,7 @@ the repository); the module is skipped only when that folder is absent.
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -21,10 +22,10 @@ import pytest
 import polyrefine as pr
 from polyrefine import geometry, io
 
-import os
-
 # ../shared relative to the repository root (CI's layout); POLYREFINE_REAL_MESHES overrides it for a checkout elsewhere
-REAL = Path(os.environ.get("POLYREFINE_REAL_MESHES", Path(__file__).resolve().parents[2] / "shared" / "meshes" / "real"))
+REAL = Path(
+    os.environ.get("POLYREFINE_REAL_MESHES", Path(__file__).resolve().parents[2] / "shared" / "meshes" / "real")
+)
 FILES = sorted(REAL.glob("*.npz")) if REAL.is_dir() else []
 
 pytestmark = pytest.mark.skipif(not FILES, reason=f"real-mesh folder {REAL} absent (it lives in ../shared)")
@@ -52,7 +53,7 @@ def _step(mesh, strategy, order, clf):
 
 
 def _area_tol(mesh):
-    """docs/design.md §4.26: 1e-12 relative, or the coordinates' resolution times the perimeter."""
+    """docs/design.md#area-tolerance: 1e-12 relative, or the coordinates' resolution times the perimeter."""
     scale = float(np.abs(mesh.points).max())
     per = geometry.perimeter(mesh.xy, mesh.offsets)
     return np.maximum(1e-12 * mesh.areas, 8 * np.finfo(float).eps * scale * per)
@@ -71,7 +72,7 @@ def test_two_steps(meshes, cnn4, name, strategy, order):
     cur, origin = mesh, np.arange(mesh.n_cells)
     for _ in range(2):
         res, new = _step(cur, strategy, order, cnn4)
-        # §4.25: a child has at most 2 n + 4 vertices, n its parent's count in this step's input
+        # docs/design.md#child-vertex-counts: a child has at most 2 n + 4 vertices, n its parent's count in this step's input
         n_par = np.diff(cur.offsets)[new.parent]
         assert (np.diff(new.offsets) <= 2 * n_par + 4).all()
         assert not res.kept.any(), f"{name}: cells left unrefined {np.flatnonzero(res.kept)[:10]}"
@@ -79,7 +80,9 @@ def test_two_steps(meshes, cnn4, name, strategy, order):
         cur = new
         areas = np.bincount(origin, weights=cur.areas, minlength=mesh.n_cells)
         err = np.abs(areas - mesh.areas)
-        assert np.all(err <= tol), f"{name}: area of cell {err.argmax()} off by {err.max():.3g} (tolerance {tol[err.argmax()]:.3g})"
+        assert np.all(err <= tol), (
+            f"{name}: area of cell {err.argmax()} off by {err.max():.3g} (tolerance {tol[err.argmax()]:.3g})"
+        )
     ratio = geometry.diameter(cur.xy, cur.offsets) / d0[origin]
     assert ratio.max() <= 0.75, f"{name} {strategy} {order}: a descendant keeps {ratio.max():.3f} of its diameter"
     assert int(np.diff(cur.offsets).max()) <= n_in + 8

@@ -1,4 +1,4 @@
-"""Refinement (docs/design.md §4.5-4.7): API, refinement points, children, conformity, order, validity, Table 1 facts."""
+"""Refinement (docs/design.md#refinement-rules): API, refinement points, children, conformity, order, validity, Table 1 facts."""
 
 from itertools import combinations
 
@@ -123,7 +123,7 @@ def check_refined(old, new, marked=None):
     new.is_valid(raise_=True)
     assert new.parent is not None and len(new.parent) == new.n_cells
     pa = np.bincount(new.parent, weights=new.areas, minlength=old.n_cells)
-    # docs/design.md §4.26: 1e-12 relative, or 4 ulps of the coordinates' magnitude times the children's perimeters
+    # docs/design.md#area-tolerance: 1e-12 relative, or 4 ulps of the coordinates' magnitude times the children's perimeters
     scale = float(np.abs(old.points).max())
     kid_per = geometry.perimeter(new.xy, new.offsets)
     tol = area_tolerance(old.areas, scale, np.bincount(new.parent, weights=kid_per, minlength=old.n_cells))
@@ -156,7 +156,9 @@ def refine_one_at_a_time(mesh, strategy, classifier, center="area"):
     where = np.arange(mesh.n_cells)  # current index of each original cell (still unrefined)
     origin = np.arange(mesh.n_cells)  # original cell of each current cell
     for c in range(mesh.n_cells):
-        res = pr.refine(cur, strategy, marked=[where[c]], classifier=classifier, order="simultaneous", center=center, result=True)
+        res = pr.refine(
+            cur, strategy, marked=[where[c]], classifier=classifier, order="simultaneous", center=center, result=True
+        )
         new = res.mesh
         origin = origin[new.parent]
         for d in range(c + 1, mesh.n_cells):
@@ -173,7 +175,11 @@ def test_refine_is_a_function_with_registry():
     assert pr.refine.STRATEGIES is pr.refinement.STRATEGIES
     assert set(pr.refine.STRATEGIES) >= {"mp", "cnn-mp", "cnn-rp"}
     assert all(isinstance(s, pr.refinement.Strategy) for s in pr.refine.STRATEGIES.values())
-    assert [s.needs_classifier for s in (pr.refinement.MP, pr.refinement.CNN_MP, pr.refinement.CNN_RP)] == [False, True, True]
+    assert [s.needs_classifier for s in (pr.refinement.MP, pr.refinement.CNN_MP, pr.refinement.CNN_RP)] == [
+        False,
+        True,
+        True,
+    ]
     m = PolyMesh([[0, 0], [1, 0], [1, 1], [0, 1]], [[0, 1, 2, 3]])
     r = pr.refine(m, "mp")
     assert r.n_cells == 4 and r.parent.tolist() == [0, 0, 0, 0]
@@ -540,7 +546,9 @@ def test_convex_pieces_of_nonconvex_polygons():
     assert len(pu) == 3
     # a convex polygon (aligned vertices included) is one piece
     rect = np.array([[0, 0], [1, 0], [2, 0], [3, 0], [4, 0], [4, 1], [0, 1]], float)
-    assert [p.tolist() for p in convex_pieces(rect)] == [sorted(range(7), key=lambda k: (k - convex_pieces(rect)[0][0]) % 7)]
+    assert [p.tolist() for p in convex_pieces(rect)] == [
+        sorted(range(7), key=lambda k: (k - convex_pieces(rect)[0][0]) % 7)
+    ]
     # a star with r reflex vertices: at most 2 r + 1 pieces (Hertel-Mehlhorn's bound)
     t = np.linspace(0, 2 * np.pi, 34, endpoint=False)
     r = np.where(np.arange(34) % 2 == 0, 1.0, 0.4)
@@ -564,7 +572,9 @@ def test_paper_two_squares_sequential_vs_simultaneous():
     check_refined(m, seq)
     check_refined(m, sim)
     # the shared edge carries its midpoint and, in sequential order, the two quarter points
-    on_edge = lambda mesh: np.sum(np.isclose(mesh.points[:, 0], 1.0) & (mesh.points[:, 1] > 0) & (mesh.points[:, 1] < 1))
+    on_edge = lambda mesh: np.sum(
+        np.isclose(mesh.points[:, 0], 1.0) & (mesh.points[:, 1] > 0) & (mesh.points[:, 1] < 1)
+    )
     assert on_edge(sim) == 1
     assert on_edge(seq) == 3
     # CNN strategies see the new node as aligned: the right square is still a quad
@@ -669,8 +679,14 @@ def test_mesh_with_a_hole_is_refined():
     inner = [[1, 1], [2, 1], [2, 2], [1, 2]]
     pts = np.array(outer + inner, float)
     cells = [
-        [0, 1, 12, 11], [1, 2, 13, 12], [2, 3, 4, 13], [13, 4, 5, 14],
-        [14, 5, 6, 7], [15, 14, 7, 8], [10, 15, 8, 9], [11, 12, 15, 10],
+        [0, 1, 12, 11],
+        [1, 2, 13, 12],
+        [2, 3, 4, 13],
+        [13, 4, 5, 14],
+        [14, 5, 6, 7],
+        [15, 14, 7, 8],
+        [10, 15, 8, 9],
+        [11, 12, 15, 10],
     ]
     m = PolyMesh(pts, cells)
     assert m.is_valid(allow_holes=True) and not m.is_valid()

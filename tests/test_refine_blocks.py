@@ -25,8 +25,7 @@ def block_of(mesh, strategy, order, classifier="corner"):
     mask = np.ones(mesh.n_cells, dtype=bool)
     clf = pr.classify.resolve(classifier) if strategy.needs_classifier else None
     labels, ranking, labeler = engine.classify_cells(mesh, mask, strategy, clf)
-    return engine.run_engine(mesh, strategy, mask, labels, labeler, order, "area", STRATEGIES["mp"],
-                             ranking=ranking)
+    return engine.run_engine(mesh, strategy, mask, labels, labeler, order, "area", STRATEGIES["mp"], ranking=ranking)
 
 
 def assert_same(a, b):
@@ -64,8 +63,9 @@ def test_creation_keys_sort_one_block_in_creation_order(name, order, strategy):
 
 
 @pytest.mark.parametrize("name", sorted(MESHES))
-@pytest.mark.parametrize("strategy,classifier", [("mp", None), ("cnn-rp", "corner"), ("cnn-rp", "cnn4-ranked"),
-                                                 ("cnn-mp", "cnn4")])
+@pytest.mark.parametrize(
+    "strategy,classifier", [("mp", None), ("cnn-rp", "corner"), ("cnn-rp", "cnn4-ranked"), ("cnn-mp", "cnn4")]
+)
 def test_partition_merges_into_the_single_process_mesh(name, strategy, classifier):
     """Blocks of a partition (refined on their own sub-meshes, translated to the whole mesh's keys)
     merge into the mesh of one process, in any order of the blocks (the guard's rebuilt cells too)."""
@@ -75,8 +75,10 @@ def test_partition_merges_into_the_single_process_mesh(name, strategy, classifie
     scale = engine.mesh_scale(mesh)
     strat = pr.refinement.get_strategy(strategy)
     parts = distributed.blocks(mesh, 4)
-    outs = [distributed._refine_block(distributed._block_payload(mesh, c, mask, strat, classifier, "area", scale))[0]
-            for c in parts]
+    outs = [
+        distributed._refine_block(distributed._block_payload(mesh, c, mask, strat, classifier, "area", scale))[0]
+        for c in parts
+    ]
     for blocks in (outs, outs[::-1]):
         got = merge_blocks(mesh, blocks)
         assert_same(ref.mesh, got.mesh)

@@ -5,9 +5,8 @@ import pytest
 from test_refine import grid_triangles, voronoi_mesh
 
 import polyrefine as pr
-from polyrefine.cli import main
-
 from polyrefine import io
+from polyrefine.cli import main
 
 
 @pytest.fixture
@@ -55,7 +54,9 @@ def test_refine_fraction_with_markers(tmp_path, vtu):
     assert (counts > 1).sum() == k
     # the refined ones are the largest cells
     assert set(np.flatnonzero(counts > 1)) == set(np.argsort(-src.areas)[:k])
-    assert main(["refine", str(vtu), "-o", str(out), "--fraction", "0.5", "--marker", "random", "--strategy", "mp"]) == 0
+    assert (
+        main(["refine", str(vtu), "-o", str(out), "--fraction", "0.5", "--marker", "random", "--strategy", "mp"]) == 0
+    )
 
 
 def test_refine_bad_input_one_line_exit_2(tmp_path, vtu, capsys):

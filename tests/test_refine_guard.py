@@ -11,8 +11,9 @@ import polyrefine as pr
 from polyrefine.refinement import Strategy, builders, register_strategy
 
 SHRINK = 0.75
-RECT = np.array([[0.3, 0.02368421052631579], [0.35, 0.02368421052631579], [0.35, 0.02631578947368421],
-                 [0.3, 0.02631578947368421]])
+RECT = np.array(
+    [[0.3, 0.02368421052631579], [0.35, 0.02368421052631579], [0.35, 0.02631578947368421], [0.3, 0.02631578947368421]]
+)
 STRATEGIES = ("mp", "cnn-mp", "cnn-rp")
 ORDERS = ("sequential", "simultaneous")
 
@@ -75,9 +76,13 @@ def shape(kind, aspect, skew):
 
 
 @settings(max_examples=30, deadline=None, derandomize=True, database=None)
-@given(kind=st.sampled_from(["rectangle", "parallelogram", "kite", "dart"]),
-       aspect=st.floats(1.0, 100.0), skew=st.floats(0.1, 3.0), angle=st.floats(0.0, 2 * np.pi),
-       log_scale=st.floats(-3.0, 3.0))
+@given(
+    kind=st.sampled_from(["rectangle", "parallelogram", "kite", "dart"]),
+    aspect=st.floats(1.0, 100.0),
+    skew=st.floats(0.1, 3.0),
+    angle=st.floats(0.0, 2 * np.pi),
+    log_scale=st.floats(-3.0, 3.0),
+)
 def test_thin_and_skewed_cells_shrink(kind, aspect, skew, angle, log_scale):
     xy = rotate_scale(shape(kind, aspect, skew), angle, 10.0**log_scale)
     if kind == "dart":
@@ -115,8 +120,11 @@ def test_the_shapes_need_the_guard():
     bad = 0
     for kind in ("rectangle", "parallelogram"):
         for _ in range(20):
-            xy = rotate_scale(shape(kind, 10 ** rng.uniform(0, 2), rng.uniform(0.1, 3)), rng.uniform(0, 2 * np.pi),
-                              10 ** rng.uniform(-3, 3))
+            xy = rotate_scale(
+                shape(kind, 10 ** rng.uniform(0, 2), rng.uniform(0.1, 3)),
+                rng.uniform(0, 2 * np.pi),
+                10 ** rng.uniform(-3, 3),
+            )
             m = pr.PolyMesh(xy, [[0, 1, 2, 3]])
             for s in ("cnn-mp", "cnn-rp"):
                 bad += worst_ratio(m, pr.refine(m, s, classifier=Constant(3), guard=False)) > SHRINK

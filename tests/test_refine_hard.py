@@ -1,6 +1,6 @@
 """Hard refinement cases: non-convex and many-vertex cells, slivers and needles, meshes far from the origin.
 
-Properties (docs/design.md §4.23-§4.27), all derandomized hypothesis tests (no example database),
+Properties (docs/design.md#every-cell-refines), all derandomized hypothesis tests (no example database),
 so that CI cannot flake:
 
 - every cell refines (nothing kept), the result is valid, every input cell's area is conserved
@@ -20,8 +20,7 @@ from hypothesis import strategies as st
 
 import polyrefine as pr
 from polyrefine import geometry
-from polyrefine.refinement import SHRINK, convex_pieces
-from polyrefine.refinement import area_tolerance
+from polyrefine.refinement import SHRINK, area_tolerance, convex_pieces
 
 SETTINGS = dict(deadline=None, derandomize=True, database=None, suppress_health_check=[HealthCheck.too_slow])
 
@@ -185,7 +184,7 @@ def test_convex_pieces_bound_and_cover():
     steps=st.integers(1, 3),
 )
 def test_thin_cells_never_give_an_invalid_mesh(log_h, apex, shape, strategy, order, steps):
-    h = 10.0 ** log_h
+    h = 10.0**log_h
     if shape == "triangle":
         mesh = pr.PolyMesh([[0, 0], [1, 0], [apex, h]], [[0, 1, 2]])
     elif shape == "quad":
@@ -220,10 +219,13 @@ def test_issue_sliver_example():
     kind=st.sampled_from(["triangles", "nonconvex", "voronoi"]),
 )
 def test_rotated_shifted_scaled_meshes(angle, log_shift, log_scale, strategy, order, kind):
-    base = {"triangles": lambda: pr.meshes.triangles(2), "nonconvex": lambda: pr.meshes.nonconvex(2),
-            "voronoi": lambda: pr.meshes.voronoi(8, rng=3)}[kind]()
+    base = {
+        "triangles": lambda: pr.meshes.triangles(2),
+        "nonconvex": lambda: pr.meshes.nonconvex(2),
+        "voronoi": lambda: pr.meshes.voronoi(8, rng=3),
+    }[kind]()
     R = np.array([[np.cos(angle), -np.sin(angle)], [np.sin(angle), np.cos(angle)]])
-    pts = (base.points @ R.T) * 10.0 ** log_scale + 10.0 ** log_shift * np.array([1.0, 0.7])
+    pts = (base.points @ R.T) * 10.0**log_scale + 10.0**log_shift * np.array([1.0, 0.7])
     mesh = pr.PolyMesh(pts, (base.connectivity, base.offsets))
     ref = pr.refine(base, strategy, classifier="corner", order=order)
     cur, _, _ = _two_steps(mesh, strategy, order, "corner", steps=1)
@@ -237,7 +239,10 @@ def test_issue_far_triangles_refine_and_conserve_area():
     mesh = pr.PolyMesh(base.points @ R.T + 1e7, (base.connectivity, base.offsets))
     for strategy in ["mp", "cnn-rp"]:
         cur, origin, ratio = _two_steps(mesh, strategy, "sequential", "corner")
-        assert cur.n_cells == pr.refine(pr.refine(base, strategy, classifier="corner"), strategy, classifier="corner").n_cells
+        assert (
+            cur.n_cells
+            == pr.refine(pr.refine(base, strategy, classifier="corner"), strategy, classifier="corner").n_cells
+        )
         total = abs(cur.areas.sum() - mesh.areas.sum())
         # 4 ulps of 1e7 times the children's perimeters bounds it; observed 1.9e-11 relative
         assert total <= area_tolerance(mesh.areas.sum(), 1.2e7, geometry.perimeter(cur.xy, cur.offsets).sum())

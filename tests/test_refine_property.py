@@ -83,7 +83,12 @@ def test_containment_oracle_case_953():
 
 
 @settings(max_examples=25, deadline=None, derandomize=True, database=None)
-@given(n=st.integers(3, 12), label=st.integers(3, 10), seed=st.integers(0, 10_000), strategy=st.sampled_from(["mp", "cnn-mp", "cnn-rp"]))
+@given(
+    n=st.integers(3, 12),
+    label=st.integers(3, 10),
+    seed=st.integers(0, 10_000),
+    strategy=st.sampled_from(["mp", "cnn-mp", "cnn-rp"]),
+)
 def test_single_random_star_polygon(n, label, seed, strategy):
     """A random star-shaped (often non-convex) polygon: refined or split, never invalid."""
     rng = np.random.default_rng(seed)

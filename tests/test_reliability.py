@@ -53,8 +53,9 @@ def dead_pid():
 def fields_file(tmp_path):
     """A Voronoi mesh with a cell field 'foo' and a point field 'pt'."""
     m = meshes.generate("voronoi", n=12, rng=1)
-    m = m.with_data(cell_data={"foo": np.arange(m.n_cells, dtype=float)},
-                    point_data={"pt": np.arange(m.n_points, dtype=float)})
+    m = m.with_data(
+        cell_data={"foo": np.arange(m.n_cells, dtype=float)}, point_data={"pt": np.arange(m.n_points, dtype=float)}
+    )
     return io.write(tmp_path / "x.vtu", m), m
 
 
@@ -70,8 +71,13 @@ def test_item1_reproduce_refuses_a_folder_it_did_not_write(tmp_path, capsys, mon
     monkeypatch.setattr(reproduce, "compute", _started)
     assert main(["reproduce", "--out", str(proj), "--quick", "--no-progress"]) == 2
     one_line_error(capsys, str(proj), "refusing", reproduce.MARKER)
-    assert sorted(p.name for p in proj.rglob("*")) == ["data", "measurements.csv", "report.md", "results.json",
-                                                       "thesis.tex"]
+    assert sorted(p.name for p in proj.rglob("*")) == [
+        "data",
+        "measurements.csv",
+        "report.md",
+        "results.json",
+        "thesis.tex",
+    ]
     assert (proj / "thesis.tex").read_text() == "draft"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["proj"]  # no temporary folder either
 
@@ -84,6 +90,7 @@ def test_item1_only_a_marked_or_empty_folder_is_replaced(tmp_path):
         def b(tmp):
             (tmp / "report.md").write_text(text)
             return text
+
         return b
 
     assert reproduce.publish(out, build("one")) == "one"
@@ -327,7 +334,9 @@ def test_item9_plot_dpi_limit(tmp_path, capsys):
     one_line_error(capsys, "x.png", "too large", "pixels")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["x.vtu"]
     with pytest.raises(InputError, match="positive"):
-        pr.plot.savefig(pr.plot.plot_mesh(meshes.generate("triangles", n=1)).figure, tmp_path / "y.png", dpi=float("nan"))
+        pr.plot.savefig(
+            pr.plot.plot_mesh(meshes.generate("triangles", n=1)).figure, tmp_path / "y.png", dpi=float("nan")
+        )
 
 
 def test_item9_refine_size_guard_before_the_memory_runs_out(tmp_path, capsys, monkeypatch):
@@ -339,8 +348,25 @@ def test_item9_refine_size_guard_before_the_memory_runs_out(tmp_path, capsys, mo
     monkeypatch.undo()
     # triangles grow faster than their vertex count: the observed growth stops the run after one step
     tri = io.write(tmp_path / "t.vtu", meshes.generate("triangles", n=4))
-    assert main(["refine", str(tri), "-o", str(tmp_path / "r.vtu"), "--steps", "3", "--strategy", "cnn-rp",
-                 "--model", "corner", "--max-cells", "1000"]) == 2
+    assert (
+        main(
+            [
+                "refine",
+                str(tri),
+                "-o",
+                str(tmp_path / "r.vtu"),
+                "--steps",
+                "3",
+                "--strategy",
+                "cnn-rp",
+                "--model",
+                "corner",
+                "--max-cells",
+                "1000",
+            ]
+        )
+        == 2
+    )
     one_line_error(capsys, "after step 1", "128 cells")
     assert not (tmp_path / "r.vtu").exists()
 
@@ -363,7 +389,9 @@ def test_item9_bad_classifier_labels_are_named(tmp_path, capsys, monkeypatch, va
     path = io.write(tmp_path / "x.vtu", meshes.generate("triangles", n=2))
     real = classify.resolve
     # a name gives the bad classifier; refinement's own resolve(object) keeps the CLI's checking wrapper
-    monkeypatch.setattr(classify, "resolve", lambda m=None: BadLabels(value) if m is None or isinstance(m, str) else real(m))
+    monkeypatch.setattr(
+        classify, "resolve", lambda m=None: BadLabels(value) if m is None or isinstance(m, str) else real(m)
+    )
     assert main(["refine", str(path), "-o", str(tmp_path / "r.vtu")]) == 2
     one_line_error(capsys, shown)
     assert main(["classify", str(path)]) == 2
@@ -439,13 +467,16 @@ def test_item11_read_only_folder_names_the_target(tmp_path, monkeypatch, capsys)
     assert ".tmp" not in line
 
 
-@pytest.mark.parametrize("argv, needle", [
-    (["refine", "{m}", "-o", "{d}/x.xyz"], "unsupported mesh extension '.xyz'"),
-    (["refine", "{m}", "-o", "{d}/nodir/x.vtu"], "does not exist"),
-    (["solve", "{m}", "-o", "{d}/nodir/x.vtu"], "does not exist"),
-    (["solve", "{m}", "-o", "{d}/x.xyz"], "unsupported mesh extension '.xyz'"),
-    (["classify", "{m}", "--model", "corner", "-o", "{d}/x.xyz"], "unsupported mesh extension '.xyz'"),
-])
+@pytest.mark.parametrize(
+    "argv, needle",
+    [
+        (["refine", "{m}", "-o", "{d}/x.xyz"], "unsupported mesh extension '.xyz'"),
+        (["refine", "{m}", "-o", "{d}/nodir/x.vtu"], "does not exist"),
+        (["solve", "{m}", "-o", "{d}/nodir/x.vtu"], "does not exist"),
+        (["solve", "{m}", "-o", "{d}/x.xyz"], "unsupported mesh extension '.xyz'"),
+        (["classify", "{m}", "--model", "corner", "-o", "{d}/x.xyz"], "unsupported mesh extension '.xyz'"),
+    ],
+)
 def test_item11_output_paths_are_checked_before_the_work(tmp_path, capsys, monkeypatch, argv, needle):
     m = io.write(tmp_path / "m.vtu", meshes.generate("triangles", n=2))
     monkeypatch.setattr(pr.refinement, "refine", _started)
@@ -491,8 +522,13 @@ def test_item11_vector_plots_are_deterministic(tmp_path, ext):
 
 def test_item11_complex_coordinates_are_refused(tmp_path):
     path = tmp_path / "c.npz"
-    np.savez(path, format=np.array("polyrefine-mesh-1"), points=np.array([[0, 0], [1, 0], [0, 1j]]),
-             connectivity=np.array([0, 1, 2]), offsets=np.array([0, 3]))
+    np.savez(
+        path,
+        format=np.array("polyrefine-mesh-1"),
+        points=np.array([[0, 0], [1, 0], [0, 1j]]),
+        connectivity=np.array([0, 1, 2]),
+        offsets=np.array([0, 3]),
+    )
     with pytest.raises(InputError, match="complex"):
         io.read(path)
 

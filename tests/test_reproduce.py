@@ -50,8 +50,11 @@ def test_ratio_verdict_and_overall():
     assert verdicts.ratio_verdict(0.99) == "inconclusive"
     assert verdicts.ratio_verdict(0.5, n_points=1) == "inconclusive"
     assert verdicts.overall(["reproduced"] * 3)["verdict"] == "reproduced"
-    assert verdicts.overall(["reproduced", "not reproduced"]) == {"verdict": "partly reproduced",
-                                                                   "n_reproduced": 1, "n_items": 2}
+    assert verdicts.overall(["reproduced", "not reproduced"]) == {
+        "verdict": "partly reproduced",
+        "n_reproduced": 1,
+        "n_items": 2,
+    }
     assert verdicts.overall(["not reproduced", "inconclusive"])["verdict"] == "not reproduced"
     assert verdicts.overall(["inconclusive"])["verdict"] == "inconclusive"
 
@@ -76,9 +79,16 @@ def test_quality_rule_counts_metrics():
 
 
 def test_claim_json_layout_and_round_trip():
-    c = Claim("lower_error", "CNN is better", "ratio < 0.98", "partly reproduced",
-              items={"m": {"cnn-rp": {"mean_ratio": 0.5, "verdict": "reproduced"}}}, n_reproduced=1, n_items=2,
-              norm="h1")
+    c = Claim(
+        "lower_error",
+        "CNN is better",
+        "ratio < 0.98",
+        "partly reproduced",
+        items={"m": {"cnn-rp": {"mean_ratio": 0.5, "verdict": "reproduced"}}},
+        n_reproduced=1,
+        n_items=2,
+        norm="h1",
+    )
     d = c.to_json()
     assert list(d) == ["claim", "norm", "rule", "per_mesh", "verdict", "n_reproduced", "n_items"]
     assert Claim.from_json("lower_error", d) == c
@@ -91,8 +101,19 @@ def test_claim_json_layout_and_round_trip():
 
 def test_convergence_study_nests_curves_in_plan_order():
     cur = Curve([1, 4], [3, 9], [3, 9], [1.0, 0.5], [1, 0], {"h1": [0.5, 0.25]}, {"h1": -1.0}, False)
-    study = ConvergenceStudy("k", "t", "sine", 1.0, 1, "coarse", "cnn4", {"vem": ["h1"]}, "6.1", {"vem": 1},
-                             curves={("vem", "b", "mp"): cur, ("vem", "a", "mp"): cur, ("dg", "a", "cnn-rp"): cur})
+    study = ConvergenceStudy(
+        "k",
+        "t",
+        "sine",
+        1.0,
+        1,
+        "coarse",
+        "cnn4",
+        {"vem": ["h1"]},
+        "6.1",
+        {"vem": 1},
+        curves={("vem", "b", "mp"): cur, ("vem", "a", "mp"): cur, ("dg", "a", "cnn-rp"): cur},
+    )
     d = study.to_json()
     assert list(d["curves"]) == ["vem", "dg"] and list(d["curves"]["vem"]) == ["b", "a"]
     assert d["curves"]["vem"]["a"]["mp"] == cur.to_json()
@@ -124,7 +145,7 @@ def test_sections_are_listed_once_with_one_interface():
     # the sections with worker pools first (ONNX Runtime opens in this process only after they fork), the rest in
     # report order
     pools = [m for m in mods if getattr(m, "USES_POOL", False)]
-    assert pools and order[:len(pools)] == pools and order[len(pools):] == [m for m in mods if m not in pools]
+    assert pools and order[: len(pools)] == pools and order[len(pools) :] == [m for m in mods if m not in pools]
     with pytest.raises(KeyError, match="no report section"):
         sections.by_name("nope")
 
@@ -204,9 +225,18 @@ def test_report_has_every_section_and_figure(quick):
     assert not re.search(r"\bissue\b|today", md, flags=re.I)
     links = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", md)
     assert set(links) == set(res["figures"].values())
-    expected = {"refined_uniform", "refined_adaptive", "sample_cells", "conv_poisson_uniform",
-                "conv_poisson_adaptive", "conv_weak_network", "conv_advection", "conv_stokes",
-                "confusion_cnn4", "confusion_cnn6"} | {f"quality_{m}" for m in res["table1"]["initial"]}
+    expected = {
+        "refined_uniform",
+        "refined_adaptive",
+        "sample_cells",
+        "conv_poisson_uniform",
+        "conv_poisson_adaptive",
+        "conv_weak_network",
+        "conv_advection",
+        "conv_stokes",
+        "confusion_cnn4",
+        "confusion_cnn6",
+    } | {f"quality_{m}" for m in res["table1"]["initial"]}
     assert expected <= set(res["figures"])
     for rel in links:
         data = (out / rel).read_bytes()
@@ -214,8 +244,11 @@ def test_report_has_every_section_and_figure(quick):
     for key, rel in res["mesh_files"].items():
         kind, m, s = key.split("/")
         mesh = io.read(out / rel)
-        expected = res["table1"]["ours"][s][m] if kind == "uniform" else \
-            res["convergence"]["poisson_adaptive"]["curves"]["dg"][m][s]["n_cells"][-1]
+        expected = (
+            res["table1"]["ours"][s][m]
+            if kind == "uniform"
+            else res["convergence"]["poisson_adaptive"]["curves"]["dg"][m][s]["n_cells"][-1]
+        )
         assert mesh.n_cells == expected
     assert len(res["mesh_files"]) == 24
     # nothing left of the temporary build folder
@@ -226,22 +259,57 @@ def test_report_has_every_section_and_figure(quick):
 def test_results_keys(quick):
     _, res, _ = quick
     # the shared runs, each section's record, the claims and the figures: nothing else
-    assert set(res) == {"config", "meshes", "convergence", "table1", "mesh_files", "sample_cells", "quality",
-                        "confusion", "seeds", "real_meshes", "ranked_studies", "orientation", "lshape_adaptivity",
-                        "lshape_mesh_files", "verdicts", "figures", "timings"}
-    assert set(res["timings"]) == {"uniform_refinement", "convergence", "classification_share",
-                                   "solve_includes_assembly", "verdicts", "lshape_adaptivity_seconds", "total_seconds",
-                                   "jobs"}
+    assert set(res) == {
+        "config",
+        "meshes",
+        "convergence",
+        "table1",
+        "mesh_files",
+        "sample_cells",
+        "quality",
+        "confusion",
+        "seeds",
+        "real_meshes",
+        "ranked_studies",
+        "orientation",
+        "lshape_adaptivity",
+        "lshape_mesh_files",
+        "verdicts",
+        "figures",
+        "timings",
+    }
+    assert set(res["timings"]) == {
+        "uniform_refinement",
+        "convergence",
+        "classification_share",
+        "solve_includes_assembly",
+        "verdicts",
+        "lshape_adaptivity_seconds",
+        "total_seconds",
+        "jobs",
+    }
     assert res["config"]["mode"] == "quick"
     assert set(res["convergence"]) == {s.key for s in STUDIES}
     assert set(res["confusion"]) >= {"cnn4", "cnn6", "cnn4-weak"}
-    for claim in ("count_ratio_mp_cnn_mp", "count_ratio_mp_cnn_rp", "quality_closer_to_1",
-                  "poisson_uniform_vem_lower_error", "poisson_uniform_dg_lower_error", "poisson_uniform_more_for_vem",
-                  "poisson_adaptive_vem_lower_error", "poisson_adaptive_dg_lower_error",
-                  "poisson_adaptive_more_for_vem", "weak_network_dg_insensitive", "weak_network_vem_more_sensitive",
-                  "advection_uniform_lower_error", "advection_adaptive_lower_error",
-                  "stokes_uniform_velocity_lower_error", "stokes_uniform_pressure_lower_error",
-                  "stokes_adaptive_velocity_lower_error", "stokes_adaptive_pressure_lower_error"):
+    for claim in (
+        "count_ratio_mp_cnn_mp",
+        "count_ratio_mp_cnn_rp",
+        "quality_closer_to_1",
+        "poisson_uniform_vem_lower_error",
+        "poisson_uniform_dg_lower_error",
+        "poisson_uniform_more_for_vem",
+        "poisson_adaptive_vem_lower_error",
+        "poisson_adaptive_dg_lower_error",
+        "poisson_adaptive_more_for_vem",
+        "weak_network_dg_insensitive",
+        "weak_network_vem_more_sensitive",
+        "advection_uniform_lower_error",
+        "advection_adaptive_lower_error",
+        "stokes_uniform_velocity_lower_error",
+        "stokes_uniform_pressure_lower_error",
+        "stokes_adaptive_velocity_lower_error",
+        "stokes_adaptive_pressure_lower_error",
+    ):
         assert res["verdicts"][claim]["verdict"] in verdicts.VERDICTS, claim
     assert set(res["timings"]["verdicts"]) == {"share_small", "share_falls"}
 
@@ -288,7 +356,7 @@ def test_convergence_curves_are_consistent(quick):
         for meth, by_mesh in c["curves"].items():
             for m, by_s in by_mesh.items():
                 first = {s: (cur["n_cells"][0], cur["ndofs"][0]) for s, cur in by_s.items()}
-                assert len(set(first.values())) == 1            # all strategies start from the same mesh
+                assert len(set(first.values())) == 1  # all strategies start from the same mesh
                 for s, cur in by_s.items():
                     assert len(cur["ndofs"]) == c["steps"] + 1
                     assert all(b > a for a, b in zip(cur["ndofs"][:-1], cur["ndofs"][1:], strict=True))
@@ -311,14 +379,19 @@ def test_verdicts_follow_from_the_numbers(quick):
     again = json.loads(json.dumps({k: c.to_json() for k, c in claims.items()}))
     assert again == res["verdicts"]
     # the records read back from results.json are the same records
-    assert verdicts.claims_from_json(res["verdicts"]) == {k: Claim.from_json(c.kind, again[k])
-                                                          for k, c in claims.items()}
+    assert verdicts.claims_from_json(res["verdicts"]) == {
+        k: Claim.from_json(c.kind, again[k]) for k, c in claims.items()
+    }
     claim = res["verdicts"]["poisson_uniform_vem_lower_error"]
     curves = res["convergence"]["poisson_uniform"]["curves"]["vem"]
     for m, by_s in claim["per_mesh"].items():
         for s, c in by_s.items():
-            direct = verdicts.compare_at_equal_ndofs(curves[m][s]["ndofs"], curves[m][s]["errors"]["h1"],
-                                                     curves[m]["mp"]["ndofs"], curves[m]["mp"]["errors"]["h1"])
+            direct = verdicts.compare_at_equal_ndofs(
+                curves[m][s]["ndofs"],
+                curves[m][s]["errors"]["h1"],
+                curves[m]["mp"]["ndofs"],
+                curves[m]["mp"]["errors"]["h1"],
+            )
             assert c["mean_ratio"] == pytest.approx(direct["mean_ratio"], rel=1e-12)
             assert c["verdict"] == verdicts.ratio_verdict(c["mean_ratio"], n_points=c["n_points"])
 
@@ -425,8 +498,9 @@ def test_ranked_studies_follow_from_the_curves(quick):
                     for s in ("cnn-rp", "cnn-mp"):
                         pair = R["studies"][spec.key]["ratios"][meth][norm][g][s]
                         c4 = conv[meth][g][s]
-                        ref = verdicts.compare_at_equal_ndofs(c4["ndofs"], c4["errors"][norm], mp["ndofs"],
-                                                              mp["errors"][norm])["mean_ratio"]
+                        ref = verdicts.compare_at_equal_ndofs(
+                            c4["ndofs"], c4["errors"][norm], mp["ndofs"], mp["errors"][norm]
+                        )["mean_ratio"]
                         assert pair["cnn4"] == pytest.approx(ref, rel=1e-12)
                         assert set(pair) == {"cnn4", "cnn4-ranked"} and pair["cnn4-ranked"] > 0
                         n += 1
@@ -459,8 +533,11 @@ def test_label_study_targets_follow_from_the_results(quick):
     mp = min(d["mean"] for d in v["count_ratio_mp_cnn_mp"]["per_mesh"].values())
     assert rows["MP CNN-RP"]["holds"] == (rp >= 3.0) and rows["MP CNN-MP"]["holds"] == (mp >= 4.5)
     qs = res["seeds"]["quality"]
-    q = [sum(qs["cnn4-ranked"][g][s][k] >= qs["cnn4"][g][s][k] for k in constants.METRICS)
-         for g in qs["cnn4"] for s in ("cnn-rp", "cnn-mp")]
+    q = [
+        sum(qs["cnn4-ranked"][g][s][k] >= qs["cnn4"][g][s][k] for k in constants.METRICS)
+        for g in qs["cnn4"]
+        for s in ("cnn-rp", "cnn-mp")
+    ]
     assert T["targets"][2]["holds"] == (min(q) >= 5)
     dg = [d["mean"] for by in v["poisson_uniform_dg_lower_error"]["per_mesh"].values() for d in by.values()]
     assert T["targets"][4]["holds"] == (max(dg) <= 1 + verdicts.TOL)
@@ -472,10 +549,19 @@ def test_label_study_targets_follow_from_the_results(quick):
     assert T["targets"][9]["holds"] == (min(sh.values()) >= 0.99) and sh["voronoi"] == 1.0  # exact by construction
     assert "target" not in md.lower()
     n = bench.no_higher_than_mp(res["ranked_studies"])
-    pairs = [p for d in res["ranked_studies"]["studies"].values() for bn in d["ratios"].values() for bg in bn.values()
-             for bs in bg.values() for p in bs.values()]
-    assert n == {"n_items": len(pairs), "cnn4-ranked": sum(p["cnn4-ranked"] <= 1 + verdicts.TOL for p in pairs),
-                 "cnn4": sum(p["cnn4"] <= 1 + verdicts.TOL for p in pairs)}
+    pairs = [
+        p
+        for d in res["ranked_studies"]["studies"].values()
+        for bn in d["ratios"].values()
+        for bg in bn.values()
+        for bs in bg.values()
+        for p in bs.values()
+    ]
+    assert n == {
+        "n_items": len(pairs),
+        "cnn4-ranked": sum(p["cnn4-ranked"] <= 1 + verdicts.TOL for p in pairs),
+        "cnn4": sum(p["cnn4"] <= 1 + verdicts.TOL for p in pairs),
+    }
 
 
 def test_label_study_targets_without_inputs():

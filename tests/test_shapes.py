@@ -19,6 +19,7 @@ def brute_simple(p):
     def inter(a, b, c, d):
         def o(u, v, w):
             return np.sign((v[0] - u[0]) * (w[1] - u[1]) - (v[1] - u[1]) * (w[0] - u[0]))
+
         return o(a, b, c) != o(a, b, d) and o(c, d, a) != o(c, d, b)
 
     for i in range(k):
@@ -59,7 +60,9 @@ def test_samples_are_simple_ccw_with_aligned_extra_vertices():
 
 
 def test_zero_perturbation_gives_regular_polygons():
-    params = ShapeParams(noise=0.0, angle_jitter=0.0, max_aspect=1.0, max_extra=0, scale_range=(2.0, 2.0), translate=0.0)
+    params = ShapeParams(
+        noise=0.0, angle_jitter=0.0, max_aspect=1.0, max_extra=0, scale_range=(2.0, 2.0), translate=0.0
+    )
     xy, off = perturbed_polygons(5, 20, params, rng=3)
     for p in np.split(xy, off[1:-1]):
         np.testing.assert_allclose(np.linalg.norm(p, axis=1), 2.0, rtol=1e-12)
@@ -103,7 +106,9 @@ def test_samples_respect_min_edge_and_min_turn():
 
 def test_angle_jitter_makes_cyclic_polygons():
     # without noise and stretch, jittered corners stay on the circumcircle but the sides become uneven
-    params = ShapeParams(noise=0.0, angle_jitter=0.3, max_aspect=1.0, max_extra=0, scale_range=(1.0, 1.0), translate=0.0)
+    params = ShapeParams(
+        noise=0.0, angle_jitter=0.3, max_aspect=1.0, max_extra=0, scale_range=(1.0, 1.0), translate=0.0
+    )
     xy, off = perturbed_polygons(4, 100, params, rng=9)
     np.testing.assert_allclose(np.linalg.norm(xy, axis=1), 1.0, rtol=1e-12)
     sides = np.array([np.linalg.norm(np.roll(p, -1, axis=0) - p, axis=1) for p in np.split(xy, off[1:-1])])
@@ -127,8 +132,17 @@ def test_subset_and_ragged():
 
 
 @pytest.mark.parametrize(
-    "kwargs", [dict(noise=-1), dict(max_aspect=0.5), dict(max_extra=-1), dict(margin=0.6), dict(scale_range=(0, 1)), dict(min_turn=90),
-     dict(angle_jitter=0.5), dict(min_edge=1.0)]
+    "kwargs",
+    [
+        dict(noise=-1),
+        dict(max_aspect=0.5),
+        dict(max_extra=-1),
+        dict(margin=0.6),
+        dict(scale_range=(0, 1)),
+        dict(min_turn=90),
+        dict(angle_jitter=0.5),
+        dict(min_edge=1.0),
+    ],
 )
 def test_bad_params(kwargs):
     with pytest.raises(ValueError):

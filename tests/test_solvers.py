@@ -1,4 +1,4 @@
-"""The solver contract: one Solution protocol, one linear-solve layer, one dispatch (docs/design.md §3)."""
+"""The solver contract: one Solution protocol, one linear-solve layer, one dispatch (docs/design.md#public-api)."""
 
 from __future__ import annotations
 
@@ -146,8 +146,16 @@ def test_linalg_bad_input():
 
 
 # ------------------------------------------------------------- dispatch
-@pytest.mark.parametrize("method, name, degree", [("vem", "sine", None), ("dg", "sine", 2), ("dg", "advection", None),
-                                                  ("dg", "stokes", None), ("dg", "boundary-layer", 1)])
+@pytest.mark.parametrize(
+    "method, name, degree",
+    [
+        ("vem", "sine", None),
+        ("dg", "sine", 2),
+        ("dg", "advection", None),
+        ("dg", "stokes", None),
+        ("dg", "boundary-layer", 1),
+    ],
+)
 def test_pr_solve_equals_the_direct_calls(mesh, method, name, degree):
     prob = problems.get(name)
     sol = pr.solve(mesh, name, method=method, degree=degree)
@@ -210,7 +218,7 @@ def test_wrong_shape_callables_are_rejected(mesh):
 
 
 def test_errors_without_an_exact_solution_name_the_problem():
-    """A problem given by its data only has no errors, but its estimate works (docs/design.md §3.5)."""
+    """A problem given by its data only has no errors, but its estimate works (docs/design.md#solution-protocol)."""
     mesh = pr.meshes.voronoi(40, rng=3)
     problem = pr.problems.Problem(f=lambda x, y: np.ones_like(x), g=0.0, name="data-only")
     for method in ("vem", "dg"):

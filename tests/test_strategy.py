@@ -1,6 +1,5 @@
 """Strategy objects, the registry, the classifier resolver and cell data through refinement."""
 
-
 import numpy as np
 import pytest
 from test_refine import CornerCount, canonical_cells, grid_triangles, nonconvex_mesh, refine_one_at_a_time, voronoi_mesh
@@ -10,7 +9,6 @@ from polyrefine import adapt, classify, geometry
 from polyrefine.errors import InputError
 from polyrefine.mesh import PolyMesh
 from polyrefine.refinement import Children, Strategy, builders, register_strategy
-
 
 
 def fan_children(xy, label, centres, areas):
@@ -171,7 +169,11 @@ def test_resolve_none_name_path_object():
     default = classify.resolve(None)
     assert default is classify.resolve("cnn4") is classify.resolve(classify.DEFAULT)  # one cache
     assert isinstance(default, classify.CNNClassifier) and default.labels == (3, 4, 5, 6)
-    for path in (classify.MODELS_DIR / "cnn4.json", classify.MODELS_DIR / "cnn4.onnx", str(classify.MODELS_DIR / "cnn4.json")):
+    for path in (
+        classify.MODELS_DIR / "cnn4.json",
+        classify.MODELS_DIR / "cnn4.onnx",
+        str(classify.MODELS_DIR / "cnn4.json"),
+    ):
         clf = classify.resolve(path)
         assert isinstance(clf, classify.CNNClassifier) and clf is not default
         sq = [np.array([[0, 0], [1, 0], [1, 1], [0, 1]], float), np.array([[0, 0], [1, 0], [0, 1]], float)]
@@ -223,9 +225,12 @@ def test_adapt_with_a_strategy_without_classifier_loads_none(user_strategies, mo
 def test_cell_data_is_carried_and_point_data_dropped(user_strategies):
     base = pr.meshes.paper_meshes()["nonconvex"] if hasattr(pr, "meshes") else nonconvex_mesh()
     n = base.n_cells
-    m = PolyMesh(base.points, (base.connectivity, base.offsets),
-                 cell_data={"id": np.arange(n) * 10, "vec": np.c_[np.arange(n), -np.arange(n)].astype(float)},
-                 point_data={"u": np.zeros(base.n_points)})
+    m = PolyMesh(
+        base.points,
+        (base.connectivity, base.offsets),
+        cell_data={"id": np.arange(n) * 10, "vec": np.c_[np.arange(n), -np.arange(n)].astype(float)},
+        point_data={"u": np.zeros(base.n_points)},
+    )
     for strategy, order in (("mp", "sequential"), ("cnn-rp", "simultaneous"), ("test-flip", "simultaneous")):
         res = pr.refine(m, strategy, marked=np.arange(0, n, 2), classifier=CornerCount(), order=order, result=True)
         new = res.mesh

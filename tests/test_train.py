@@ -125,16 +125,40 @@ def test_canonical_pose_is_one_image_per_orbit():
             assert torch.equal(canon(x), base)
 
 
-SMALL = dict(seeds=(1,), triangles=(2,), distorted=(4,), distortion=(0.12,), voronoi=(12,), smoothed_voronoi=(), nonconvex=(2,), quads=(3,),
-             quad_noise=(0.2,), skew=(0.5,), aspects=(1.0, 3.0), levels=1, max_per_source=80,
-             large_voronoi=(300,), large_lloyd=())
+SMALL = dict(
+    seeds=(1,),
+    triangles=(2,),
+    distorted=(4,),
+    distortion=(0.12,),
+    voronoi=(12,),
+    smoothed_voronoi=(),
+    nonconvex=(2,),
+    quads=(3,),
+    quad_noise=(0.2,),
+    skew=(0.5,),
+    aspects=(1.0, 3.0),
+    levels=1,
+    max_per_source=80,
+    large_voronoi=(300,),
+    large_lloyd=(),
+)
 
 
 def test_ranked_training_is_exactly_orientation_invariant(tmp_path):
     import polyrefine as pr
 
-    meta = T.train(tmp_path, labels=(3, 4, 5), per_class=60, name="r", source="ranked", canonical=True,
-                   ranked_params=SMALL, max_epochs=1, batch_size=32, seed=1)
+    meta = T.train(
+        tmp_path,
+        labels=(3, 4, 5),
+        per_class=60,
+        name="r",
+        source="ranked",
+        canonical=True,
+        ranked_params=SMALL,
+        max_epochs=1,
+        batch_size=32,
+        seed=1,
+    )
     assert meta["dataset"]["generator"] == "polyrefine.labeling.dataset"
     assert meta["dataset"]["params"]["max_per_source"] == 80 and meta["canonical_pose"]
     assert meta["training"]["augment"] is False  # subsumed by the canonical pose
@@ -155,11 +179,23 @@ def test_ranked_training_is_exactly_orientation_invariant(tmp_path):
 
 
 def test_soft_targets_from_the_ranking_scores(tmp_path):
-    meta = T.train(tmp_path, labels=(3, 4, 5), per_class=60, name="s", source="ranked", canonical=True,
-                   ranked_params=SMALL, max_epochs=1, batch_size=32, seed=1, temperature=0.05, decision="rule")
+    meta = T.train(
+        tmp_path,
+        labels=(3, 4, 5),
+        per_class=60,
+        name="s",
+        source="ranked",
+        canonical=True,
+        ranked_params=SMALL,
+        max_epochs=1,
+        batch_size=32,
+        seed=1,
+        temperature=0.05,
+        decision="rule",
+    )
     assert meta["training"]["temperature"] == 0.05 and "softmax" in meta["training"]["loss"]
     assert 0.0 <= meta["test_accuracy"] <= 1.0 and meta["confusion_matrix"]
-    # the decision is recorded and the loaded model uses it (docs/design.md §4.51)
+    # the decision is recorded and the loaded model uses it (docs/design.md#corners-first)
     from polyrefine import classify
 
     assert meta["decision"] == "rule" and classify.load(tmp_path / "s.json").decision == "rule"
@@ -168,5 +204,13 @@ def test_soft_targets_from_the_ranking_scores(tmp_path):
     with pytest.raises(ValueError, match="temperature"):
         T.train(tmp_path, labels=(3, 4, 5), per_class=20, name="x", temperature=0.05, max_epochs=1)
     with pytest.raises(ValueError, match="temperature"):
-        T.train(tmp_path, labels=(3, 4, 5), per_class=60, name="y", source="ranked", ranked_params=SMALL,
-                max_epochs=1, temperature=0.0)
+        T.train(
+            tmp_path,
+            labels=(3, 4, 5),
+            per_class=60,
+            name="y",
+            source="ranked",
+            ranked_params=SMALL,
+            max_epochs=1,
+            temperature=0.0,
+        )

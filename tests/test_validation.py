@@ -20,8 +20,11 @@ SQUARE = [[0, 0], [1, 0], [1, 1], [0, 1]]
 def grid(n):
     x, y = np.meshgrid(np.arange(n + 1.0), np.arange(n + 1.0))
     pts = np.stack([x.ravel(), y.ravel()], 1)
-    cells = [[j * (n + 1) + i, j * (n + 1) + i + 1, (j + 1) * (n + 1) + i + 1, (j + 1) * (n + 1) + i]
-             for j in range(n) for i in range(n)]
+    cells = [
+        [j * (n + 1) + i, j * (n + 1) + i + 1, (j + 1) * (n + 1) + i + 1, (j + 1) * (n + 1) + i]
+        for j in range(n)
+        for i in range(n)
+    ]
     return PolyMesh(pts, cells)
 
 
@@ -59,17 +62,33 @@ CASES = {
     "duplicate-points": (lambda: PolyMesh(SQUARE + [[1, 1]], [[0, 1, 2], [0, 4, 3]]), {}, "duplicate-points", 0, 2),
     "self-intersecting": (_pentagram, {}, "self-intersecting", 1, None),
     "clockwise": (lambda: PolyMesh(SQUARE, [[0, 1, 2], [0, 3, 2]]), {}, "clockwise", 1, None),
-    "zero-area": (lambda: PolyMesh(SQUARE + [[2, 0], [3, 0], [4, 0]], [[0, 1, 2, 3], [4, 5, 6]]), {}, "zero-area", 1, None),
+    "zero-area": (
+        lambda: PolyMesh(SQUARE + [[2, 0], [3, 0], [4, 0]], [[0, 1, 2, 3], [4, 5, 6]]),
+        {},
+        "zero-area",
+        1,
+        None,
+    ),
     "edge-overused": (
         lambda: PolyMesh([[0, 0], [1, 0], [0.5, 1], [0.5, -1], [0.5, 2]], [[0, 1, 2], [1, 0, 3], [4, 0, 1]]),
-        {}, "edge-overused", 0, None,
+        {},
+        "edge-overused",
+        0,
+        None,
     ),
     "same-direction": (
-        lambda: PolyMesh([[0, 0], [1, 0], [0.5, 1], [0.5, 2]], [[0, 1, 2], [0, 1, 3]]), {}, "same-direction", 0, None,
+        lambda: PolyMesh([[0, 0], [1, 0], [0.5, 1], [0.5, 2]], [[0, 1, 2], [0, 1, 3]]),
+        {},
+        "same-direction",
+        0,
+        None,
     ),
     "t-junction": (
         lambda: PolyMesh(SQUARE + [[2, 0], [2, 0.5], [1, 0.5], [2, 1]], [[0, 1, 2, 3], [1, 4, 5, 6], [6, 5, 7, 2]]),
-        {}, "t-junction", 0, 6,
+        {},
+        "t-junction",
+        0,
+        6,
     ),
     "overlap": (lambda: _fan(7, 2, True), {}, "overlap", 0, 0),
     "boundary-overlap": (lambda: _fan(7, 2, False), {}, "boundary-overlap", 0, 0),
@@ -78,7 +97,10 @@ CASES = {
     "missing-hole": (lambda: grid(3).with_holes(1), {}, "missing-hole", None, None),
     "area-overlap": (
         lambda: PolyMesh(SQUARE + [[0.25, 0.25], [0.75, 0.25], [0.5, 0.75]], [[0, 1, 2, 3], [4, 5, 6]]),
-        {"allow_holes": True}, "area-overlap", None, None,
+        {"allow_holes": True},
+        "area-overlap",
+        None,
+        None,
     ),
 }
 
@@ -156,8 +178,10 @@ def test_two_pieces_are_not_one_piece_with_a_hole():
     assert validation.count_holes(apart) == 0 and defects(apart, allow_holes=True) == []
     # a piece inside the hole of another: 3 loops, of which one is a hole
     ring = _grid_without(3, {4}, 1)
-    island = PolyMesh(np.concatenate([ring.points, [[1.25, 1.25], [1.75, 1.25], [1.75, 1.75], [1.25, 1.75]]]),
-                      [*ring.cells(), [16, 17, 18, 19]])
+    island = PolyMesh(
+        np.concatenate([ring.points, [[1.25, 1.25], [1.75, 1.25], [1.75, 1.75], [1.25, 1.75]]]),
+        [*ring.cells(), [16, 17, 18, 19]],
+    )
     assert validation.count_holes(island) == 1
     assert [d.kind for d in defects(island.with_holes(1))] == ["gap"]
     assert [d.kind for d in defects(island.with_holes(2))] == ["gap"]  # 3 loops, but two pieces and one hole
@@ -300,7 +324,7 @@ def test_thin_cells_refined_twice_by_mp_stay_valid(h, kind):
             r = pr.refine(pr.refine(m, "mp"), "mp")
             found = defects(r)
             assert found == [], (apex, rot, shift, found[:1])
-            # area conserved to the documented tolerance (docs/design.md §4.26): relative, plus half an ulp
+            # area conserved to the documented tolerance (docs/design.md#area-tolerance): relative, plus half an ulp
             # of the coordinates per unit of boundary length (a 1e-8 sliver at 1e3 loses ~3e-14 absolute)
             tol = area_tolerance(m.areas.sum(), np.abs(p).max(), geometry.perimeter(r.xy, r.offsets).sum())
             assert abs(r.areas.sum() - m.areas.sum()) <= tol, (apex, rot, shift)
@@ -355,7 +379,9 @@ def _oracle_t_junctions(m):
     pts = shapely.points(p[used])[:, None]
     tol = 64 * np.finfo(float).eps * (np.hypot(*(b - a).T) + np.abs(np.concatenate([a, b], 1)).max(1))
     near = shapely.distance(pts, segs[None, :]) <= tol
-    ends = np.minimum(shapely.distance(pts, shapely.points(a)[None, :]), shapely.distance(pts, shapely.points(b)[None, :]))
+    ends = np.minimum(
+        shapely.distance(pts, shapely.points(a)[None, :]), shapely.distance(pts, shapely.points(b)[None, :])
+    )
     hit = shapely.intersects(pts, segs[None, :]) | (near & (ends > tol))
     vi, k = np.nonzero(hit)
     pairs = {(int(used[i]), int(owner[j])) for i, j in zip(vi, k) if used[i] not in m.cell(owner[j])}
@@ -430,7 +456,7 @@ def test_t_junctions_found_are_exactly_the_brute_force_ones():
 
 def test_listing_midpoints_on_both_sides_is_valid_by_both():
     rng = np.random.default_rng(8)
-    for trial in range(6):
+    for _trial in range(6):
         m, expected = _hanging_grid(5, rng, both=True)
         assert expected == [] and _oracle(m) == (True, "") and defects(m) == []
 
@@ -472,8 +498,13 @@ def test_verdicts_agree_with_the_brute_force_oracle(how):
     from polyrefine import meshes
 
     rng = np.random.default_rng({"moved vertex": 1, "overlapping cell": 2, "gap": 3, "hanging node": 4}[how])
-    base = [meshes.voronoi(20, rng=1), meshes.voronoi(35, rng=2), meshes.nonconvex(3), meshes.triangles(3),
-            _hanging_grid(4, np.random.default_rng(0), both=True)[0]]
+    base = [
+        meshes.voronoi(20, rng=1),
+        meshes.voronoi(35, rng=2),
+        meshes.nonconvex(3),
+        meshes.triangles(3),
+        _hanging_grid(4, np.random.default_rng(0), both=True)[0],
+    ]
     outcomes = set()
     for trial in range(60):
         m = _broken(base[trial % len(base)], rng, how)
@@ -485,7 +516,9 @@ def test_verdicts_agree_with_the_brute_force_oracle(how):
         for declared in (1, 2):  # the same cells declaring holes: valid exactly with that many
             expect_h, reason = _oracle(m.with_holes(declared))
             got_h = defects(m.with_holes(declared))
-            assert (got_h == []) == expect_h, f"trial {trial} n_holes={declared}: oracle {expect_h} {reason}, got {got_h[:1]}"
+            assert (got_h == []) == expect_h, (
+                f"trial {trial} n_holes={declared}: oracle {expect_h} {reason}, got {got_h[:1]}"
+            )
         if how == "hanging node":
             # the new point (the last) lies on the edge of the cell that does not list it
             assert got[0].kind == "t-junction" and got[0].point == m.n_points - 1
@@ -521,8 +554,11 @@ def test_holed_domain_meshes_broken_agree_with_the_oracle():
 def test_valid_random_meshes_pass_the_certificate_and_the_oracle():
     from polyrefine import meshes
 
-    for m in [meshes.voronoi(60, rng=r) for r in range(4)] + [meshes.nonconvex(4), meshes.triangles(4, "alternate"),
-                                                               meshes.smoothed_voronoi(40, rng=0, iterations=5)]:
+    for m in [meshes.voronoi(60, rng=r) for r in range(4)] + [
+        meshes.nonconvex(4),
+        meshes.triangles(4, "alternate"),
+        meshes.smoothed_voronoi(40, rng=0, iterations=5),
+    ]:
         assert _oracle(m) == (True, "") and defects(m) == []
 
 
@@ -544,7 +580,9 @@ def test_large_mesh_checked_in_full():
     c = 70000
     tri = pts[conn[off[c] : off[c + 1]]]
     inner = (tri - tri.mean(0)) * 0.5 + tri.mean(0)
-    q = PolyMesh(np.concatenate([pts, inner]), (np.concatenate([conn, len(pts) + np.arange(3)]), np.append(off, off[-1] + 3)))
+    q = PolyMesh(
+        np.concatenate([pts, inner]), (np.concatenate([conn, len(pts) + np.arange(3)]), np.append(off, off[-1] + 3))
+    )
     found = defects(q, allow_holes=True)
     assert [d.kind for d in found] == ["area-overlap"]
     assert defects(q)[0].kind == "gap"
@@ -603,10 +641,12 @@ def test_is_simple_matches_the_all_pairs_reference():
         n, mode = 3000, trial % 8
         if mode < 4:
             rag = Ragged.from_sizes(rng.integers(2, 11, size=n))
-            xy = {0: lambda: rng.integers(0, 4, size=(rag.n_idx, 2)).astype(float),
-                  1: lambda: rng.normal(size=(rag.n_idx, 2)),
-                  2: lambda: (rng.integers(0, 5, size=(rag.n_idx, 2)) @ np.array([[0.8, -0.6], [0.6, 0.8]])) * 1e3 + 1e5,
-                  3: lambda: np.where(rng.random((rag.n_idx, 1)) < 0.01, np.nan, rng.integers(0, 3, size=(rag.n_idx, 2)))}[mode]()
+            xy = {
+                0: lambda: rng.integers(0, 4, size=(rag.n_idx, 2)).astype(float),
+                1: lambda: rng.normal(size=(rag.n_idx, 2)),
+                2: lambda: (rng.integers(0, 5, size=(rag.n_idx, 2)) @ np.array([[0.8, -0.6], [0.6, 0.8]])) * 1e3 + 1e5,
+                3: lambda: np.where(rng.random((rag.n_idx, 1)) < 0.01, np.nan, rng.integers(0, 3, size=(rag.n_idx, 2))),
+            }[mode]()
         else:
             k = int(rng.integers(3, 13))
             rag = Ragged.from_sizes(np.full(n, k))
@@ -666,13 +706,17 @@ def test_nested_holes_and_islands():
     bad = PolyMesh.from_polygons(polys + [square(0.5, 1.5) + [3, 0]])
     found = defects(bad, allow_holes=True)
     assert [d.kind for d in found] == ["area-overlap"]
-    total, union = map(float, re.search(r"areas ([\d.e+-]+) exceeds the area of their union ([\d.e+-]+)", found[0].message).groups())
+    total, union = map(
+        float, re.search(r"areas ([\d.e+-]+) exceeds the area of their union ([\d.e+-]+)", found[0].message).groups()
+    )
     assert total == pytest.approx(bad.areas.sum(), rel=1e-12)
     assert union == pytest.approx(shapely.union_all(bad.to_shapely()).area, rel=1e-12)
 
 
 # ../shared relative to the repository root (CI's layout); POLYREFINE_REAL_MESHES overrides it for a checkout elsewhere
-REAL = Path(os.environ.get("POLYREFINE_REAL_MESHES", Path(__file__).resolve().parents[2] / "shared" / "meshes" / "real"))
+REAL = Path(
+    os.environ.get("POLYREFINE_REAL_MESHES", Path(__file__).resolve().parents[2] / "shared" / "meshes" / "real")
+)
 
 
 @pytest.mark.slow

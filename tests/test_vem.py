@@ -179,7 +179,9 @@ def _p1_stiffness(mesh):
 def test_vem_on_triangles_is_p1_fem():
     # on a triangle D is invertible, Pi = I, the stabilization vanishes and K_E is the P1 stiffness
     mesh = voronoi(np.random.default_rng(5).uniform(size=(12, 2)))
-    tri = PolyMesh(mesh.points, [t for c in mesh.cells() for t in ([c[0], c[i], c[i + 1]] for i in range(1, len(c) - 1))])
+    tri = PolyMesh(
+        mesh.points, [t for c in mesh.cells() for t in ([c[0], c[i], c[i + 1]] for i in range(1, len(c) - 1))]
+    )
     K = vem.assemble(tri).K.toarray()
     np.testing.assert_allclose(K, _p1_stiffness(tri), atol=1e-12)
 

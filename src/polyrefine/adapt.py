@@ -1,4 +1,4 @@
-"""Uniform and adaptive refinement loops (paper section 6, docs/design.md §4.12).
+"""Uniform and adaptive refinement loops (paper section 6, docs/design.md#adaptivity).
 
 One loop serves every study: solve the problem on the current mesh, compute
 one indicator per cell, mark cells, refine the marked cells with the chosen
@@ -67,8 +67,23 @@ from .mesh import PolyMesh
 from .solvers import as_problem as _as_problem
 from .solvers import check_method as _check_method
 
-__all__ = ["run", "evaluate", "uniform_meshes", "mark", "mark_bulk", "mark_max", "select", "solve", "refine_timed",
-           "has_exact", "History", "Step", "METHODS", "ESTIMATORS", "MARKINGS"]
+__all__ = [
+    "run",
+    "evaluate",
+    "uniform_meshes",
+    "mark",
+    "mark_bulk",
+    "mark_max",
+    "select",
+    "solve",
+    "refine_timed",
+    "has_exact",
+    "History",
+    "Step",
+    "METHODS",
+    "ESTIMATORS",
+    "MARKINGS",
+]
 
 log = logging.getLogger(__name__)
 
@@ -76,8 +91,12 @@ log = logging.getLogger(__name__)
 METHODS = _solvers.METHODS
 
 #: Error norm the paper plots for each method and problem kind.
-PAPER_NORM = {("vem", "poisson"): "h1", ("dg", "poisson"): "dg", ("dg", "advection"): "dg",
-              ("dg", "stokes"): "velocity_h1"}
+PAPER_NORM = {
+    ("vem", "poisson"): "h1",
+    ("dg", "poisson"): "dg",
+    ("dg", "advection"): "dg",
+    ("dg", "stokes"): "velocity_h1",
+}
 
 _TIME_KEYS = ("classify", "refine", "assemble", "solve", "errors", "estimate")
 
@@ -279,8 +298,9 @@ def _classifier_name(requested, clf):
     return str(getattr(clf, "name", type(clf).__name__))
 
 
-def refine_timed(mesh: PolyMesh, strategy: str = "cnn-rp", marked=None, classifier=None,
-                 order: str = "sequential", **kwargs):
+def refine_timed(
+    mesh: PolyMesh, strategy: str = "cnn-rp", marked=None, classifier=None, order: str = "sequential", **kwargs
+):
     """Refine once and measure the classification separately.
 
     Parameters
@@ -476,16 +496,25 @@ def _plan(estimator, marking, fraction, theta, max_ndofs, problem, kind, keep_lo
     return plan
 
 
-def _settings(method, problem, kind, strategy, steps, fraction, degree, order, classifier, clf,
-              plan: _Plan | None = None) -> dict:
+def _settings(
+    method, problem, kind, strategy, steps, fraction, degree, order, classifier, clf, plan: _Plan | None = None
+) -> dict:
     plan = plan or _Plan(fraction=fraction)
     return {
-        "method": method, "problem": problem.name, "kind": kind, "strategy": strategy, "steps": int(steps),
-        "fraction": float(fraction), "degree": int(degree), "order": order,
+        "method": method,
+        "problem": problem.name,
+        "kind": kind,
+        "strategy": strategy,
+        "steps": int(steps),
+        "fraction": float(fraction),
+        "degree": int(degree),
+        "order": order,
         "classifier": _classifier_name(classifier, clf),
         "norm": PAPER_NORM.get((method, kind)),
         "solve_includes_assembly": False,
-        "estimator": plan.estimator, "marking": plan.marking, "theta": float(plan.theta),
+        "estimator": plan.estimator,
+        "marking": plan.marking,
+        "theta": float(plan.theta),
         "max_ndofs": plan.max_ndofs,
     }
 
@@ -529,23 +558,58 @@ def _solve_step(hist, k, mesh, problem, method, degree, pending, n_classified, p
     n_marked = 0 if last else (mesh.n_cells if marked is None else int(marked.size))
     if last:
         marked = None
-    rec = Step(step=k, n_cells=mesh.n_cells, n_points=mesh.n_points, ndofs=int(sol.ndofs), h=mesh.h,
-               errors=errors, n_marked=n_marked, times=times, n_classified=n_classified, estimator=est,
-               indicators=local, effectivity=eff, oscillation=osc, local_errors=kept)
+    rec = Step(
+        step=k,
+        n_cells=mesh.n_cells,
+        n_points=mesh.n_points,
+        ndofs=int(sol.ndofs),
+        h=mesh.h,
+        errors=errors,
+        n_marked=n_marked,
+        times=times,
+        n_classified=n_classified,
+        estimator=est,
+        indicators=local,
+        effectivity=eff,
+        oscillation=osc,
+        local_errors=kept,
+    )
     hist.steps.append(rec)
     hist.meshes.append(mesh)
     hist.marked.append(marked)
-    log.info("%s/%s step %d: %d cells, %d dofs, %s%s", method, problem.name, k, rec.n_cells, rec.ndofs, errors,
-             "" if est is None else f", estimate {est:.4g}")
+    log.info(
+        "%s/%s step %d: %d cells, %d dofs, %s%s",
+        method,
+        problem.name,
+        k,
+        rec.n_cells,
+        rec.ndofs,
+        errors,
+        "" if est is None else f", estimate {est:.4g}",
+    )
     if progress is not None:
         progress(rec)
     return marked, last
 
 
-def run(mesh: PolyMesh, problem, method: str = "vem", strategy: str = "cnn-rp", steps: int = 3,
-        fraction: float = 1.0, classifier=None, degree: int | None = None, order: str = "sequential",
-        progress: Callable | None = None, *, estimator: str = "exact", marking: str = "fraction",
-        theta: float = 0.5, max_ndofs: int | None = None, keep_local_errors: bool = False) -> History:
+def run(
+    mesh: PolyMesh,
+    problem,
+    method: str = "vem",
+    strategy: str = "cnn-rp",
+    steps: int = 3,
+    fraction: float = 1.0,
+    classifier=None,
+    degree: int | None = None,
+    order: str = "sequential",
+    progress: Callable | None = None,
+    *,
+    estimator: str = "exact",
+    marking: str = "fraction",
+    theta: float = 0.5,
+    max_ndofs: int | None = None,
+    keep_local_errors: bool = False,
+) -> History:
     """Solve, estimate, mark, refine, repeat: the paper's loops and estimator-driven adaptivity.
 
     Parameters
@@ -611,22 +675,25 @@ def run(mesh: PolyMesh, problem, method: str = "vem", strategy: str = "cnn-rp", 
     plan = _plan(estimator, marking, fraction, theta, max_ndofs, problem, kind, keep_local_errors)
     steps = _check_steps(steps)
     clf = _classifier_for(strategy, classifier)
-    hist = History(settings=_settings(method, problem, kind, strategy, steps, plan.fraction, degree, order,
-                                      classifier, clf, plan))
+    hist = History(
+        settings=_settings(method, problem, kind, strategy, steps, plan.fraction, degree, order, classifier, clf, plan)
+    )
     current = mesh
     pending = {"classify": 0.0, "refine": 0.0}
     n_classified = 0
     for k in range(steps + 1):
-        marked, last = _solve_step(hist, k, current, problem, method, degree, pending, n_classified, plan,
-                                   k == steps, progress)
+        marked, last = _solve_step(
+            hist, k, current, problem, method, degree, pending, n_classified, plan, k == steps, progress
+        )
         if last:
             break
         current, pending, n_classified = refine_timed(current, strategy, marked, clf, order)
     return hist
 
 
-def uniform_meshes(mesh: PolyMesh, strategy: str = "cnn-rp", steps: int = 3, classifier=None,
-                   order: str = "sequential"):
+def uniform_meshes(
+    mesh: PolyMesh, strategy: str = "cnn-rp", steps: int = 3, classifier=None, order: str = "sequential"
+):
     """The meshes of ``steps`` uniform refinements, with the cost of each.
 
     Uniform refinement does not depend on the problem, so one sequence can be
@@ -652,9 +719,19 @@ def uniform_meshes(mesh: PolyMesh, strategy: str = "cnn-rp", steps: int = 3, cla
     return meshes, costs
 
 
-def evaluate(meshes, problem, method: str = "vem", degree: int | None = None, costs=None,
-             strategy: str | None = None, classifier=None, order: str = "sequential",
-             progress: Callable | None = None, *, estimator: str = "exact") -> History:
+def evaluate(
+    meshes,
+    problem,
+    method: str = "vem",
+    degree: int | None = None,
+    costs=None,
+    strategy: str | None = None,
+    classifier=None,
+    order: str = "sequential",
+    progress: Callable | None = None,
+    *,
+    estimator: str = "exact",
+) -> History:
     """Solve ``problem`` on a given sequence of uniformly refined meshes.
 
     The same :class:`History` as ``run(..., fraction=1)`` on the mesh sequence
@@ -680,12 +757,26 @@ def evaluate(meshes, problem, method: str = "vem", degree: int | None = None, co
     problem = _as_problem(problem)
     kind, degree = _check_method(method, problem, degree)
     plan = _plan(estimator, "fraction", 1.0, 0.5, None, problem, kind)
-    hist = History(settings=_settings(method, problem, kind, strategy, len(meshes) - 1, 1.0, degree, order,
-                                      classifier, classifier, plan))
+    hist = History(
+        settings=_settings(
+            method, problem, kind, strategy, len(meshes) - 1, 1.0, degree, order, classifier, classifier, plan
+        )
+    )
     for k, m in enumerate(meshes):
         c = costs[k] if costs is not None else {"classify": 0.0, "refine": 0.0, "n_classified": 0}
-        _solve_step(hist, k, m, problem, method, degree, {"classify": c["classify"], "refine": c["refine"]},
-                    c.get("n_classified", 0), plan, k == len(meshes) - 1, progress)
+        _solve_step(
+            hist,
+            k,
+            m,
+            problem,
+            method,
+            degree,
+            {"classify": c["classify"], "refine": c["refine"]},
+            c.get("n_classified", 0),
+            plan,
+            k == len(meshes) - 1,
+            progress,
+        )
     return hist
 
 

@@ -10,7 +10,7 @@ classifier is resolved *inside the worker* by name, so no ONNX session
 travels) and runs the refinement engine on it in simultaneous order. The
 worker translates the engine's block result
 (:class:`~polyrefine.refinement.BlockResult`) into the *global* key space
-(docs/design.md §4.5-4.7): input point ``p``, the point at quarter ``q`` of
+(docs/design.md#refinement-rules): input point ``p``, the point at quarter ``q`` of
 input edge ``e`` (``n_points + 4 e + q``, ``e`` and its orientation those of
 the whole mesh), interior points private to one parent. In simultaneous
 order a cell only ever splits an input edge at its midpoint, and the
@@ -117,8 +117,13 @@ def local_cluster(n_workers: int = 2, threads_per_worker: int = 1, processes: bo
         # each worker process rasterizes and runs ONNX Runtime on its own share of the cores
         # (measured at 10^4 cells on 2 cores: 2 workers with the default 2 threads each classify 5.9x slower)
         kwargs["env"] = {"POLYREFINE_THREADS": str(threads_per_worker), **kwargs.get("env", {})}
-    cluster = LocalCluster(n_workers=n_workers, threads_per_worker=threads_per_worker, processes=processes,
-                           dashboard_address=None, **kwargs)
+    cluster = LocalCluster(
+        n_workers=n_workers,
+        threads_per_worker=threads_per_worker,
+        processes=processes,
+        dashboard_address=None,
+        **kwargs,
+    )
     return Client(cluster)
 
 
@@ -131,8 +136,9 @@ def _refine_block(payload):
     clf = _classify.resolve(classifier) if strategy.needs_classifier else None
     labels, ranking, labeler = _engine.classify_cells(sub, mask, strategy, clf)
     t0 = time.perf_counter()
-    blk = _engine.run_engine(sub, strategy, mask, labels, labeler, "simultaneous", center, get_strategy("mp"),
-                             scale=scale, ranking=ranking)
+    blk = _engine.run_engine(
+        sub, strategy, mask, labels, labeler, "simultaneous", center, get_strategy("mp"), scale=scale, ranking=ranking
+    )
     # local edge -> global edge, and whether the block's edge runs against the global one
     l2g = np.empty(sub.n_edges, dtype=np.int64)
     flip = np.empty(sub.n_edges, dtype=bool)
@@ -155,9 +161,15 @@ def _refine_block(payload):
     fl = chain & flip[cef]
     pe, pq = blk.present >> 2, blk.present & 3
     out = dataclasses.replace(
-        blk, cells=cells, keys=gkeys, ce=np.where(chain, l2g[cef], -1), qa=np.where(fl, 4 - blk.qa, blk.qa),
-        qb=np.where(fl, 4 - blk.qb, blk.qb), parent=cells[blk.parent],
-        present=4 * l2g[pe] + np.where(flip[pe], 4 - pq, pq), interior_owner=cells[blk.interior_owner],
+        blk,
+        cells=cells,
+        keys=gkeys,
+        ce=np.where(chain, l2g[cef], -1),
+        qa=np.where(fl, 4 - blk.qa, blk.qa),
+        qb=np.where(fl, 4 - blk.qb, blk.qb),
+        parent=cells[blk.parent],
+        present=4 * l2g[pe] + np.where(flip[pe], 4 - pq, pq),
+        interior_owner=cells[blk.interior_owner],
     )
     return out, time.perf_counter() - t0
 
@@ -166,13 +178,38 @@ def _block_payload(mesh, cells, mask, strategy, classifier, center, scale):
     sub, k = mesh.ragged.take(cells)
     conn_g = mesh.connectivity[k]
     upts, inv = np.unique(conn_g, return_inverse=True)
-    return (cells, upts, mesh.points[upts], inv.astype(np.int64), sub.offsets, mesh.cell_edges[k],
-            mesh.cell_edge_sign[k], mask[cells], strategy, classifier, center, mesh.n_points, mesh.n_edges, scale)
+    return (
+        cells,
+        upts,
+        mesh.points[upts],
+        inv.astype(np.int64),
+        sub.offsets,
+        mesh.cell_edges[k],
+        mesh.cell_edge_sign[k],
+        mask[cells],
+        strategy,
+        classifier,
+        center,
+        mesh.n_points,
+        mesh.n_edges,
+        scale,
+    )
 
 
 # ----------------------------------------------------------------------------- refine: driver side
-def refine(mesh, strategy="cnn-rp", *, client, n_blocks=None, marked=None, classifier=None,
-           order="simultaneous", center="area", validate=True, result=False):
+def refine(
+    mesh,
+    strategy="cnn-rp",
+    *,
+    client,
+    n_blocks=None,
+    marked=None,
+    classifier=None,
+    order="simultaneous",
+    center="area",
+    validate=True,
+    result=False,
+):
     """Refine the marked cells of a mesh on a Dask cluster, exactly as ``pr.refine(..., order="simultaneous")``.
 
     Parameters
@@ -212,8 +249,10 @@ def refine(mesh, strategy="cnn-rp", *, client, n_blocks=None, marked=None, class
     if center not in CENTRES:
         raise InputError(f"center must be one of {', '.join(CENTRES)}, got {center!r}")
     if classifier is not None and not isinstance(classifier, (str, os.PathLike)):
-        raise InputError("distributed refinement needs the classifier's name or path (each worker loads its "
-                         f"own), got {type(classifier).__name__}")
+        raise InputError(
+            "distributed refinement needs the classifier's name or path (each worker loads its "
+            f"own), got {type(classifier).__name__}"
+        )
     if strategy.needs_classifier:
         _classify.resolve(classifier)  # an unknown name fails here, on the driver, with the list of names
     if isinstance(classifier, os.PathLike):
@@ -234,9 +273,13 @@ def refine(mesh, strategy="cnn-rp", *, client, n_blocks=None, marked=None, class
     t2 = time.perf_counter()
     res = _engine.merge_blocks(mesh, [blk for blk, _ in outs])
     t3 = time.perf_counter()
-    res.timings = {"validate": t1 - t0, "classify": sum(blk.classify_s for blk, _ in outs),
-                   "refine": (t3 - t1) - (t2 - t1) + max((sec for _, sec in outs), default=0.0),
-                   "workers": t2 - t1, "merge": t3 - t2}
+    res.timings = {
+        "validate": t1 - t0,
+        "classify": sum(blk.classify_s for blk, _ in outs),
+        "refine": (t3 - t1) - (t2 - t1) + max((sec for _, sec in outs), default=0.0),
+        "workers": t2 - t1,
+        "merge": t3 - t2,
+    }
     return res if result else res.mesh
 
 

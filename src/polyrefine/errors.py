@@ -1,4 +1,4 @@
-"""The project's own exceptions (docs/design.md §2.5).
+"""The project's own exceptions (docs/design.md#errors).
 
 Every check of user input raises :class:`InputError` or a subclass; it
 derives from :class:`ValueError`, so ``except ValueError`` keeps working.

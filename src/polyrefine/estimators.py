@@ -1,4 +1,4 @@
-"""Residual a posteriori error estimators for the VEM and PolyDG solutions (docs/design.md §4.31).
+"""Residual a posteriori error estimators for the VEM and PolyDG solutions (docs/design.md#estimators).
 
 Every estimator returns an :class:`Estimate`: one indicator ``eta_K`` per
 cell, computable from the discrete solution and the data only (no exact

@@ -3,7 +3,7 @@
 Every function works on *ragged* polygon data: the vertex coordinates of all
 polygons concatenated, ``xy`` of shape ``(n_idx, 2)``, and ``offsets`` of
 shape ``(n_polygons + 1,)`` so that polygon ``i`` owns the rows
-``xy[offsets[i]:offsets[i + 1]]`` (docs/design.md §2.1). ``offsets`` may also
+``xy[offsets[i]:offsets[i + 1]]`` (docs/design.md#ragged). ``offsets`` may also
 be a :class:`~polyrefine.ragged.Ragged`, whose cached index arrays are then
 reused; with ``offsets=None`` the first argument is anything the one coercer
 :func:`polyrefine.ragged.polygons` accepts (a
@@ -253,7 +253,7 @@ def is_convex(xy: ArrayLike, offsets: Offsets = None, tol: float = 1e-12) -> np.
 def is_simple(xy: ArrayLike, offsets: Offsets = None) -> np.ndarray:
     """Whether each polygon's boundary is simple: the one simplicity test of polyrefine.
 
-    Touching rule (docs/design.md §2.4): a polygon is simple when no two
+    Touching rule (docs/design.md#validation): a polygon is simple when no two
     non-adjacent edges meet, closed segments (a vertex lying on another
     edge counts as meeting), no edge has zero length (repeated consecutive
     vertex) and no two consecutive edges fold back onto each other (a
@@ -379,7 +379,9 @@ def _pairs_intersect(p, q, i, j, f1, f2, f3, f4):
     o = o.reshape(m, k * k)
     pos, neg = o > 0, o < 0
     # sign products of _orient: d1 d2 < 0 exactly when one is positive and the other negative (NaN: neither)
-    proper = ((pos[:, f1] & neg[:, f2]) | (neg[:, f1] & pos[:, f2])) & ((pos[:, f3] & neg[:, f4]) | (neg[:, f3] & pos[:, f4]))
+    proper = ((pos[:, f1] & neg[:, f2]) | (neg[:, f1] & pos[:, f2])) & (
+        (pos[:, f3] & neg[:, f4]) | (neg[:, f3] & pos[:, f4])
+    )
     hit = proper.any(axis=1)
     zero = o == 0
     rows = np.flatnonzero((zero[:, f1] | zero[:, f2] | zero[:, f3] | zero[:, f4]).any(axis=1))
@@ -398,7 +400,9 @@ def _pairs_intersect(p, q, i, j, f1, f2, f3, f4):
 
 
 def _orient(a, b, c):
-    return np.sign((b[..., 0] - a[..., 0]) * (c[..., 1] - a[..., 1]) - (b[..., 1] - a[..., 1]) * (c[..., 0] - a[..., 0]))
+    return np.sign(
+        (b[..., 0] - a[..., 0]) * (c[..., 1] - a[..., 1]) - (b[..., 1] - a[..., 1]) * (c[..., 0] - a[..., 0])
+    )
 
 
 def _on_segment(a, b, c):
@@ -427,7 +431,9 @@ def segments_intersect(p1: ArrayLike, p2: ArrayLike, p3: ArrayLike, p4: ArrayLik
     return proper | touch
 
 
-def points_in_polygons(points: ArrayLike, xy: ArrayLike, offsets: Offsets = None, which: ArrayLike | None = None) -> np.ndarray:
+def points_in_polygons(
+    points: ArrayLike, xy: ArrayLike, offsets: Offsets = None, which: ArrayLike | None = None
+) -> np.ndarray:
     """Even-odd point-in-polygon test, one point per polygon (or per ``which``).
 
     Parameters

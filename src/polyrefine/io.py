@@ -48,8 +48,17 @@ from .mesh import PolyMesh
 from .ragged import offsets_from_sizes
 from .version import __version__
 
-__all__ = ["FORMATS", "read", "write", "atomic_path", "sweep_temporaries", "publish_folder", "folder_marker",
-           "is_marked", "deferred_signals"]
+__all__ = [
+    "FORMATS",
+    "read",
+    "write",
+    "atomic_path",
+    "sweep_temporaries",
+    "publish_folder",
+    "folder_marker",
+    "is_marked",
+    "deferred_signals",
+]
 
 #: File extensions understood by :func:`read` and :func:`write`, and their format.
 FORMATS = {".vtu": "vtu", ".vtk": "vtk", ".off": "off", ".npz": "npz"}
@@ -195,7 +204,7 @@ def read(path, validate: bool = True, *, allow_holes: bool = False) -> PolyMesh:
         With ``validate``: accept any number of boundary loops (several
         pieces, or a ``.npz`` file whose cells do not have the holes it
         declares) instead of reporting a gap. Holes need no option: the
-        mesh declares the ones of the file (docs/design.md §4.30).
+        mesh declares the ones of the file (docs/design.md#domains).
 
     Returns
     -------
@@ -349,7 +358,7 @@ def _read_off(path):
             raise ValueError("vertex lines need 3 coordinates")
         sizes = np.empty(nf, dtype=np.int64)
         faces = []
-        for j, (lineno, t) in enumerate(body[nv : nv + nf]):
+        for j, (lineno, t) in enumerate(body[nv : nv + nf]):  # noqa: B007 (lineno: the error message)
             k = int(t[0])
             if len(t) < k + 1:
                 raise ValueError(f"face {j} announces {k} vertices but lists {len(t) - 1}")
@@ -415,7 +424,9 @@ def _check_data(data, n, kind, path):
     out = {}
     for name, values in (data or {}).items():
         if not isinstance(name, str) or not name or name != name.strip():
-            raise InputError(f"{path}: {kind} data names must be non-empty strings without surrounding spaces, got {name!r}")
+            raise InputError(
+                f"{path}: {kind} data names must be non-empty strings without surrounding spaces, got {name!r}"
+            )
         a = np.asarray(values)
         if a.dtype == bool:
             a = a.astype(np.uint8)
@@ -533,9 +544,11 @@ def _check_target(out: Path, kind: str, option: str) -> None:
         if not out.is_dir():
             raise InputError(f"{option} {out}: exists and is not a folder")
         if any(out.iterdir()) and not is_marked(out, kind):
-            raise InputError(f"{option} {out}: refusing to replace a non-empty folder that polyrefine {kind} did "
-                             f"not write (it has no {folder_marker(kind)} marker); choose another folder or delete "
-                             "it yourself")
+            raise InputError(
+                f"{option} {out}: refusing to replace a non-empty folder that polyrefine {kind} did "
+                f"not write (it has no {folder_marker(kind)} marker); choose another folder or delete "
+                "it yourself"
+            )
 
 
 def _check_out(out, kind: str, option: str) -> Path:
@@ -544,8 +557,10 @@ def _check_out(out, kind: str, option: str) -> Path:
     out = Path(os.path.abspath(out))
     cwd = Path(os.path.abspath(os.getcwd()))
     if not out.name or out == cwd or out in cwd.parents:
-        raise InputError(f"{option} {given}: is the current folder or one of its parents; pass a folder to create "
-                         f"or a previous polyrefine {kind} folder")
+        raise InputError(
+            f"{option} {given}: is the current folder or one of its parents; pass a folder to create "
+            f"or a previous polyrefine {kind} folder"
+        )
     parent = out.parent
     if parent.exists() and not parent.is_dir():
         raise InputError(f"{option} {given}: '{parent}' is not a folder")
@@ -576,7 +591,8 @@ class _FolderLock:
             import logging
 
             logging.getLogger(__name__).warning(
-                "cannot lock %s (%s); concurrent runs into it are not serialized", self.parent, exc)
+                "cannot lock %s (%s); concurrent runs into it are not serialized", self.parent, exc
+            )
         return self
 
     def __exit__(self, *exc):
@@ -622,8 +638,7 @@ def _temp_names(out: Path):
 
     base = re.escape(f".{out.name}.")
     host = re.escape(_host_tag())
-    return (re.compile(rf"^{base}tmp-(\d+)@{host}-[A-Za-z0-9_]+$"),
-            re.compile(rf"^{base}old-(\d+)@{host}$"))
+    return (re.compile(rf"^{base}tmp-(\d+)@{host}-[A-Za-z0-9_]+$"), re.compile(rf"^{base}old-(\d+)@{host}$"))
 
 
 def _sweep(out: Path, kind: str) -> list:

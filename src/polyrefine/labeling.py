@@ -42,8 +42,8 @@ of very unequal sizes. ``gamma`` (:data:`GAMMA`) weights it. The score of a
 label is the mean of its CNN-RP and CNN-MP scores (one classifier serves
 both strategies); a label none of whose rules is a real refinement of the
 cell is never chosen (``-inf``). ``BETA``, ``GAMMA`` and ``RHO_MAX`` were
-chosen by the study of ``benchmarks/labeling.py`` (docs/design.md
-§4.35, §4.50).
+chosen by the study of ``benchmarks/labeling.py``
+(docs/design.md#ranked-labels, docs/design.md#error-per-unknown).
 
 Optional one-step look-ahead (``lookahead=True``): the score of a rule adds
 the mean, over its children, of the best score of each child (the children
@@ -60,7 +60,8 @@ import numpy as np
 from . import quality, raster
 from .errors import InputError
 from .mesh import PolyMesh
-from .ragged import Ragged, polygons as _polygons
+from .ragged import Ragged
+from .ragged import polygons as _polygons
 
 __all__ = [
     "BETA",
@@ -79,9 +80,9 @@ __all__ = [
     "DATASET_DEFAULTS",
 ]
 
-#: Weight of the cost term log2(k rho^2) against the children quality Q (study: docs/design.md §4.35).
+#: Weight of the cost term log2(k rho^2) against the children quality Q (study: docs/design.md#ranked-labels).
 BETA = 0.15
-#: Weight of the error-per-unknown term log2(k E_children / E_parent) (study: docs/design.md §4.50).
+#: Weight of the error-per-unknown term log2(k E_children / E_parent) (study: docs/design.md#error-per-unknown).
 GAMMA = 0.3
 #: A rule is a real refinement of a cell when its largest child has at most this fraction of the parent's diameter.
 RHO_MAX = 0.75
@@ -222,8 +223,11 @@ def interpolation_error(polygons):
         q = 0.5 * np.einsum("ni,ij,nj->n", p, H, p)
         g = rag.sum(normal * (0.5 * (q + q[rag.next]))[:, None]) / area[:, None]
         # int |H x - g|^2 = tr(H^2 M2) - 2 g . H M1 + |E| |g|^2
-        consistency = (np.einsum("jk,njk->n", H @ H, second) - 2.0 * np.einsum("ni,ij,nj->n", g, H, first)
-                       + area * np.einsum("ni,ni->n", g, g))
+        consistency = (
+            np.einsum("jk,njk->n", H @ H, second)
+            - 2.0 * np.einsum("ni,ij,nj->n", g, H, first)
+            + area * np.einsum("ni,ni->n", g, g)
+        )
         r = q - np.einsum("ni,ni->n", g[rag.owner], p)
         r -= (rag.sum(r) / rag.sizes)[rag.owner]
         total += consistency + rag.sum(r * r)
@@ -244,12 +248,14 @@ def _cells_mesh(pts, rag):
     """The cells ``pts`` (ragged ``rag``) as they are, each with its own points (they may overlap: no two
     share an edge, so the engine refines each alone), counter-clockwise."""
     n = rag.n
-    area = np.add.reduceat(pts[:, 0] * pts[rag.next, 1] - pts[rag.next, 0] * pts[:, 1], rag.starts) if n else np.zeros(0)
+    area = (
+        np.add.reduceat(pts[:, 0] * pts[rag.next, 1] - pts[rag.next, 0] * pts[:, 1], rag.starts) if n else np.zeros(0)
+    )
     conn = np.arange(len(pts))
     if np.any(area < 0):
         cw = np.flatnonzero(area < 0)
         sub, rows = rag.take(cw)
-        rev = (sub.starts[sub.owner] + sub.ends[sub.owner] - 1 - np.arange(sub.n_idx))
+        rev = sub.starts[sub.owner] + sub.ends[sub.owner] - 1 - np.arange(sub.n_idx)
         conn = conn.copy()
         conn[rows] = rows[rev]
     return PolyMesh(pts, (conn, rag.offsets.copy()))
@@ -261,8 +267,16 @@ def _children(mesh, label, strategy, marked=None):
     The engine's guard is off: this measures the rule itself."""
     from .refinement import refine
 
-    res = refine(mesh, strategy, marked=marked, classifier=ConstantLabel(label), order="simultaneous",
-                 validate=False, result=True, guard=False)
+    res = refine(
+        mesh,
+        strategy,
+        marked=marked,
+        classifier=ConstantLabel(label),
+        order="simultaneous",
+        validate=False,
+        result=True,
+        guard=False,
+    )
     child = res.mesh
     n = mesh.n_cells
     k = np.bincount(child.parent, minlength=n)
@@ -298,8 +312,17 @@ def _score(q, k, rho, eff, beta, gamma, rho_max):
     return np.where((rho <= rho_max) & (k > 1), s, -np.inf)
 
 
-def rank_cells(polygons, labels=(3, 4, 5, 6), *, beta=BETA, gamma=GAMMA, rho_max=RHO_MAX, strategies=STRATEGIES,
-               lookahead=False, batch=20000):
+def rank_cells(
+    polygons,
+    labels=(3, 4, 5, 6),
+    *,
+    beta=BETA,
+    gamma=GAMMA,
+    rho_max=RHO_MAX,
+    strategies=STRATEGIES,
+    lookahead=False,
+    batch=20000,
+):
     """Label each cell by the rule whose refinement scores best (module docstring).
 
     Parameters
@@ -351,8 +374,16 @@ def rank_cells(polygons, labels=(3, 4, 5, 6), *, beta=BETA, gamma=GAMMA, rho_max
                 Q[idx, a, b], K[idx, a, b], R[idx, a, b] = q, k, rho
                 EFF[idx, a, b] = np.log2(k * e_children / e_parent)
                 if lookahead:
-                    inner = rank_cells(child, label_set, beta=beta, gamma=gamma, rho_max=rho_max,
-                                       strategies=strategies, lookahead=False, batch=batch)
+                    inner = rank_cells(
+                        child,
+                        label_set,
+                        beta=beta,
+                        gamma=gamma,
+                        rho_max=rho_max,
+                        strategies=strategies,
+                        lookahead=False,
+                        batch=batch,
+                    )
                     best = inner.rule_score.max(axis=(1, 2))
                     best = np.where(np.isfinite(best), best, -1.0)  # a child that cannot be refined costs a point
                     LA[idx, a, b] = np.bincount(child.parent, weights=best, minlength=len(idx)) / k
@@ -362,12 +393,26 @@ def rank_cells(polygons, labels=(3, 4, 5, 6), *, beta=BETA, gamma=GAMMA, rho_max
     feasible = np.isfinite(score).any(axis=1)
     best = np.where(feasible, np.argmax(np.where(np.isfinite(score), score, -np.inf), axis=1), 0)
     return Ranking(
-        labels=np.asarray(label_set)[best], label_set=label_set, strategies=strategies, score=score,
-        rule_score=rule, quality=Q, n_children=K, rho=R, efficiency=EFF, feasible=feasible,
-        params={"beta": float(beta), "gamma": float(gamma), "rho_max": float(rho_max), "strategies": list(strategies),
-                "lookahead": bool(lookahead), "criterion": "Q - beta log2(k rho^2) - gamma log2(k E_children / "
-                "E_parent), rho <= rho_max; Q = mean over UF CR APR MA ER NPD of (worst + mean)/2 over the children; "
-                "E = VEM interpolation error of quadratics; label score = mean over strategies"},
+        labels=np.asarray(label_set)[best],
+        label_set=label_set,
+        strategies=strategies,
+        score=score,
+        rule_score=rule,
+        quality=Q,
+        n_children=K,
+        rho=R,
+        efficiency=EFF,
+        feasible=feasible,
+        params={
+            "beta": float(beta),
+            "gamma": float(gamma),
+            "rho_max": float(rho_max),
+            "strategies": list(strategies),
+            "lookahead": bool(lookahead),
+            "criterion": "Q - beta log2(k rho^2) - gamma log2(k E_children / "
+            "E_parent), rho <= rho_max; Q = mean over UF CR APR MA ER NPD of (worst + mean)/2 over the children; "
+            "E = VEM interpolation error of quadratics; label score = mean over strategies",
+        },
     )
 
 
@@ -392,7 +437,7 @@ def real_refinement(polygons, labels, *, rho_max=RHO_MAX, strategies=STRATEGIES,
     ndarray of shape (n,), bool
         True where, with every strategy, the cell refined by its rule (simultaneous order, the engine's
         guard off) has more than one child and the largest child's diameter is at most ``rho_max`` times
-        the cell's: the test of the engine's guard (docs/design.md §4.53). One engine call per strategy
+        the cell's: the test of the engine's guard (docs/design.md#rule-guard). One engine call per strategy
         and distinct label, on the cells of that label only.
     """
     if isinstance(polygons, PolyMesh):
@@ -414,7 +459,7 @@ def real_refinement(polygons, labels, *, rho_max=RHO_MAX, strategies=STRATEGIES,
 
 
 def guarded_choice(proba, labels, polygons, *, rho_max=RHO_MAX, strategies=STRATEGIES):
-    """The most probable rule of each cell that is a real refinement (docs/design.md §4.53).
+    """The most probable rule of each cell that is a real refinement (docs/design.md#rule-guard).
 
     Parameters
     ----------
@@ -484,10 +529,10 @@ DATASET_DEFAULTS = dict(
     skew=(0.0, 0.4, 0.8, 1.5, 2.5),
     aspects=(1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0),
     # sheared and stretched grids: thin parallelograms with corners of 9.5-27 degrees and sides from 1:12 to
-    # 1.8:1, which the network labelled 3 before they were in the data (docs/design.md §4.51)
+    # 1.8:1, which the network labelled 3 before they were in the data (docs/design.md#corners-first)
     sheared_aspects=(0.5, 1.0, 2.0, 4.0),
     sheared_skews=(2.0, 3.5, 6.0),
-    distorted=(),  # opt-in, e.g. (4, 8, 16) with distortion (0.08, 0.12, 0.15): measured worse (docs/design.md §4.50)
+    distorted=(),  # opt-in, e.g. (4, 8, 16) with distortion (0.08, 0.12, 0.15): measured worse (docs/design.md#error-per-unknown)
     distortion=(0.08, 0.12, 0.15),
     large_voronoi=(2000, 2000, 2000),
     large_lloyd=(300,),
@@ -553,7 +598,7 @@ def _base_meshes(p, rng):
         out.append(("nonconvex", meshes.nonconvex(n)))
     for a in p["aspects"]:
         out.append(("rectangles", _rectangles(a)))
-    for s in p["seeds"]:
+    for _s in p["seeds"]:
         for n in p["voronoi"]:
             out.append(("voronoi", meshes.voronoi(n, rng=int(rng.integers(2**31)))))
         for n in p["smoothed_voronoi"]:
@@ -563,7 +608,7 @@ def _base_meshes(p, rng):
         out.append((f"large_voronoi{j}", meshes.voronoi(n, rng=int(rng.integers(2**31)))))
     for j, n in enumerate(p["large_lloyd"]):
         out.append((f"large_lloyd{j}", meshes.smoothed_voronoi(n, rng=int(rng.integers(2**31)), iterations=30)))
-    for s in p["seeds"]:
+    for _s in p["seeds"]:
         for n in p["quads"]:
             for noise in p["quad_noise"]:
                 for sk in p["skew"]:

@@ -61,8 +61,16 @@ except ImportError:  # pragma: no cover - a declared dependency, but the solvers
 
 from .errors import InputError
 
-__all__ = ["solve", "nested_dissection", "graph_nested_dissection", "direct_solve", "SOLVERS", "AUTO_DIRECT_MAX",
-           "AUTO_BLOCK_DIRECT_MAX", "auto_choice"]
+__all__ = [
+    "solve",
+    "nested_dissection",
+    "graph_nested_dissection",
+    "direct_solve",
+    "SOLVERS",
+    "AUTO_DIRECT_MAX",
+    "AUTO_BLOCK_DIRECT_MAX",
+    "auto_choice",
+]
 
 log = logging.getLogger(__name__)
 
@@ -193,7 +201,9 @@ def direct_solve(A, b, perm=None, static_pivoting=False):
         bp = b[perm]
         try:
             lu = spla.splu(
-                Ap, permc_spec="NATURAL", diag_pivot_thresh=0.0 if static_pivoting else 0.1,
+                Ap,
+                permc_spec="NATURAL",
+                diag_pivot_thresh=0.0 if static_pivoting else 0.1,
                 options=dict(SymmetricMode=True),
             )
             y = lu.solve(bp)
@@ -210,8 +220,10 @@ def direct_solve(A, b, perm=None, static_pivoting=False):
     try:
         lu = spla.splu(A, permc_spec="COLAMD")
     except RuntimeError as exc:  # SuperLU: "Factor is exactly singular"
-        raise InputError(f"the discrete system is singular ({exc}): is the mesh connected, without cracks, and "
-                         "does the problem fix the solution (Dirichlet data, pressure mean)?") from None
+        raise InputError(
+            f"the discrete system is singular ({exc}): is the mesh connected, without cracks, and "
+            "does the problem fix the solution (Dirichlet data, pressure mean)?"
+        ) from None
     x = lu.solve(b)
     return x + lu.solve(b - A @ x)
 
@@ -239,14 +251,21 @@ def _block_hierarchy(A, blocksize, B, symmetric):
         # pyamg warns when B has fewer columns than the block size (DG p >= 2 with B = 1, x, y): intended
         warnings.filterwarnings("ignore", message="Having less target vectors")
         # strength threshold AMG_STRENGTH_THETA and energy-minimizing prolongation smoothing (pyamg's defaults:
-        # 0 and Jacobi): SIPG p = 1 on Voronoi meshes, rtol 1e-10, one core, load ~1 (docs/design.md §4.38):
+        # 0 and Jacobi): SIPG p = 1 on Voronoi meshes, rtol 1e-10, one core, load ~1 (docs/design.md#block-amg):
         # 10^5 cells 78 -> 52 iterations, setup + solve 12.0 -> 8.9 s; 10^6 cells 91 -> 56 iterations,
         # 179 -> 131 s (setup 42.7 s of it); theta 0.08 alone 61 iterations at 10^5, with symmetric block
         # Gauss-Seidel 46-50 iterations but 153 s at 10^6 (dearer sweeps), theta 0.25 363 iterations
         # (SPD systems only; the nonsymmetric hierarchy keeps pyamg's defaults)
         tuned = dict(strength=("symmetric", {"theta": AMG_STRENGTH_THETA}), smooth="energy") if symmetric else {}
-        return pyamg.smoothed_aggregation_solver(Ab, B=B, symmetry="symmetric" if symmetric else "nonsymmetric",
-                                                 presmoother=pre, postsmoother=post, max_coarse=500, **tuned)
+        return pyamg.smoothed_aggregation_solver(
+            Ab,
+            B=B,
+            symmetry="symmetric" if symmetric else "nonsymmetric",
+            presmoother=pre,
+            postsmoother=post,
+            max_coarse=500,
+            **tuned,
+        )
 
 
 def _amg(A, b, symmetric, rtol, maxiter, blocksize=None, near_nullspace=None):
@@ -267,23 +286,26 @@ def _amg(A, b, symmetric, rtol, maxiter, blocksize=None, near_nullspace=None):
                 x, info = spla.cg(A, b, rtol=rtol, atol=0.0, M=M, maxiter=maxiter, callback=count)
                 name = "CG"
             else:
-                x, info = spla.gmres(A, b, rtol=rtol, atol=0.0, M=M, restart=50, maxiter=maxiter,
-                                     callback=count, callback_type="pr_norm")
+                x, info = spla.gmres(
+                    A, b, rtol=rtol, atol=0.0, M=M, restart=50, maxiter=maxiter, callback=count, callback_type="pr_norm"
+                )
                 name = "GMRES"
         elif symmetric:
             # strength threshold 0.08 (pyamg's default 0): VEM on Voronoi meshes, 2 cores, load ~2: 10^5 cells
             # 35 -> 21 iterations, 10^6 cells 54 -> 24 iterations and 42.5 -> 29.6 s (setup + solve); energy
             # prolongation smoothing also gives 29 iterations at 10^6 but costs more setup (30.7 s)
-            ml = pyamg.smoothed_aggregation_solver(A, symmetry="symmetric", max_coarse=500,
-                                                   strength=("symmetric", {"theta": AMG_STRENGTH_THETA}))
+            ml = pyamg.smoothed_aggregation_solver(
+                A, symmetry="symmetric", max_coarse=500, strength=("symmetric", {"theta": AMG_STRENGTH_THETA})
+            )
             M = ml.aspreconditioner(cycle="V")
             x, info = spla.cg(A, b, rtol=rtol, atol=0.0, M=M, maxiter=maxiter, callback=count)
             name = "CG"
         else:
             ml = pyamg.smoothed_aggregation_solver(A.tocsr(), symmetry="nonsymmetric", max_coarse=500)
             M = ml.aspreconditioner(cycle="V")
-            x, info = spla.gmres(A, b, rtol=rtol, atol=0.0, M=M, restart=50, maxiter=maxiter,
-                                 callback=count, callback_type="pr_norm")
+            x, info = spla.gmres(
+                A, b, rtol=rtol, atol=0.0, M=M, restart=50, maxiter=maxiter, callback=count, callback_type="pr_norm"
+            )
             name = "GMRES"
     if info != 0:
         raise RuntimeError(f"AMG-preconditioned {name} did not reach rtol={rtol} in {it[0]} iterations")
@@ -303,9 +325,21 @@ def auto_choice(n: int, *, ordered: bool, blocksize=None, symmetric: bool = True
     return "direct" if n <= AUTO_DIRECT_MAX else "amg-cg"
 
 
-def solve(A, b, solver: str = "auto", *, perm=None, coords=None, static_pivoting: bool = True,
-          symmetric: bool = True, rtol: float = 1e-10, maxiter: int = 1000, return_info: bool = False,
-          blocksize: int | None = None, near_nullspace=None):
+def solve(
+    A,
+    b,
+    solver: str = "auto",
+    *,
+    perm=None,
+    coords=None,
+    static_pivoting: bool = True,
+    symmetric: bool = True,
+    rtol: float = 1e-10,
+    maxiter: int = 1000,
+    return_info: bool = False,
+    blocksize: int | None = None,
+    near_nullspace=None,
+):
     """Solve the sparse system ``A x = b``.
 
     Parameters
@@ -365,8 +399,9 @@ def solve(A, b, solver: str = "auto", *, perm=None, coords=None, static_pivoting
     elif solver == "nested-dissection":
         if perm is None:
             if coords is None:
-                raise InputError("solver 'nested-dissection' needs an elimination order perm "
-                                 "or coordinates of the unknowns")
+                raise InputError(
+                    "solver 'nested-dissection' needs an elimination order perm or coordinates of the unknowns"
+                )
             perm = graph_nested_dissection(A, coords)
         x = direct_solve(A, b, perm, static_pivoting=static_pivoting)
     else:

@@ -29,11 +29,11 @@ Conventions (shared by every module of polyrefine):
   its boundary is one counter-clockwise loop plus ``n_holes`` clockwise ones;
   :meth:`PolyMesh.is_valid` holds the mesh to that count.
 
-A mesh is immutable (docs/design.md §2.2): the constructor copies its arrays
+A mesh is immutable (docs/design.md#mesh): the constructor copies its arrays
 and marks them, and every cached array, read-only; transforms build new
 meshes (:meth:`PolyMesh.with_data`, :meth:`PolyMesh.with_parent`). The
 constructor only checks shapes; :meth:`PolyMesh.is_valid` runs the full
-check (:mod:`polyrefine.validation`, docs/design.md §2.4).
+check (:mod:`polyrefine.validation`, docs/design.md#validation).
 """
 
 from __future__ import annotations
@@ -58,7 +58,7 @@ _EMPTY = MappingProxyType({})
 
 
 class PolyMesh:
-    """A 2D polygonal mesh, immutable (docs/design.md §2.2).
+    """A 2D polygonal mesh, immutable (docs/design.md#mesh).
 
     Parameters
     ----------
@@ -481,7 +481,7 @@ class PolyMesh:
         is computed, at any size); and the boundary topology the mesh
         declares: one counter-clockwise loop (one piece) and
         :attr:`n_holes` clockwise loops (its holes). The checks live in
-        :mod:`polyrefine.validation` (docs/design.md §2.4);
+        :mod:`polyrefine.validation` (docs/design.md#validation);
         :func:`polyrefine.validation.defects` lists the defects as typed
         records.
 

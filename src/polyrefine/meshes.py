@@ -113,7 +113,7 @@ HOLE = (0.25, 0.75)
 
 
 def domain(name="square"):
-    """The shapely Polygon of a built-in domain (docs/design.md §4.30).
+    """The shapely Polygon of a built-in domain (docs/design.md#domains).
 
     Parameters
     ----------
@@ -168,20 +168,14 @@ def _as_domain(dom):
         poly = domain(dom)
         return poly, dom.lower() == "square"
     if not isinstance(dom, shapely.Polygon):
-        raise InputError(
-            f"domain must be a name ({', '.join(DOMAINS)}) or a shapely Polygon, not {type(dom).__name__}"
-        )
+        raise InputError(f"domain must be a name ({', '.join(DOMAINS)}) or a shapely Polygon, not {type(dom).__name__}")
     if dom.is_empty or not dom.is_valid or not dom.area > 0:
         raise InputError(f"domain must be a valid shapely Polygon of positive area ({shapely.is_valid_reason(dom)})")
     xy = shapely.get_coordinates(dom)
     if not np.isfinite(xy).all():
         raise InputError("domain has non-finite coordinates")
     poly = shapely.orient_polygons(dom)
-    square = (
-        len(poly.interiors) == 0
-        and len(poly.exterior.coords) == 5
-        and shapely.equals(poly, domain("square"))
-    )
+    square = len(poly.interiors) == 0 and len(poly.exterior.coords) == 5 and shapely.equals(poly, domain("square"))
     return poly, bool(square)
 
 
@@ -266,8 +260,9 @@ def _grid_triangles(nx, ny, bounds, diagonal, poly):
         t = np.arange(nx + 1) / nx
         gx, gy = np.meshgrid(t, t, indexing="xy")
     else:  # x0 + w * (i / nx): grid lines through the domain's corners land exactly on them
-        gx, gy = np.meshgrid(x0 + (x1 - x0) * (np.arange(nx + 1) / nx),
-                             y0 + (y1 - y0) * (np.arange(ny + 1) / ny), indexing="xy")
+        gx, gy = np.meshgrid(
+            x0 + (x1 - x0) * (np.arange(nx + 1) / nx), y0 + (y1 - y0) * (np.arange(ny + 1) / ny), indexing="xy"
+        )
     points = np.stack([gx.ravel(), gy.ravel()], axis=1)
     j, i = np.divmod(np.arange(nx * ny), nx)
     a = j * (nx + 1) + i  # lower-left corner of square (i, j)
@@ -280,8 +275,10 @@ def _grid_triangles(nx, ny, bounds, diagonal, poly):
         cell_area = ((x1 - x0) / nx) * ((y1 - y0) / ny)
         boxes = shapely.box(points[a[keep], 0], points[a[keep], 1], points[c[keep], 0], points[c[keep], 1])
         inside = shapely.area(shapely.intersection(boxes, poly))
-        if not (np.all(np.abs(inside - cell_area) <= 1e-12 * cell_area)
-                and abs(keep.sum() * cell_area - poly.area) <= 1e-12 * poly.area):
+        if not (
+            np.all(np.abs(inside - cell_area) <= 1e-12 * cell_area)
+            and abs(keep.sum() * cell_area - poly.area) <= 1e-12 * poly.area
+        ):
             return None
         i, j, a, b, c, d = i[keep], j[keep], a[keep], b[keep], c[keep], d[keep]
     slash = np.stack([np.stack([a, b, c], 1), np.stack([a, c, d], 1)], axis=1)
@@ -335,12 +332,16 @@ def _delaunay_triangles(poly, h):
     cen = pts[tri].mean(axis=1)
     tri = tri[shapely.contains_xy(poly, cen[:, 0], cen[:, 1])]
     xy = pts[tri]
-    area = 0.5 * ((xy[:, 1, 0] - xy[:, 0, 0]) * (xy[:, 2, 1] - xy[:, 0, 1])
-                  - (xy[:, 2, 0] - xy[:, 0, 0]) * (xy[:, 1, 1] - xy[:, 0, 1]))
+    area = 0.5 * (
+        (xy[:, 1, 0] - xy[:, 0, 0]) * (xy[:, 2, 1] - xy[:, 0, 1])
+        - (xy[:, 2, 0] - xy[:, 0, 0]) * (xy[:, 1, 1] - xy[:, 0, 1])
+    )
     tri[area < 0] = tri[area < 0][:, ::-1]
     inside = shapely.area(shapely.intersection(shapely.polygons(pts[tri]), poly))
-    if not (np.allclose(inside, np.abs(area), rtol=1e-9, atol=1e-12 * poly.area)
-            and abs(np.abs(area).sum() - poly.area) <= 1e-9 * poly.area):
+    if not (
+        np.allclose(inside, np.abs(area), rtol=1e-9, atol=1e-12 * poly.area)
+        and abs(np.abs(area).sum() - poly.area) <= 1e-9 * poly.area
+    ):
         raise MeshError("triangles: the Delaunay triangulation does not conform to the domain; use a larger n")
     used = geometry.unique_sorted(tri.ravel())
     renumber = np.full(len(pts), -1, dtype=np.int64)
@@ -643,7 +644,7 @@ def _corner_seeds(seeds, poly):
         raise RuntimeError("could not place the corner seeds")
     out = np.concatenate([rest, pair.reshape(-1, 2)])
     fixed = np.zeros(len(out), dtype=bool)
-    fixed[len(rest):] = True
+    fixed[len(rest) :] = True
     return out, fixed, v, rho
 
 

@@ -31,8 +31,13 @@ MAX_PIXELS = 100_000_000
 _VECTOR = {"pdf", "svg", "svgz", "eps", "ps", "pgf"}
 
 #: What :func:`savefig` fixes so that the same figure gives the same bytes: no creation date, fixed SVG ids.
-_DETERMINISTIC_METADATA = {"pdf": {"CreationDate": None}, "svg": {"Date": None}, "svgz": {"Date": None},
-                           "eps": {"CreationDate": None}, "ps": {"CreationDate": None}}
+_DETERMINISTIC_METADATA = {
+    "pdf": {"CreationDate": None},
+    "svg": {"Date": None},
+    "svgz": {"Date": None},
+    "eps": {"CreationDate": None},
+    "ps": {"CreationDate": None},
+}
 
 #: Kinds of distribution plot accepted by :func:`plot_metrics`.
 KINDS = ("box", "violin", "hist")
@@ -263,8 +268,10 @@ def savefig(fig, path, dpi=150, **kwargs):
     if fmt not in _VECTOR:
         w, h = (float(x) * dpi for x in fig.get_size_inches())
         if w * h > MAX_PIXELS or max(w, h) >= 2**16:
-            raise InputError(f"{path}: an image of {w:,.0f} x {h:,.0f} pixels at dpi {dpi:g} is too large (at most "
-                             f"{MAX_PIXELS:,} pixels and 65535 per side); use a smaller dpi")
+            raise InputError(
+                f"{path}: an image of {w:,.0f} x {h:,.0f} pixels at dpi {dpi:g} is too large (at most "
+                f"{MAX_PIXELS:,} pixels and 65535 per side); use a smaller dpi"
+            )
     meta = {**_DETERMINISTIC_METADATA.get(fmt, {}), **(kwargs.pop("metadata", None) or {})}
     if meta:
         kwargs["metadata"] = meta

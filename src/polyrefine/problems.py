@@ -1,4 +1,4 @@
-"""Manufactured problems on the unit square (paper section 6, docs/design.md §4.9) and on the L-shape (§4.30).
+"""Manufactured problems on the unit square (paper section 6, docs/design.md#problems) and on the L-shape (docs/design.md#domains).
 
 A :class:`Problem` bundles an exact solution with its gradient, the source
 term and the data of the PDE, all as vectorized callables of ``(x, y)``
@@ -251,33 +251,56 @@ def _zero(x, y):
     return np.zeros(np.broadcast(x, y).shape)
 
 
-#: Mean of the Stokes pressure over (0,1)^2 (docs/design.md §4.9), by adaptive quadrature.
+#: Mean of the Stokes pressure over (0,1)^2 (docs/design.md#problems), by adaptive quadrature.
 STOKES_P_MEAN = -0.0168365853739
 
 PROBLEMS = {
     "sine": Problem(
-        _sine_u, _sine_grad, _sine_f, name="sine",
+        _sine_u,
+        _sine_grad,
+        _sine_f,
+        name="sine",
         description="Poisson, u = sin(pi x) sin(pi y), homogeneous Dirichlet data",
     ),
     "boundary_layer": Problem(
-        _bl_u, _bl_grad, _bl_f, name="boundary_layer",
+        _bl_u,
+        _bl_grad,
+        _bl_f,
+        name="boundary_layer",
         description="Poisson, u = (1 - exp(-10x))(x - 1) sin(pi y), a boundary layer at x = 0",
     ),
     "advection": Problem(
-        _adv_u, _adv_grad, _adv_f, beta=(1.0, 0.0), name="advection",
+        _adv_u,
+        _adv_grad,
+        _adv_f,
+        beta=(1.0, 0.0),
+        name="advection",
         description="advection-diffusion -Lap u + d/dx u = f, u = (x - 1)(1 - exp(2x)) sin(pi y)",
     ),
     "stokes": Problem(
-        _stokes_u, _stokes_grad, _stokes_f, p=_stokes_p, p_mean=STOKES_P_MEAN, name="stokes",
+        _stokes_u,
+        _stokes_grad,
+        _stokes_f,
+        p=_stokes_p,
+        p_mean=STOKES_P_MEAN,
+        name="stokes",
         description="steady Stokes, u = (-cos 2pi x sin 2pi y, sin 2pi x cos 2pi y), p = 1 - exp(-phi)",
     ),
     "lshape": Problem(
-        _corner_u, _corner_grad, _zero, name="lshape", domain="lshape",
+        _corner_u,
+        _corner_grad,
+        _zero,
+        name="lshape",
+        domain="lshape",
         description="Laplace on the L-shape, corner singularity u = r^(2/3) sin(2 theta / 3) at (0, 0), "
         "theta in [0, 3 pi / 2] from the positive x axis (branch cut theta = -pi/4), f = 0, g = u",
     ),
     "lshape_smooth": Problem(
-        _sine_u, _sine_grad, _sine_f, name="lshape_smooth", domain="lshape",
+        _sine_u,
+        _sine_grad,
+        _sine_f,
+        name="lshape_smooth",
+        domain="lshape",
         description="Poisson on the L-shape, u = sin(pi x) sin(pi y), f = 2 pi^2 u, g = u (= 0 on its boundary)",
     ),
 }

@@ -52,8 +52,15 @@ from scipy.special import roots_jacobi
 from . import geometry
 from .errors import InputError
 
-__all__ = ["triangle_rule", "triangulate", "cell_quadrature", "Triangulation", "CellQuadrature", "line_rule",
-           "edge_quadrature"]
+__all__ = [
+    "triangle_rule",
+    "triangulate",
+    "cell_quadrature",
+    "Triangulation",
+    "CellQuadrature",
+    "line_rule",
+    "edge_quadrature",
+]
 
 
 # ------------------------------------------------------------ triangle rules
@@ -100,9 +107,7 @@ def _rule(degree):
     if degree <= 4:
         # Dunavant (1985), 6 points, degree 4
         a, b = 0.445948490915965, 0.091576213509771
-        return _symmetric_rule(
-            [((a, a, 1 - 2 * a), 0.223381589678011), ((b, b, 1 - 2 * b), 0.109951743655322)]
-        )
+        return _symmetric_rule([((a, a, 1 - 2 * a), 0.223381589678011), ((b, b, 1 - 2 * b), 0.109951743655322)])
     if degree == 5:
         # Radon's 7-point rule, closed-form nodes and weights
         r = np.sqrt(15.0)
@@ -319,6 +324,7 @@ def _ear_clip(P, ids, chunk_entries=4_000_000):
         C = P[rows[:, None], nxt]
         cross = 2.0 * _tri_area(A, B, C)
         convex = active & (cross > eps)
+
         # orientation of every vertex j against the three sides of candidate ear i: (m, k_i, k_j)
         def side(p, q):
             return (q[..., 0:1] - p[..., 0:1]) * (Y - p[..., 1:2]) - (q[..., 1:2] - p[..., 1:2]) * (X - p[..., 0:1])
@@ -357,8 +363,9 @@ def _ear_clip(P, ids, chunk_entries=4_000_000):
     last = 2.0 * _tri_area(P[rows, a], P[rows, i], P[rows, b])
     if np.any(last <= eps):
         bad = int(ids[np.flatnonzero(last <= eps)[0]])
-        raise InputError(f"polygon {bad}: ear clipping left a degenerate triangle "
-                         "(is it simple and counter-clockwise?)")
+        raise InputError(
+            f"polygon {bad}: ear clipping left a degenerate triangle (is it simple and counter-clockwise?)"
+        )
     return out
 
 
@@ -427,8 +434,9 @@ class CellQuadrature:
         if values.ndim >= 2 and values.shape[:2] == self.tri_weights.shape and values.shape[:1] != self.weights.shape:
             values = values.reshape((len(self.weights),) + values.shape[2:])
         if values.shape[:1] != self.weights.shape:
-            raise InputError(f"values must have {len(self.weights)} rows (one per quadrature point), "
-                             f"got {values.shape}")
+            raise InputError(
+                f"values must have {len(self.weights)} rows (one per quadrature point), got {values.shape}"
+            )
         flat = values.reshape(len(self.weights), -1) * self.weights[:, None]
         out = np.stack(
             [np.bincount(self.cell, weights=flat[:, j], minlength=self.n_cells) for j in range(flat.shape[1])], axis=1
@@ -436,8 +444,9 @@ class CellQuadrature:
         return out.reshape((self.n_cells,) + values.shape[1:])
 
 
-def cell_quadrature(polygons, offsets=None, degree: int = 2, *, triangulation: Triangulation | None = None,
-                    contraction: str = "matmul"):
+def cell_quadrature(
+    polygons, offsets=None, degree: int = 2, *, triangulation: Triangulation | None = None, contraction: str = "matmul"
+):
     """Quadrature points and weights on every polygon, exact to ``degree``.
 
     Parameters
@@ -454,7 +463,7 @@ def cell_quadrature(polygons, offsets=None, degree: int = 2, *, triangulation: T
         give the same points up to the last bit (einsum sums the three terms
         in another order); the VEM has always used "matmul" and PolyDG
         "einsum", and each keeps its own so that every published number stays
-        bit-identical (docs/design.md §4.46).
+        bit-identical (docs/design.md#quadrature-contractions).
 
     Returns
     -------
@@ -471,7 +480,9 @@ def cell_quadrature(polygons, offsets=None, degree: int = 2, *, triangulation: T
         pts = np.einsum("qk,tkd->tqd", bary, V).reshape(-1, 2)
     weights = (tri.areas[:, None] * w[None, :]).ravel()
     cell = np.repeat(tri.cell, len(w))
-    return CellQuadrature(points=pts, weights=weights, cell=cell, n_cells=tri.n_cells, degree=int(degree), triangulation=tri)
+    return CellQuadrature(
+        points=pts, weights=weights, cell=cell, n_cells=tri.n_cells, degree=int(degree), triangulation=tri
+    )
 
 
 # ------------------------------------------------------------ edges

@@ -1,4 +1,4 @@
-"""The ragged-array vocabulary shared by the whole library (docs/design.md §2.1).
+"""The ragged-array vocabulary shared by the whole library (docs/design.md#ragged).
 
 Polygons, cells, refinement chains and batches of children are all *ragged*:
 the entries of every segment concatenated into one flat array, and
@@ -198,7 +198,9 @@ class Ragged:
             yield int(k), ids, self.starts[ids][:, None] + np.arange(k, dtype=np.int64)
 
 
-def polygons(polys: object, offsets: ArrayLike | Ragged | None = None, *, check: bool = False) -> tuple[np.ndarray, Ragged]:
+def polygons(
+    polys: object, offsets: ArrayLike | Ragged | None = None, *, check: bool = False
+) -> tuple[np.ndarray, Ragged]:
     """The one coercer of polygon input: ``(xy, Ragged)`` from any accepted form.
 
     Parameters
@@ -242,11 +244,18 @@ object with a ``polygons()`` method, tuple (xy, offsets), or ndarray of shape (n
         xy, rag = _coords(polys.reshape(n * k, 2), "polygon coordinates"), Ragged(np.arange(n + 1) * k, check=False)
     elif hasattr(polys, "connectivity") and hasattr(polys, "offsets") and hasattr(polys, "points"):
         rag = getattr(polys, "ragged", None)
-        xy, rag = polys.points[polys.connectivity], rag if isinstance(rag, Ragged) else Ragged(polys.offsets, check=False)
+        xy, rag = (
+            polys.points[polys.connectivity],
+            rag if isinstance(rag, Ragged) else Ragged(polys.offsets, check=False),
+        )
     elif hasattr(polys, "polygons") and callable(polys.polygons):
         return polygons(polys.polygons(), check=check)
-    elif (isinstance(polys, tuple) and len(polys) == 2 and (isinstance(polys[1], Ragged) or np.ndim(polys[1]) == 1)
-          and np.ndim(polys[0]) == 2):
+    elif (
+        isinstance(polys, tuple)
+        and len(polys) == 2
+        and (isinstance(polys[1], Ragged) or np.ndim(polys[1]) == 1)
+        and np.ndim(polys[0]) == 2
+    ):
         xy = _coords(polys[0], "polygon coordinates")
         rag = polys[1] if isinstance(polys[1], Ragged) else Ragged(polys[1])
         if rag.n_idx != len(xy):

@@ -1,4 +1,4 @@
-"""Polygons to binary images (paper section 2, docs/design.md §4.1).
+"""Polygons to binary images (paper section 2, docs/design.md#rasterization).
 
 Each polygon is scaled and translated into the unit box keeping its aspect
 ratio (the longest side of its bounding box becomes 1 and the box is centred),

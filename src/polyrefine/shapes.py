@@ -1,4 +1,4 @@
-"""Synthetic dataset of perturbed regular polygons (paper section 4, docs/design.md §4.2).
+"""Synthetic dataset of perturbed regular polygons (paper section 4, docs/design.md#dataset).
 
 A sample of class ``L`` starts from the regular ``L``-gon and goes through,
 in this order:
@@ -170,8 +170,12 @@ class Dataset:
         """The samples ``index`` (an integer array), in that order."""
         index = np.asarray(index, dtype=np.int64)
         sub, rows = Ragged(self.offsets, check=False).take(index)
-        return Dataset(self.xy[rows], sub.offsets.copy(), self.labels[index].copy(),
-                       None if self.scores is None else self.scores[index].copy())
+        return Dataset(
+            self.xy[rows],
+            sub.offsets.copy(),
+            self.labels[index].copy(),
+            None if self.scores is None else self.scores[index].copy(),
+        )
 
 
 def regular_polygon(n, angle=0.0):

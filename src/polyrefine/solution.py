@@ -53,8 +53,16 @@ if TYPE_CHECKING:  # type names only: solution sits below mesh and problems in t
 #: User data: a vectorized callable of ``(x, y)`` or a constant.
 Field = Callable[..., Any] | float | ArrayLike
 
-__all__ = ["Solution", "SolutionBase", "COMMON_KEYS", "STOKES_KEYS", "field_values", "pair_values", "locate",
-           "check_cells"]
+__all__ = [
+    "Solution",
+    "SolutionBase",
+    "COMMON_KEYS",
+    "STOKES_KEYS",
+    "field_values",
+    "pair_values",
+    "locate",
+    "check_cells",
+]
 
 #: error keys every scalar solution reports
 COMMON_KEYS = ("l2", "h1", "energy")

@@ -13,7 +13,7 @@ Methods and problem kinds
   (:func:`polyrefine.dg.solve_advection_diffusion`), Stokes
   (:func:`polyrefine.dg.solve_stokes`); degree 1 by default, 2 for Stokes.
 
-The diffusion coefficient is the problem's ``nu`` (docs/design.md §4.44):
+The diffusion coefficient is the problem's ``nu`` (docs/design.md#diffusion-degree):
 the PolyDG Poisson and advection-diffusion solvers take it; the VEM and the
 Stokes solver are written for ``nu = 1`` and refuse any other value.
 
@@ -45,7 +45,7 @@ METHODS = ("vem", "dg")
 
 
 def problem_kind(problem: Problem) -> str:
-    """"stokes", "advection" or "poisson" for a :class:`~polyrefine.problems.Problem`."""
+    """ "stokes", "advection" or "poisson" for a :class:`~polyrefine.problems.Problem`."""
     if getattr(problem, "is_stokes", False):
         return "stokes"
     if getattr(problem, "beta", None) is not None:
@@ -58,8 +58,10 @@ def as_problem(problem: str | Problem) -> Problem:
     if isinstance(problem, str):
         return _problems.get(problem)
     if not isinstance(problem, _problems.Problem):
-        raise InputError(f"problem must be a name ({', '.join(_problems.PROBLEMS)}) or a polyrefine.problems.Problem, "
-                         f"not {type(problem).__name__}")
+        raise InputError(
+            f"problem must be a name ({', '.join(_problems.PROBLEMS)}) or a polyrefine.problems.Problem, "
+            f"not {type(problem).__name__}"
+        )
     return problem
 
 
@@ -77,11 +79,13 @@ def check_method(method: str, problem: Problem, degree: int | None = None) -> tu
     kind = problem_kind(problem)
     if method == "vem":
         if kind == "advection":
-            raise InputError(f"problem {problem.name!r} has an advection term; the VEM solver handles Poisson only "
-                             "(use method='dg')")
+            raise InputError(
+                f"problem {problem.name!r} has an advection term; the VEM solver handles Poisson only (use method='dg')"
+            )
         if kind == "stokes":
-            raise InputError(f"problem {problem.name!r} is a Stokes problem; the VEM solver handles Poisson only "
-                             "(use method='dg')")
+            raise InputError(
+                f"problem {problem.name!r} is a Stokes problem; the VEM solver handles Poisson only (use method='dg')"
+            )
         if degree not in (None, 1):
             raise InputError(f"the VEM solver is lowest order (degree 1), not degree {degree!r}")
         degree = 1
@@ -96,8 +100,14 @@ def check_method(method: str, problem: Problem, degree: int | None = None) -> tu
     return kind, int(degree)
 
 
-def solve(mesh: PolyMesh, problem: str | Problem, method: str = "vem", degree: int | None = None, solver: str = "auto",
-          **options: Any) -> Solution:
+def solve(
+    mesh: PolyMesh,
+    problem: str | Problem,
+    method: str = "vem",
+    degree: int | None = None,
+    solver: str = "auto",
+    **options: Any,
+) -> Solution:
     """Solve a problem on a mesh with a method.
 
     Parameters
@@ -127,6 +137,7 @@ def solve(mesh: PolyMesh, problem: str | Problem, method: str = "vem", degree: i
     if kind == "stokes":
         return dg.solve_stokes(mesh, problem.f, problem.g, degree=degree, solver=solver, **options)
     if kind == "advection":
-        return dg.solve_advection_diffusion(mesh, problem.f, problem.beta, g=problem.g, degree=degree, nu=problem.nu,
-                                            solver=solver, **options)
+        return dg.solve_advection_diffusion(
+            mesh, problem.f, problem.beta, g=problem.g, degree=degree, nu=problem.nu, solver=solver, **options
+        )
     return dg.solve_poisson(mesh, problem.f, g=problem.g, degree=degree, nu=problem.nu, solver=solver, **options)

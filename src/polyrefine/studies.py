@@ -1,4 +1,4 @@
-"""Estimator-driven adaptivity on the L-shaped domain: the study and its figures (docs/design.md §4.12, §4.31).
+"""Estimator-driven adaptivity on the L-shaped domain: the study and its figures (docs/design.md#adaptivity, docs/design.md#estimators).
 
 :func:`lshape_study` runs, for each method (VEM, PolyDG p = 1) and each
 strategy (MP, CNN-MP, CNN-RP), the residual-estimator loop with bulk marking
@@ -32,8 +32,18 @@ from .mesh import PolyMesh
 from .plot import plot_mesh, savefig
 from .refinement.strategy import CNN_MP, CNN_RP, MP
 
-__all__ = ["lshape_mesh", "lshape_problem", "smooth_problem", "lshape_study", "curve_of", "figure_convergence",
-           "figure_effectivity", "figure_meshes", "METHODS", "STRATEGIES"]
+__all__ = [
+    "lshape_mesh",
+    "lshape_problem",
+    "smooth_problem",
+    "lshape_study",
+    "curve_of",
+    "figure_convergence",
+    "figure_effectivity",
+    "figure_meshes",
+    "METHODS",
+    "STRATEGIES",
+]
 
 METHODS = ("vem", "dg")
 #: The built-in strategies of :data:`polyrefine.refinement.STRATEGIES`, in the registry's order.
@@ -100,10 +110,22 @@ def curve_of(hist) -> dict:
     return out
 
 
-def lshape_study(methods=METHODS, strategies=STRATEGIES, *, mesh: PolyMesh | None = None, theta: float = 0.5,
-                 max_ndofs: int = 4000, max_steps: int = 60, uniform_steps: int = 3, classifier=None,
-                 problem=None, smooth=None, smooth_steps: int = 12, order: str = "simultaneous",
-                 progress=None) -> dict:
+def lshape_study(
+    methods=METHODS,
+    strategies=STRATEGIES,
+    *,
+    mesh: PolyMesh | None = None,
+    theta: float = 0.5,
+    max_ndofs: int = 4000,
+    max_steps: int = 60,
+    uniform_steps: int = 3,
+    classifier=None,
+    problem=None,
+    smooth=None,
+    smooth_steps: int = 12,
+    order: str = "simultaneous",
+    progress=None,
+) -> dict:
     """Uniform vs estimator-driven (residual + bulk) refinement on the L-shape, with effectivities.
 
     Parameters
@@ -131,7 +153,7 @@ def lshape_study(methods=METHODS, strategies=STRATEGIES, *, mesh: PolyMesh | Non
         Refinement order (:func:`polyrefine.refine`). Simultaneous by default: in the paper's sequential
         order MP's children accumulate the hanging nodes of earlier neighbours and the adaptive MP rate
         drops to about 0.40 (measured: VEM 0.41 / 0.40 second half, PolyDG 0.42 / 0.40, against 0.48 /
-        0.47 simultaneous; docs/design.md §4.31).
+        0.47 simultaneous; docs/design.md#estimators).
     progress : callable, optional
         ``progress(label)`` after each run.
 
@@ -151,27 +173,63 @@ def lshape_study(methods=METHODS, strategies=STRATEGIES, *, mesh: PolyMesh | Non
         for strategy in strategies:
             common = dict(classifier=classifier, estimator="residual", order=order)
             uni = adapt.run(mesh, problem, method, strategy, steps=uniform_steps, **common)
-            ada = adapt.run(mesh, problem, method, strategy, steps=max_steps, marking="bulk", theta=theta,
-                            max_ndofs=max_ndofs, **common)
-            smo = adapt.run(mesh, smooth, method, strategy, steps=smooth_steps, marking="bulk", theta=theta,
-                            max_ndofs=max_ndofs, **common)
+            ada = adapt.run(
+                mesh,
+                problem,
+                method,
+                strategy,
+                steps=max_steps,
+                marking="bulk",
+                theta=theta,
+                max_ndofs=max_ndofs,
+                **common,
+            )
+            smo = adapt.run(
+                mesh,
+                smooth,
+                method,
+                strategy,
+                steps=smooth_steps,
+                marking="bulk",
+                theta=theta,
+                max_ndofs=max_ndofs,
+                **common,
+            )
             c = {"uniform": curve_of(uni), "adaptive": curve_of(ada), "smooth": curve_of(smo)}
             curves[method][strategy] = c
             meshes[method][strategy] = ada.meshes[-1]
             a, s = c["adaptive"], c["smooth"]
-            table.append({
-                "method": method, "strategy": strategy, "steps": len(ada) - 1, "ndofs": a["ndofs"][-1],
-                "rate_uniform": c["uniform"]["rate"], "rate": a["rate"], "rate_asymptotic": a["rate_asymptotic"],
-                "estimator_rate_asymptotic": a["estimator_rate_asymptotic"],
-                "effectivity_lshape": a.get("effectivity_range"), "band_lshape": a.get("effectivity_band"),
-                "effectivity_smooth": s.get("effectivity_range"), "band_smooth": s.get("effectivity_band"),
-                "final_valid": bool(ada.meshes[-1].is_valid()),
-            })
+            table.append(
+                {
+                    "method": method,
+                    "strategy": strategy,
+                    "steps": len(ada) - 1,
+                    "ndofs": a["ndofs"][-1],
+                    "rate_uniform": c["uniform"]["rate"],
+                    "rate": a["rate"],
+                    "rate_asymptotic": a["rate_asymptotic"],
+                    "estimator_rate_asymptotic": a["estimator_rate_asymptotic"],
+                    "effectivity_lshape": a.get("effectivity_range"),
+                    "band_lshape": a.get("effectivity_band"),
+                    "effectivity_smooth": s.get("effectivity_range"),
+                    "band_smooth": s.get("effectivity_band"),
+                    "final_valid": bool(ada.meshes[-1].is_valid()),
+                }
+            )
             if progress is not None:
                 progress(f"{method}/{strategy}")
-    settings = {"problem": problem.name, "smooth": smooth.name, "theta": float(theta), "max_ndofs": int(max_ndofs),
-                "uniform_steps": int(uniform_steps), "initial_cells": int(mesh.n_cells), "dg_degree": 1,
-                "marking": "bulk", "estimator": "residual", "order": order}
+    settings = {
+        "problem": problem.name,
+        "smooth": smooth.name,
+        "theta": float(theta),
+        "max_ndofs": int(max_ndofs),
+        "uniform_steps": int(uniform_steps),
+        "initial_cells": int(mesh.n_cells),
+        "dg_degree": 1,
+        "marking": "bulk",
+        "estimator": "residual",
+        "order": order,
+    }
     return {"settings": settings, "curves": curves, "table": table, "meshes": meshes}
 
 
@@ -199,8 +257,15 @@ def figure_convergence(results: dict, path=None):
                 lab = f"{_LABEL.get(strategy, strategy)} {mode}"
                 if cur["error"] is not None:
                     r = cur["rate_asymptotic"] if mode == "adaptive" else cur["rate"]
-                    ax.loglog(cur["ndofs"], cur["error"], marker=marker, ms=3, color=color,
-                              ls="-" if mode == "adaptive" else ":", label=f"{lab} error (rate {r:.2f})")
+                    ax.loglog(
+                        cur["ndofs"],
+                        cur["error"],
+                        marker=marker,
+                        ms=3,
+                        color=color,
+                        ls="-" if mode == "adaptive" else ":",
+                        label=f"{lab} error (rate {r:.2f})",
+                    )
                 ax.loglog(cur["ndofs"], cur["estimator"], color=color, ls="--", lw=0.8, alpha=0.7)
         nd = np.array(per[next(iter(per))]["adaptive"]["ndofs"], float)
         e0 = per[next(iter(per))]["adaptive"]["error"]
@@ -225,8 +290,15 @@ def figure_effectivity(results: dict, path=None):
             for mode, ls in (("adaptive", "-"), ("smooth", "--")):
                 eff = c[mode]["effectivity"]
                 if eff is not None:
-                    ax.semilogx(c[mode]["ndofs"], eff, ls=ls, marker="o", ms=3, color=f"C{k}",
-                                label=f"{_LABEL.get(strategy, strategy)} {'L-shape' if mode == 'adaptive' else 'smooth'}")
+                    ax.semilogx(
+                        c[mode]["ndofs"],
+                        eff,
+                        ls=ls,
+                        marker="o",
+                        ms=3,
+                        color=f"C{k}",
+                        label=f"{_LABEL.get(strategy, strategy)} {'L-shape' if mode == 'adaptive' else 'smooth'}",
+                    )
         ax.set_xlabel("ndofs")
         ax.set_ylabel("effectivity (estimator / error)")
         ax.set_title(_METHOD.get(method, method))
@@ -248,8 +320,9 @@ def figure_meshes(results: dict, path=None):
         for j, (strategy, m) in enumerate(per.items()):
             ax = axes[i, j]
             plot_mesh(m, ax=ax, show_vertices=False)
-            ax.set_title(f"{_METHOD.get(method, method)}, {_LABEL.get(strategy, strategy)}: {m.n_cells} cells",
-                         fontsize=8)
+            ax.set_title(
+                f"{_METHOD.get(method, method)}, {_LABEL.get(strategy, strategy)}: {m.n_cells} cells", fontsize=8
+            )
             ax.set_aspect("equal")
             ax.set_axis_off()
     if path is not None:

@@ -3,7 +3,7 @@
 This is the only module of polyrefine that imports torch; inference
 (:mod:`polyrefine.classify`) runs the exported ONNX file on ONNX Runtime.
 
-Pipeline of :func:`train` (paper section 4, docs/design.md §4.3):
+Pipeline of :func:`train` (paper section 4, docs/design.md#cnn-training):
 
 1. dataset: :func:`polyrefine.shapes.generate` (``per_class`` samples of each
    label), rasterized with :func:`polyrefine.raster.rasterize` -- the very
@@ -65,13 +65,25 @@ FEATURES = (2, 4, 8, 16, 32, 64)
 RECIPES = {
     "cnn4": dict(labels=(3, 4, 5, 6), per_class=20000, seed=0, max_epochs=4, patience=3, eval_every=125),
     "cnn6": dict(labels=(3, 4, 5, 6, 7, 8), per_class=20000, seed=0, max_epochs=3, patience=3, eval_every=125),
-    "cnn4-weak": dict(labels=(3, 4, 5, 6), per_class=20000, seed=0, max_epochs=4, max_steps=125, eval_every=125, patience=1),
+    "cnn4-weak": dict(
+        labels=(3, 4, 5, 6), per_class=20000, seed=0, max_epochs=4, max_steps=125, eval_every=125, patience=1
+    ),
     # outcome-ranked labels on real cells (polyrefine.labeling); canonical pose layer: exactly invariant
-    # under the eight symmetries of the square; soft targets from the ranking scores (docs/design.md §4.50).
+    # under the eight symmetries of the square; soft targets from the ranking scores (docs/design.md#error-per-unknown).
     # About 9 minutes on 2 idle cores.
-    "cnn4-ranked": dict(labels=(3, 4, 5, 6), source="ranked", per_class=20000, seed=0, max_epochs=20, patience=5,
-                        eval_every=120, canonical=True, temperature=0.05, ranked_params={"max_per_source": 8000},
-                        decision="guarded"),
+    "cnn4-ranked": dict(
+        labels=(3, 4, 5, 6),
+        source="ranked",
+        per_class=20000,
+        seed=0,
+        max_epochs=20,
+        patience=5,
+        eval_every=120,
+        canonical=True,
+        temperature=0.05,
+        ranked_params={"max_per_source": 8000},
+        decision="guarded",
+    ),
 }
 
 
@@ -196,8 +208,15 @@ def plot_confusion(cm, labels, title=""):
     ax.imshow(pct, cmap="Blues", vmin=0, vmax=100)
     for i in range(len(labels)):
         for j in range(len(labels)):
-            ax.text(j, i, f"{pct[i, j]:.1f}%\n{int(cm[i, j])}", ha="center", va="center",
-                    color="white" if pct[i, j] > 60 else "black", fontsize=8)
+            ax.text(
+                j,
+                i,
+                f"{pct[i, j]:.1f}%\n{int(cm[i, j])}",
+                ha="center",
+                va="center",
+                color="white" if pct[i, j] > 60 else "black",
+                fontsize=8,
+            )
     ax.set_xticks(range(len(labels)), labels)
     ax.set_yticks(range(len(labels)), labels)
     ax.set_xlabel("predicted label")
@@ -309,13 +328,13 @@ def train(
         ``source="ranked"`` only: train on soft targets ``softmax(score / temperature)`` over the distinct
         candidate labels of each cell (:attr:`polyrefine.labeling.Ranking.candidates`) instead of the best
         label alone, so that a near-tie costs little and a label whose rule refines the cell badly is
-        pushed down in proportion to how badly (docs/design.md §4.50). None: cross-entropy on the best
+        pushed down in proportion to how badly (docs/design.md#error-per-unknown). None: cross-entropy on the best
         label.
     decision : {"label", "rule", "guarded"}, default "label"
         Recorded in the metadata: how the shipped classifier picks a label
         (:func:`polyrefine.classify.base.decide`); ``"rule"`` sums the probabilities of the labels
-        that are one refinement rule for the polygon (labels >= its vertex count, docs/design.md §4.51);
-        ``"guarded"`` also skips rules that are not a real refinement (§4.53). The test accuracy and
+        that are one refinement rule for the polygon (labels >= its vertex count, docs/design.md#corners-first);
+        ``"guarded"`` also skips rules that are not a real refinement (docs/design.md#rule-guard). The test accuracy and
         confusion matrix are measured with it.
 
     Returns
@@ -342,14 +361,21 @@ def train(
 
     if source == "synthetic":
         data = shapes.generate(labels, per_class, params=params, rng=rng)
-        dataset_meta = {"generator": "polyrefine.shapes.generate", "per_class": int(per_class), "params": params.to_dict()}
+        dataset_meta = {
+            "generator": "polyrefine.shapes.generate",
+            "per_class": int(per_class),
+            "params": params.to_dict(),
+        }
     elif source == "ranked":
-        data, dataset_meta = labeling.dataset(labels, per_class, params=ranked_params, rng=rng, size=size,
-                                              rank_kwargs=rank_kwargs, balance="repeat")
+        data, dataset_meta = labeling.dataset(
+            labels, per_class, params=ranked_params, rng=rng, size=size, rank_kwargs=rank_kwargs, balance="repeat"
+        )
         missing = sorted(set(labels) - set(np.unique(data.labels).tolist()))
         if missing or min(dataset_meta["label_counts"].values()) < 5:
-            raise ValueError(f"the ranked dataset has too few cells of labels {missing or labels}: "
-                             f"{dataset_meta['label_counts_unique']}")
+            raise ValueError(
+                f"the ranked dataset has too few cells of labels {missing or labels}: "
+                f"{dataset_meta['label_counts_unique']}"
+            )
     else:
         raise ValueError(f"source must be 'synthetic' or 'ranked', got {source!r}")
     images = torch.from_numpy(raster.rasterize(data.ragged(), size=size))
@@ -359,14 +385,25 @@ def train(
     net_in = images
     if canon is not None:
         with torch.no_grad():
-            net_in = torch.cat([canon(images[b0 : b0 + 4096].unsqueeze(1).float()).squeeze(1).to(torch.uint8)
-                                for b0 in range(0, len(images), 4096)]) if len(images) else images
+            net_in = (
+                torch.cat(
+                    [
+                        canon(images[b0 : b0 + 4096].unsqueeze(1).float()).squeeze(1).to(torch.uint8)
+                        for b0 in range(0, len(images), 4096)
+                    ]
+                )
+                if len(images)
+                else images
+            )
         augment = False
     counts = np.bincount(y[tr].numpy(), minlength=len(labels))
     if source == "ranked" and counts.min() < counts.max():
         # repeat the training cells of the rarer labels (seeded) so that every class weighs the same
-        extra = [torch.from_numpy(rng.choice(tr.numpy()[y[tr].numpy() == c], size=int(counts.max() - counts[c])))
-                 for c in range(len(labels)) if counts[c] < counts.max()]
+        extra = [
+            torch.from_numpy(rng.choice(tr.numpy()[y[tr].numpy() == c], size=int(counts.max() - counts[c])))
+            for c in range(len(labels))
+            if counts[c] < counts.max()
+        ]
         tr_used = torch.cat([tr] + extra)
     else:
         tr_used = tr
@@ -381,14 +418,24 @@ def train(
         soft = torch.softmax(sc - sc.max(dim=1, keepdim=True).values, dim=1).float()
         y_tr, y_va = soft[tr_used], soft[va]
     t_data = time.perf_counter() - t_start
-    log.info("dataset: %d images in %.1f s (%s)", len(images), t_data,
-             {k: dataset_meta[k] for k in ("label_counts", "label_counts_unique", "n_unique", "n_ranked") if k in dataset_meta})
+    log.info(
+        "dataset: %d images in %.1f s (%s)",
+        len(images),
+        t_data,
+        {
+            k: dataset_meta[k]
+            for k in ("label_counts", "label_counts_unique", "n_unique", "n_ranked")
+            if k in dataset_meta
+        },
+    )
 
     net = PaperCNN(len(labels), size)
     opt = torch.optim.Adam(net.parameters(), lr=lr)
     steps_per_epoch = (len(x_tr) + batch_size - 1) // batch_size
     eval_every = steps_per_epoch if eval_every is None else int(eval_every)
-    total_steps = max_epochs * steps_per_epoch if max_steps is None else min(int(max_steps), max_epochs * steps_per_epoch)
+    total_steps = (
+        max_epochs * steps_per_epoch if max_steps is None else min(int(max_steps), max_epochs * steps_per_epoch)
+    )
     best = (np.inf, None, 0)
     history = []
     bad = 0
@@ -396,8 +443,12 @@ def train(
     stopped = "max_epochs" if max_steps is None else "max_steps"
     bar = None
     if progress:
-        bar = Progress(TextColumn("training"), BarColumn(), TextColumn("{task.completed}/{task.total} steps {task.fields[info]}"),
-                       TimeElapsedColumn())
+        bar = Progress(
+            TextColumn("training"),
+            BarColumn(),
+            TextColumn("{task.completed}/{task.total} steps {task.fields[info]}"),
+            TimeElapsedColumn(),
+        )
         bar.start()
         task = bar.add_task("train", total=total_steps, info="")
     t0 = time.perf_counter()
@@ -448,8 +499,14 @@ def train(
         # it still produces a plain opset-17 graph with a dynamic batch axis
         warnings.simplefilter("ignore", DeprecationWarning)
         torch.onnx.export(
-            _Exported(net, canon).eval(), (example,), str(onnx_path), input_names=["images"], output_names=["probabilities"],
-            dynamic_axes={"images": {0: "batch"}, "probabilities": {0: "batch"}}, opset_version=17, dynamo=False,
+            _Exported(net, canon).eval(),
+            (example,),
+            str(onnx_path),
+            input_names=["images"],
+            output_names=["probabilities"],
+            dynamic_axes={"images": {0: "batch"}, "probabilities": {0: "batch"}},
+            opset_version=17,
+            dynamo=False,
         )
 
     # test with the exported file on ONNX Runtime: the numbers describe what ships
@@ -480,30 +537,59 @@ def train(
         "sha256": sha256_file(onnx_path),
         "labels": labels,
         "image_size": size,
-        "input": {"name": "images", "dtype": "uint8", "shape": ["batch", size, size],
-                  "meaning": "polyrefine.raster.rasterize images, 1 inside"},
+        "input": {
+            "name": "images",
+            "dtype": "uint8",
+            "shape": ["batch", size, size],
+            "meaning": "polyrefine.raster.rasterize images, 1 inside",
+        },
         "output": {"name": "probabilities", "shape": ["batch", len(labels)]},
         "architecture": "paper CNN: 6 x (Conv3x3-BatchNorm-ReLU), MaxPool2x2 after blocks 1-5, "
-                        "features 2-4-8-16-32-64, Linear, Softmax",
-        "dataset": {**dataset_meta, "split": [0.6, 0.2, 0.2], "n_train": len(tr), "n_val": len(va), "n_test": len(te),
-                    **({"n_train_balanced": len(tr_used)} if len(tr_used) != len(tr) else {})},
-        "canonical_pose": None if canon is None else
-        "polyrefine.train.Canonical: each image mapped to the member of its 8-symmetry orbit with the largest "
+        "features 2-4-8-16-32-64, Linear, Softmax",
+        "dataset": {
+            **dataset_meta,
+            "split": [0.6, 0.2, 0.2],
+            "n_train": len(tr),
+            "n_val": len(va),
+            "n_test": len(te),
+            **({"n_train_balanced": len(tr_used)} if len(tr_used) != len(tr) else {}),
+        },
+        "canonical_pose": None
+        if canon is None
+        else "polyrefine.train.Canonical: each image mapped to the member of its 8-symmetry orbit with the largest "
         "integer key (exactly invariant under 90-degree turns and mirrors)",
         "seed": int(seed),
-        "training": {"optimizer": "Adam", "lr": lr, "batch_size": batch_size, "augment": bool(augment),
-                     "loss": "cross-entropy on the best label" if temperature is None else
-                     f"cross-entropy on softmax(candidate scores / {temperature})", "temperature": temperature,
-                     "max_epochs": max_epochs, "patience": patience, "eval_every": eval_every,
-                     "max_steps": max_steps, "steps": step, "best_step": best[2], "stopped": stopped,
-                     "history": history, "threads": int(threads), "torch": torch.__version__},
+        "training": {
+            "optimizer": "Adam",
+            "lr": lr,
+            "batch_size": batch_size,
+            "augment": bool(augment),
+            "loss": "cross-entropy on the best label"
+            if temperature is None
+            else f"cross-entropy on softmax(candidate scores / {temperature})",
+            "temperature": temperature,
+            "max_epochs": max_epochs,
+            "patience": patience,
+            "eval_every": eval_every,
+            "max_steps": max_steps,
+            "steps": step,
+            "best_step": best[2],
+            "stopped": stopped,
+            "history": history,
+            "threads": int(threads),
+            "torch": torch.__version__,
+        },
         "decision": decision,
         "test_accuracy": acc,
         "confusion_matrix": cm.tolist(),
         "onnx_vs_torch_max_abs_diff": max_dev,
-        "time_s": {"dataset": round(t_data, 2), "train": round(t_train, 2), "test": round(t_test, 2),
-                   "total": round(total, 2),
-                   "cpu": round(time.process_time() - cpu_start, 2)},
+        "time_s": {
+            "dataset": round(t_data, 2),
+            "train": round(t_train, 2),
+            "test": round(t_test, 2),
+            "total": round(total, 2),
+            "cpu": round(time.process_time() - cpu_start, 2),
+        },
         "notes": notes,
     }
     with open(out / f"{name}.json", "w") as f:

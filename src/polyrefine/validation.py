@@ -1,4 +1,4 @@
-"""Mesh validation with typed defects (docs/design.md §2.4).
+"""Mesh validation with typed defects (docs/design.md#validation).
 
 :func:`defects` runs the checks of a valid mesh (a conforming tiling by
 simple counter-clockwise polygons) in a fixed order and returns what it
@@ -90,7 +90,7 @@ against every edge (a kd-tree ball query per edge) run only when it fails,
 so that the defect reported is the one the documented order gives (a
 T-junction before an overlap, and so on).
 
-Tolerances (docs/design.md §2.4): points closer than ``max(1e-12 scale,
+Tolerances (docs/design.md#validation): points closer than ``max(1e-12 scale,
 res)`` are duplicates and a cell of area at most ``max(1e-14 scale², res
 scale)`` has zero area, with ``scale`` the extent of the used points
 (:func:`polyrefine.geometry.length_scale`) and ``res`` their rounding
@@ -265,8 +265,14 @@ def _structure(s):
     for p in s.first(np.flatnonzero(~np.isfinite(pts).all(axis=1))):
         users = geometry.unique_sorted(m.cell_index[conn == p]).tolist()
         where = f"used by cells {users}" if users else "unused"
-        out.append(Defect("non-finite", users[0] if users else None, int(p),
-                          f"point {p} ({where}) has a non-finite coordinate {pts[p].tolist()}"))
+        out.append(
+            Defect(
+                "non-finite",
+                users[0] if users else None,
+                int(p),
+                f"point {p} ({where}) has a non-finite coordinate {pts[p].tolist()}",
+            )
+        )
     if out:
         return out
     sizes = m.cell_sizes
@@ -276,8 +282,14 @@ def _structure(s):
         return out
     for k in s.first(np.flatnonzero((conn < 0) | (conn >= m.n_points))):
         c = m.cell_index[k]
-        out.append(Defect("index-out-of-range", int(c), int(conn[k]),
-                          f"cell {c} refers to point {conn[k]}, out of range for {m.n_points} points"))
+        out.append(
+            Defect(
+                "index-out-of-range",
+                int(c),
+                int(conn[k]),
+                f"cell {c} refers to point {conn[k]}, out of range for {m.n_points} points",
+            )
+        )
     if out:
         return out
     # repeated vertex within a cell: equal neighbours among the sorted keys cell * n + point
@@ -302,8 +314,14 @@ def _duplicates(s):
     out = []
     for i, j in s.first(used[pairs]):  # close_pairs sorts (i, j) with i < j, and used is sorted
         cs = s.cells_using(i, j)
-        out.append(Defect("duplicate-points", cs[0], int(i),
-                          f"points {i} and {j} are duplicates (coordinates {pts[i].tolist()}, cells {cs})"))
+        out.append(
+            Defect(
+                "duplicate-points",
+                cs[0],
+                int(i),
+                f"points {i} and {j} are duplicates (coordinates {pts[i].tolist()}, cells {cs})",
+            )
+        )
     return out
 
 
@@ -321,8 +339,14 @@ def _areas(s):
         if not flat and not geometry.is_simple(poly, np.array([0, sizes[c]]))[0]:
             out.append(Defect("self-intersecting", int(c), None, f"cell {c} is self-intersecting"))
         elif area[c] < -tol_area:
-            out.append(Defect("clockwise", int(c), None,
-                              f"cell {c} is clockwise (signed area {area[c]:.3g}); cells must be counter-clockwise"))
+            out.append(
+                Defect(
+                    "clockwise",
+                    int(c),
+                    None,
+                    f"cell {c} is clockwise (signed area {area[c]:.3g}); cells must be counter-clockwise",
+                )
+            )
         else:
             out.append(Defect("zero-area", int(c), None, f"cell {c} has zero area"))
     if out:
@@ -337,15 +361,27 @@ def _edge_use(s):
     out = []
     for e in s.first(np.flatnonzero(counts > 2)):
         cs = geometry.unique_sorted(m.cell_index[cell_edges == e]).tolist()
-        out.append(Defect("edge-overused", cs[0], None,
-                          f"edge {edges[e].tolist()} is used by {counts[e]} cells {cs} (at most 2 allowed)"))
+        out.append(
+            Defect(
+                "edge-overused",
+                cs[0],
+                None,
+                f"edge {edges[e].tolist()} is used by {counts[e]} cells {cs} (at most 2 allowed)",
+            )
+        )
     if out:
         return out
     # an edge used twice must be traversed in opposite directions
     plus = np.bincount(cell_edges, weights=(sign > 0).astype(float), minlength=len(counts))
     for e in s.first(np.flatnonzero((counts == 2) & (plus != 1))):
-        out.append(Defect("same-direction", int(edge_cells[e, 0]), None,
-                          f"cells {edge_cells[e, 0]} and {edge_cells[e, 1]} traverse edge {edges[e].tolist()} in the same direction"))
+        out.append(
+            Defect(
+                "same-direction",
+                int(edge_cells[e, 0]),
+                None,
+                f"cells {edge_cells[e, 0]} and {edge_cells[e, 1]} traverse edge {edges[e].tolist()} in the same direction",
+            )
+        )
     return out
 
 
@@ -387,8 +423,14 @@ def _t_junctions(s):
     out = []
     for e, v in s.first(hits):
         c = m.edge_cells[e, 0]
-        out.append(Defect("t-junction", int(c), int(v),
-                          f"T-junction: point {v} lies on edge {m.edges[e].tolist()} of cell {c} but is not a vertex of that cell"))
+        out.append(
+            Defect(
+                "t-junction",
+                int(c),
+                int(v),
+                f"T-junction: point {v} lies on edge {m.edges[e].tolist()} of cell {c} but is not a vertex of that cell",
+            )
+        )
     return out
 
 
@@ -445,8 +487,14 @@ def _diagnose_angles(s):
     out = []
     for v in s.first(np.flatnonzero(interior & (np.abs(angle_sum - 2 * np.pi) > 1e-6))):
         cs = s.cells_using(v)
-        out.append(Defect("overlap", cs[0], int(v),
-                          f"cells {cs} overlap around point {v}: their angles there sum to {np.degrees(angle_sum[v]):.6g} degrees, not 360"))
+        out.append(
+            Defect(
+                "overlap",
+                cs[0],
+                int(v),
+                f"cells {cs} overlap around point {v}: their angles there sum to {np.degrees(angle_sum[v]):.6g} degrees, not 360",
+            )
+        )
     if out:
         return out
     for v in s.first(np.flatnonzero(bnd & (angle_sum > 2 * np.pi * (1 + 1e-9)))):
@@ -467,45 +515,87 @@ def _diagnose_loops(s):
     # every boundary point has exactly one outgoing boundary edge
     for v in s.first(bnd[out_deg[bnd] != 1]):
         cs = s.cells_using(v)
-        out.append(Defect("pinch", cs[0], int(v), f"the cells {cs} meet only at point {v} (the boundary pinches there)"))
+        out.append(
+            Defect("pinch", cs[0], int(v), f"the cells {cs} meet only at point {v} (the boundary pinches there)")
+        )
     if out:
         return out
     if len(be) == 0:
-        return [Defect("area-overlap", None, None, "cells overlap: they have no boundary edge, so they cover the plane twice")]
+        return [
+            Defect(
+                "area-overlap", None, None, "cells overlap: they have no boundary edge, so they cover the plane twice"
+            )
+        ]
     loops = s.loops if hasattr(s, "loops") else _loops(be, m.points)
     n_loops = loops.rag.n
     holes = s.n_holes
     declared = f"the mesh declares {holes} hole{'s' if holes != 1 else ''}, so {1 + holes} loop{'s' if holes else ''}"
     if not s.allow_holes and n_loops > 1 + holes:
-        return [Defect("gap", None, None,
-                       f"the boundary of the cells forms {n_loops} loops ({declared}): "
-                       "the cells leave a gap (or the mesh is disconnected)")]
+        return [
+            Defect(
+                "gap",
+                None,
+                None,
+                f"the boundary of the cells forms {n_loops} loops ({declared}): "
+                "the cells leave a gap (or the mesh is disconnected)",
+            )
+        ]
     if not s.allow_holes and n_loops < 1 + holes:
-        return [Defect("missing-hole", None, None,
-                       f"the boundary of the cells forms {n_loops} loop{'s' if n_loops != 1 else ''} ({declared}): "
-                       "the cells cover a declared hole")]
+        return [
+            Defect(
+                "missing-hole",
+                None,
+                None,
+                f"the boundary of the cells forms {n_loops} loop{'s' if n_loops != 1 else ''} ({declared}): "
+                "the cells cover a declared hole",
+            )
+        ]
     first = loops.points[loops.rag.starts]
     for k in s.first(np.flatnonzero(~_loops_simple(s, loops))):
-        out.append(Defect("boundary-crossing", None, int(first[k]),
-                          f"cells overlap: the boundary loop through point {first[k]} crosses itself"))
+        out.append(
+            Defect(
+                "boundary-crossing",
+                None,
+                int(first[k]),
+                f"cells overlap: the boundary loop through point {first[k]} crosses itself",
+            )
+        )
     if out:
         return out
     pairs = _loops_disjoint(s, loops, pairs=True)
     for i, j in s.first(pairs):
-        out.append(Defect("boundary-crossing", None, int(first[i]),
-                          f"cells overlap: the boundary loops through points {first[i]} and {first[j]} cross"))
+        out.append(
+            Defect(
+                "boundary-crossing",
+                None,
+                int(first[i]),
+                f"cells overlap: the boundary loops through points {first[i]} and {first[j]} cross",
+            )
+        )
     if out:
         return out
     right, _, union = _right_winding(loops, areas=True)
     total = float(m.areas.sum())
     if np.any(right != 0):
-        return [Defect("area-overlap", None, None,
-                       f"cells overlap: the sum of cell areas {total:.12g} exceeds the area of their union {union:.12g}")]
+        return [
+            Defect(
+                "area-overlap",
+                None,
+                None,
+                f"cells overlap: the sum of cell areas {total:.12g} exceeds the area of their union {union:.12g}",
+            )
+        ]
     pieces = int(np.count_nonzero(loops.signed() > 0))
     if holes and not s.allow_holes and pieces != 1:
-        return [Defect("gap", None, None,
-                       f"the cells form {pieces} separate pieces with {n_loops - pieces} holes ({declared}, "
-                       "one piece with its holes): the mesh is disconnected")]
+        return [
+            Defect(
+                "gap",
+                None,
+                None,
+                f"the cells form {pieces} separate pieces with {n_loops - pieces} holes ({declared}, "
+                "one piece with its holes): the mesh is disconnected",
+            )
+        ]
     return []
 
 

@@ -4,7 +4,7 @@ Solves ``-Lap u = f`` in the domain covered by a polygonal mesh, ``u = g`` on
 its boundary, with one degree of freedom per mesh vertex (the value of the
 discrete solution there), following Beirao da Veiga, Brezzi, Marini and Russo,
 "The hitchhiker's guide to the virtual element method" (2014) and Sutton,
-"The virtual element method in 50 lines of MATLAB" (2017); docs/design.md §4.10.
+"The virtual element method in 50 lines of MATLAB" (2017); docs/design.md#vem.
 
 On a cell E with vertices v_1..v_n (counter-clockwise), area centroid x_E and
 diameter h_E, the scaled monomials are ``m_1 = 1``,
@@ -53,7 +53,16 @@ from .errors import InputError
 from .quadrature import cell_quadrature
 from .solution import SolutionBase, field_values, pair_values, require_exact
 
-__all__ = ["solve_poisson", "assemble", "check_mesh", "inv3", "VEMSystem", "VEMSolution", "SOLVERS", "residual_estimate"]
+__all__ = [
+    "solve_poisson",
+    "assemble",
+    "check_mesh",
+    "inv3",
+    "VEMSystem",
+    "VEMSolution",
+    "SOLVERS",
+    "residual_estimate",
+]
 
 log = logging.getLogger(__name__)
 
@@ -336,7 +345,14 @@ def solve_poisson(mesh, f, g=0.0, solver: str = "auto", *, quad_degree: int = 2,
     used_solver, iterations = stats["solver"], stats["iterations"]
     u[~used] = np.nan
     t2 = time.perf_counter()
-    log.info("vem: %d cells, %d unknowns, assemble %.3fs, solve %.3fs (%s)", mesh.n_cells, len(fi), t1 - t0, t2 - t1, used_solver)
+    log.info(
+        "vem: %d cells, %d unknowns, assemble %.3fs, solve %.3fs (%s)",
+        mesh.n_cells,
+        len(fi),
+        t1 - t0,
+        t2 - t1,
+        used_solver,
+    )
     return VEMSolution(
         mesh=mesh,
         u=u,
@@ -443,7 +459,7 @@ class VEMSolution(SolutionBase):
         return h1, l2
 
     def errors(self, problem, *, quad_degree: int = 5) -> dict:
-        """Errors against an exact solution (docs/design.md §4.10), the common keys of the Solution protocol.
+        """Errors against an exact solution (docs/design.md#vem), the common keys of the Solution protocol.
 
         Parameters
         ----------
@@ -466,7 +482,11 @@ class VEMSolution(SolutionBase):
         pts = self.mesh.points[used]
         d[used] = _eval(problem.u, pts[:, 0], pts[:, 1], "problem.u") - self.u[used]
         energy = float(d @ (self.system.K @ d))
-        return {"h1": float(np.sqrt(h1.sum())), "l2": float(np.sqrt(l2.sum())), "energy": float(np.sqrt(max(energy, 0.0)))}
+        return {
+            "h1": float(np.sqrt(h1.sum())),
+            "l2": float(np.sqrt(l2.sum())),
+            "energy": float(np.sqrt(max(energy, 0.0))),
+        }
 
     def local_errors(self, problem, *, quad_degree: int = 5) -> np.ndarray:
         """Per-cell ``|u - Pi^nabla u_h|_{1,E}``, shape (n_cells,).

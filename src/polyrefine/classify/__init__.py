@@ -1,4 +1,4 @@
-"""Shape classifiers: which regular polygon does a cell look like? (docs/design.md §4.4)
+"""Shape classifiers: which regular polygon does a cell look like? (docs/design.md#classifiers)
 
 Every classifier follows :class:`Classifier`: ``predict(polygons)`` returns
 one label per polygon, the number of sides of the class (3 = triangle, ...),
@@ -175,4 +175,6 @@ def load(name_or_path, **kwargs):
     path = Path(name_or_path)
     if path.exists():
         return CNNClassifier(_model_json(path), **kwargs)
-    raise InputError(f"unknown classifier {str(name_or_path)!r}: use one of {', '.join(available())} or a model directory")
+    raise InputError(
+        f"unknown classifier {str(name_or_path)!r}: use one of {', '.join(available())} or a model directory"
+    )

@@ -1,6 +1,6 @@
 /* The paper's CNN on bit-packed 64x64 images, one image at a time in cache.
 
-   docs/design.md §4.49. Loaded with ctypes by polyrefine.classify.native (no
+   docs/design.md#compiled-kernel. Loaded with ctypes by polyrefine.classify.native (no
    Python C API: the call releases the GIL, so worker threads overlap). The
    network is the graph polyrefine.train exports, channels 1-2-4-8-16-32-64:
 

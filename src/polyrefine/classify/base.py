@@ -9,10 +9,21 @@ import numpy as np
 from ..errors import InputError
 from ..ragged import polygons as _coerce
 
-__all__ = ["Classifier", "check_labels", "check_cell_labels", "MAX_LABEL", "ragged_input", "d4_transforms",
-           "orientation_invariant", "merge_equivalent", "rank_rules", "decide", "DECISIONS"]
+__all__ = [
+    "Classifier",
+    "check_labels",
+    "check_cell_labels",
+    "MAX_LABEL",
+    "ragged_input",
+    "d4_transforms",
+    "orientation_invariant",
+    "merge_equivalent",
+    "rank_rules",
+    "decide",
+    "DECISIONS",
+]
 
-#: How a CNN turns its label probabilities into a label (:func:`decide`; docs/design.md §4.51, §4.53).
+#: How a CNN turns its label probabilities into a label (:func:`decide`; docs/design.md#corners-first, docs/design.md#rule-guard).
 #: ``"guarded"`` is ``"rule"`` here: the refinement engine guards every cell (it rejects a rule that is not a
 #: real refinement of the cell in the mesh and takes the cell's next rule from :func:`rank_rules`); the name
 #: stays accepted because shipped model metadata (cnn4-ranked) records it.
@@ -24,7 +35,7 @@ MAX_LABEL = 2**31 - 1
 
 @runtime_checkable
 class Classifier(Protocol):
-    """What refinement needs from a shape classifier (docs/design.md §4.4).
+    """What refinement needs from a shape classifier (docs/design.md#classifiers).
 
     Attributes
     ----------
@@ -94,20 +105,26 @@ def check_cell_labels(labels, n):
     if a.dtype == bool or not (np.issubdtype(a.dtype, np.integer) or np.issubdtype(a.dtype, np.floating)):
         i = 0
         if a.dtype == object:  # the first element that is not a real number
-            bad = [j for j, v in enumerate(a.tolist()) if isinstance(v, bool) or not isinstance(v, (int, float, np.number))]
+            bad = [
+                j for j, v in enumerate(a.tolist()) if isinstance(v, bool) or not isinstance(v, (int, float, np.number))
+            ]
             i = bad[0] if bad else 0
             if not bad:
                 return check_cell_labels(np.asarray(a.tolist(), dtype=float), n)
-        raise InputError(f"the classifier returned a label that is not a number of sides: {_py(a[i])!r} for polygon {i} "
-                         f"(labels of dtype {a.dtype}; labels must be integers >= 3)")
+        raise InputError(
+            f"the classifier returned a label that is not a number of sides: {_py(a[i])!r} for polygon {i} "
+            f"(labels of dtype {a.dtype}; labels must be integers >= 3)"
+        )
     with np.errstate(invalid="ignore"):
         ok = (a >= 3) & (a <= MAX_LABEL)
         if np.issubdtype(a.dtype, np.floating):
             ok &= np.isfinite(a) & (a == np.round(a))
     if not ok.all():
         i = int(np.flatnonzero(~ok)[0])
-        raise InputError(f"the classifier returned label {_py(a[i])!r} for polygon {i}: labels must be integers in "
-                         f"[3, {MAX_LABEL}] (numbers of sides)")
+        raise InputError(
+            f"the classifier returned label {_py(a[i])!r} for polygon {i}: labels must be integers in "
+            f"[3, {MAX_LABEL}] (numbers of sides)"
+        )
     return a.astype(np.int64)
 
 
@@ -118,9 +135,9 @@ def ragged_input(polygons):
 
 
 def merge_equivalent(proba, labels, n_vertices):
-    """Probabilities of the distinct refinement rules of each polygon (docs/design.md §4.51).
+    """Probabilities of the distinct refinement rules of each polygon (docs/design.md#corners-first).
 
-    Refinement uses ``L' = min(L, n)`` for an ``n``-gon (§4.5): every label ``L >= n`` is one rule, the
+    Refinement uses ``L' = min(L, n)`` for an ``n``-gon (docs/design.md#refinement-points): every label ``L >= n`` is one rule, the
     one of the smallest such label. This sums their probabilities onto that label and sets the others to 0,
     so that ``argmax`` picks the most probable *rule*, not the most probable label: a quadrilateral with
     ``p = (0.39, 0.37, 0.24, 0)`` over labels 3-6 has rule "3" at 0.39 and rule "4" at 0.61.
@@ -148,7 +165,7 @@ def merge_equivalent(proba, labels, n_vertices):
 
 
 def rank_rules(proba, labels, n_vertices) -> np.ndarray:
-    """Each polygon's distinct refinement rules, from the most probable down (docs/design.md §4.51).
+    """Each polygon's distinct refinement rules, from the most probable down (docs/design.md#corners-first).
 
     The probabilities of the labels that are one rule for an ``n``-gon are summed
     (:func:`merge_equivalent`); a label repeating a smaller label's rule, and a rule of probability 0,
@@ -213,7 +230,7 @@ def decide(proba, labels, polygons, decision):
 
     ``"label"``: the most probable label (the paper's argmax). ``"rule"``: the most probable refinement rule
     (:func:`merge_equivalent`). ``"guarded"``: as ``"rule"``; the guard itself, the most probable rule that
-    is a real refinement of the cell in the mesh (docs/design.md §4.53), is the refinement engine's: it
+    is a real refinement of the cell in the mesh (docs/design.md#rule-guard), is the refinement engine's: it
     takes the cell's next rule from :func:`rank_rules` for the cells whose rule fails.
 
     Parameters

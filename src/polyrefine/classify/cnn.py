@@ -6,7 +6,7 @@ cache, batches on worker threads without the GIL); ``"fast"``, the NumPy +
 BLAS kernel of :mod:`polyrefine.classify.kernel` (first block as a lookup
 table, GEMMs in float32); and ``"onnx"``, the ONNX graph run by ONNX Runtime.
 They agree to float32 round-off (about 2e-5 in logits, 3e-6 in probability).
-docs/design.md §4.49.
+docs/design.md#compiled-kernel.
 """
 
 from __future__ import annotations
@@ -20,9 +20,8 @@ from scipy.special import softmax
 
 from .. import raster
 from ..errors import InputError, ModelError
-from . import trust
+from . import native, trust
 from .base import DECISIONS, check_labels, decide, ragged_input, rank_rules
-from . import native
 from .kernel import CNNKernel, pack_rows
 from .trust import FORMAT, sha256_file  # noqa: F401 (train.py imports sha256_file from here)
 
@@ -92,9 +91,9 @@ class CNNClassifier:
         How :meth:`predict` picks a label from the probabilities (:func:`polyrefine.classify.base.decide`):
         ``"label"``, the most probable label (the paper's argmax); ``"rule"``, the most probable refinement
         rule: for an n-gon the labels >= n are one rule and their probabilities are summed
-        (:func:`polyrefine.classify.base.merge_equivalent`, docs/design.md §4.51); ``"guarded"``, as
+        (:func:`polyrefine.classify.base.merge_equivalent`, docs/design.md#corners-first); ``"guarded"``, as
         ``"rule"``, the refinement engine guarding each cell: it takes a cell's next rule
-        (:meth:`predict_ranked`) where the first is not a real refinement of the cell in the mesh (§4.53;
+        (:meth:`predict_ranked`) where the first is not a real refinement of the cell in the mesh (docs/design.md#rule-guard;
         the engine does that for every classifier). Default: the model's metadata ``"decision"``, else
         ``"label"`` (cnn4-ranked records ``"guarded"``; the paper's models ``"label"``).
     backend : {"auto", "native", "fast", "onnx"}, default "auto"
@@ -130,21 +129,23 @@ class CNNClassifier:
     the batches. The fast backend's products go through the BLAS, which may
     sum a row in an order that depends on the matrix's shape and the row's
     place in it, so another ``batch_size`` can change its probabilities at
-    float32 round-off (measured up to 1.3e-6, no label changed; docs/design.md
-    §4.42). The images come from
+    float32 round-off (measured up to 1.3e-6, no label changed;
+    docs/design.md#cnn-backends). The images come from
     :func:`polyrefine.raster.rasterize`, the function the training used (or,
     with ``packed=True``, the same pixels bit-packed).
     """
 
-    def __init__(self, json_path, threads=None, batch_size=None, pipeline=False, backend="auto", packed=True,
-                 decision=None):
+    def __init__(
+        self, json_path, threads=None, batch_size=None, pipeline=False, backend="auto", packed=True, decision=None
+    ):
         self.metadata, self.onnx_path, self.trusted = trust.read_metadata(json_path)
         self.name = self.metadata.get("name", Path(json_path).stem)
         self.labels = check_labels(self.metadata["labels"])
         self.decision = self.metadata.get("decision", "label") if decision is None else decision
         if self.decision not in DECISIONS:
             raise (InputError if decision is not None else ModelError)(
-                f"{self.name}: unknown decision {self.decision!r}: use one of {', '.join(DECISIONS)}")
+                f"{self.name}: unknown decision {self.decision!r}: use one of {', '.join(DECISIONS)}"
+            )
         self.image_size = int(self.metadata["image_size"])
         self.pipeline = bool(pipeline)
         self.packed = bool(packed)
@@ -254,7 +255,9 @@ class CNNClassifier:
             if self.packed and self._kernel is not None and self.image_size == 64:
                 # bit-packed rows straight from the scan lines: no uint8 images at all
                 b0, b1 = chunk
-                rows = raster.rasterize_rows((xy[offsets[b0] : offsets[b1]], offsets[b0 : b1 + 1] - offsets[b0]), size=64)
+                rows = raster.rasterize_rows(
+                    (xy[offsets[b0] : offsets[b1]], offsets[b0 : b1 + 1] - offsets[b0]), size=64
+                )
                 if self._native is not None:
                     out[b0:b1] = softmax(self._native.logits_rows(rows), axis=1)
                 else:
@@ -288,5 +291,4 @@ class CNNClassifier:
         (:func:`polyrefine.classify.base.rank_rules`): what the refinement engine's guard tries next."""
         xy, offsets = ragged_input(polygons)
         p = self.predict_proba((xy, offsets))
-        return (decide(p, self.labels, (xy, offsets), self.decision),
-                rank_rules(p, self.labels, np.diff(offsets)))
+        return (decide(p, self.labels, (xy, offsets), self.decision), rank_rules(p, self.labels, np.diff(offsets)))

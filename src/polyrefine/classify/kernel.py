@@ -43,11 +43,34 @@ from ..errors import ModelError
 __all__ = ["read_onnx", "CNNKernel", "first_block_table", "patch_codes", "row_codes"]
 
 #: op types of the graph polyrefine.train exports, for 6 conv blocks
-_EXPECTED_OPS = ["Constant", "Unsqueeze", "Cast"] + ["Conv", "Relu", "MaxPool"] * 5 + ["Conv", "Relu", "Flatten", "Gemm", "Softmax"]
+_EXPECTED_OPS = (
+    ["Constant", "Unsqueeze", "Cast"] + ["Conv", "Relu", "MaxPool"] * 5 + ["Conv", "Relu", "Flatten", "Gemm", "Softmax"]
+)
 #: the ops torch 2.13 exports for :class:`polyrefine.train.Canonical` (between Cast and the first Conv)
-_CANONICAL_OPS = ["Shape", "Constant", "Gather", "Constant", "Unsqueeze", "Constant", "Concat", "Reshape", "MatMul"] + [
-    "Constant"] * 4 + ["Slice"] + ["Constant"] * 4 + ["Slice", "ReduceMax", "Equal", "Shape", "ConstantOfShape", "Where",
-    "ArgMax", "Gather", "GatherElements", "Constant", "Unsqueeze", "Constant", "Constant", "Constant", "Concat", "Reshape"]
+_CANONICAL_OPS = (
+    ["Shape", "Constant", "Gather", "Constant", "Unsqueeze", "Constant", "Concat", "Reshape", "MatMul"]
+    + ["Constant"] * 4
+    + ["Slice"]
+    + ["Constant"] * 4
+    + [
+        "Slice",
+        "ReduceMax",
+        "Equal",
+        "Shape",
+        "ConstantOfShape",
+        "Where",
+        "ArgMax",
+        "Gather",
+        "GatherElements",
+        "Constant",
+        "Unsqueeze",
+        "Constant",
+        "Constant",
+        "Constant",
+        "Concat",
+        "Reshape",
+    ]
+)
 
 
 # --------------------------------------------------------------------------- protobuf
@@ -158,10 +181,10 @@ def _read_onnx(path):
     if graph is None:
         raise ModelError(f"{path} holds no ONNX graph")
     nodes, weights = [], {}
-    for f, w, v in _fields(graph):
+    for f, _w, v in _fields(graph):
         if f == 1:
             inputs, op, attrs = [], None, {}
-            for nf, nw, nv in _fields(v):
+            for nf, _nw, nv in _fields(v):
                 if nf == 1:
                     inputs.append(bytes(nv).decode())
                 elif nf == 4:
@@ -211,22 +234,38 @@ def _paper_cnn_weights(path, size, canonical=False):
     nodes, weights = read_onnx(path)
     ops = [op for op, _, _ in nodes]
     keys = None
-    if ops[3:-len(_EXPECTED_OPS) + 3] == _CANONICAL_OPS and ops[:3] + ops[-len(_EXPECTED_OPS) + 3:] == _EXPECTED_OPS:
+    if ops[3 : -len(_EXPECTED_OPS) + 3] == _CANONICAL_OPS and ops[:3] + ops[-len(_EXPECTED_OPS) + 3 :] == _EXPECTED_OPS:
         keys = _canonical_weights(path, nodes[3 : 3 + len(_CANONICAL_OPS)], weights, size)
-        nodes = nodes[:3] + nodes[3 + len(_CANONICAL_OPS):]
+        nodes = nodes[:3] + nodes[3 + len(_CANONICAL_OPS) :]
         ops = [op for op, _, _ in nodes]
     if ops != _EXPECTED_OPS:
         raise ModelError(f"{path}: graph {ops} is not the architecture the fast kernel implements")
     for op, inputs, a in nodes:
         ok = True
         if op == "Conv":
-            ok = (a.get("kernel_shape") == [3, 3] and a.get("pads") == [1, 1, 1, 1] and a.get("strides", [1, 1]) == [1, 1]
-                  and a.get("dilations", [1, 1]) == [1, 1] and a.get("group", 1) == 1 and len(inputs) == 3)
+            ok = (
+                a.get("kernel_shape") == [3, 3]
+                and a.get("pads") == [1, 1, 1, 1]
+                and a.get("strides", [1, 1]) == [1, 1]
+                and a.get("dilations", [1, 1]) == [1, 1]
+                and a.get("group", 1) == 1
+                and len(inputs) == 3
+            )
         elif op == "MaxPool":
-            ok = (a.get("kernel_shape") == [2, 2] and a.get("strides") == [2, 2] and a.get("pads", [0] * 4) == [0] * 4
-                  and a.get("ceil_mode", 0) == 0 and a.get("dilations", [1, 1]) == [1, 1])
+            ok = (
+                a.get("kernel_shape") == [2, 2]
+                and a.get("strides") == [2, 2]
+                and a.get("pads", [0] * 4) == [0] * 4
+                and a.get("ceil_mode", 0) == 0
+                and a.get("dilations", [1, 1]) == [1, 1]
+            )
         elif op == "Gemm":
-            ok = a.get("transB") == 1 and a.get("transA", 0) == 0 and a.get("alpha", 1.0) == 1.0 and a.get("beta", 1.0) == 1.0
+            ok = (
+                a.get("transB") == 1
+                and a.get("transA", 0) == 0
+                and a.get("alpha", 1.0) == 1.0
+                and a.get("beta", 1.0) == 1.0
+            )
         elif op in ("Softmax", "Flatten"):
             ok = a.get("axis", 1) == 1
         elif op == "Cast":
@@ -361,14 +400,20 @@ def row_codes(rows, size=64):
     words = []
     for w in (even, odd):
         a, b = w[:, 0::2], w[:, 1::2]  # padded rows 2k and 2k + 1: nibbles 0..3 and 4..7 of the byte
-        words.append([_spread(a & lo, True) | (_spread(b & lo, True) << np.uint64(4)),
-                      _spread(a >> np.uint64(32), True) | (_spread(b >> np.uint64(32), True) << np.uint64(4))])
+        words.append(
+            [
+                _spread(a & lo, True) | (_spread(b & lo, True) << np.uint64(4)),
+                _spread(a >> np.uint64(32), True) | (_spread(b >> np.uint64(32), True) << np.uint64(4)),
+            ]
+        )
     # byte m of words[0][h] is window 2 (8 h + m), of words[1][h] window 2 (8 h + m) + 1: interleave
     pair = np.empty((n, 33, 4), dtype=np.uint64)
     for h in range(2):
         e, o = words[0][h], words[1][h]
         pair[:, :, 2 * h] = _spread(e & lo, False) | (_spread(o & lo, False) << np.uint64(8))
-        pair[:, :, 2 * h + 1] = _spread(e >> np.uint64(32), False) | (_spread(o >> np.uint64(32), False) << np.uint64(8))
+        pair[:, :, 2 * h + 1] = _spread(e >> np.uint64(32), False) | (
+            _spread(o >> np.uint64(32), False) << np.uint64(8)
+        )
     # pair[k] byte j: rows 2k - 1, 2k of window column j; code row i = pair i (low byte) and i + 1 (high byte)
     p32 = pair.view(np.uint32).astype(np.uint64)  # (n, 33, 8), four bytes each
     spread = _spread(p32, False)
@@ -390,7 +435,9 @@ def _pooled_matrix(w):
         for b in range(2):
             # output (a, b) of the window reads patch rows a..a+2, columns b..b+2
             m[a, b, :, :, a : a + 3, b : b + 3] = w
-    m = m.reshape(2, 2, c_out, c_in, 2, 2, 2, 2).transpose(0, 1, 2, 3, 5, 7, 4, 6)  # (.., dI, pr, dJ, pc) -> (.., pr, pc, dI, dJ)
+    m = m.reshape(2, 2, c_out, c_in, 2, 2, 2, 2).transpose(
+        0, 1, 2, 3, 5, 7, 4, 6
+    )  # (.., dI, pr, dJ, pc) -> (.., pr, pc, dI, dJ)
     return np.ascontiguousarray(m).reshape(4 * c_out, 16 * c_in)
 
 
@@ -422,7 +469,9 @@ def _windows(flat, c, n, h):
     hh = h + 1
     L = n * hh * hh
     e = flat.itemsize
-    view = np.lib.stride_tricks.as_strided(flat, (c, 2, 2, 2, 2, L), (4 * L * e, 2 * L * e, L * e, hh * e, e, e), writeable=False)
+    view = np.lib.stride_tricks.as_strided(
+        flat, (c, 2, 2, 2, 2, L), (4 * L * e, 2 * L * e, L * e, hh * e, e, e), writeable=False
+    )
     return view.reshape(16 * c, L)
 
 
@@ -430,7 +479,9 @@ def _windows_exact(x, h):
     """As :func:`_windows` without the garbage columns, from the (C, 2, 2, n, H, H) view (a strided copy)."""
     c, _, _, n = x.shape[:4]
     s0, s1, s2, s3, s4, s5 = x.strides
-    view = np.lib.stride_tricks.as_strided(x, (c, 2, 2, 2, 2, n, h, h), (s0, s1, s2, s4, s5, s3, s4, s5), writeable=False)
+    view = np.lib.stride_tricks.as_strided(
+        x, (c, 2, 2, 2, 2, n, h, h), (s0, s1, s2, s4, s5, s3, s4, s5), writeable=False
+    )
     return view.reshape(16 * c, n * h * h)
 
 
@@ -486,7 +537,9 @@ def pack_rows(images):
 def unpack_rows(rows, size=64):
     """uint8 images (n, size, size) of bit-packed rows, the inverse of :func:`pack_rows`."""
     n = len(rows)
-    bits = np.unpackbits(np.ascontiguousarray(rows, dtype="<u8").view(np.uint8).reshape(n, size, 8), axis=2, bitorder="little")
+    bits = np.unpackbits(
+        np.ascontiguousarray(rows, dtype="<u8").view(np.uint8).reshape(n, size, 8), axis=2, bitorder="little"
+    )
     return bits[:, :, :size]
 
 
@@ -524,7 +577,10 @@ class CNNKernel:
         w5, b5 = convs[-2]
         s5 = self.size // 16
         d5 = _dense_matrix(w5, s5).reshape(-1, len(b5), s5 // 2, 2, s5 // 2, 2).transpose(0, 3, 5, 1, 2, 4)
-        self.pooled_dense = (np.ascontiguousarray(d5).reshape(-1, 4 * len(b5) * (s5 // 2) ** 2), np.repeat(b5.astype(np.float32), (s5 // 2) ** 2))
+        self.pooled_dense = (
+            np.ascontiguousarray(d5).reshape(-1, 4 * len(b5) * (s5 // 2) ** 2),
+            np.repeat(b5.astype(np.float32), (s5 // 2) ** 2),
+        )
         w6, b6 = convs[-1]
         s = self.size // 32
         self.last = (_dense_matrix(w6, s), np.repeat(b6.astype(np.float32), s * s))
@@ -559,7 +615,9 @@ class CNNKernel:
         for k, (matrix, bias) in enumerate(self.blocks):
             h //= 2
             c_out = len(bias)
-            if h >= 4:  # contiguous row copies; the garbage columns cost (h + 1)^2 / h^2 - 1 <= 56%, measured faster than a strided copy
+            if (
+                h >= 4
+            ):  # contiguous row copies; the garbage columns cost (h + 1)^2 / h^2 - 1 <= 56%, measured faster than a strided copy
                 hh = h + 1
                 z = (matrix @ _windows(flat, c_in, n, h)).reshape(4, c_out, n, hh, hh)
             else:
@@ -596,4 +654,6 @@ class CNNKernel:
 
     def proba_rows(self, rows):
         """Softmax of the logits of bit-packed images (n, S) uint64 (S <= 64), shape (n, n_classes)."""
-        return softmax(self.logits_codes(row_codes(self.canonical_rows(rows), self.size)), axis=1).astype(np.float32, copy=False)
+        return softmax(self.logits_codes(row_codes(self.canonical_rows(rows), self.size)), axis=1).astype(
+            np.float32, copy=False
+        )

@@ -1,6 +1,6 @@
 """The compiled CNN kernel (``_cnn.c``), loaded with ctypes.
 
-docs/design.md §4.49. ``pip install`` compiles ``_cnn.c`` into a shared
+docs/design.md#compiled-kernel. ``pip install`` compiles ``_cnn.c`` into a shared
 library beside this module (an optional extension: without a C compiler the
 install still succeeds and the NumPy kernel of :mod:`.kernel` is used). The
 library has no Python C API, so it does not depend on the interpreter's ABI,
@@ -17,9 +17,9 @@ from __future__ import annotations
 
 import ctypes
 import functools
-import logging
 import importlib.machinery
 import importlib.util
+import logging
 import os
 import platform
 from pathlib import Path
@@ -73,16 +73,28 @@ def _library():
     except AttributeError:
         version = None
     if version != ABI_VERSION:  # a library left from another version of polyrefine: not used, not guessed at
-        log.warning("%s is of ABI version %s, polyrefine needs %s: using the NumPy kernel (reinstall polyrefine)",
-                    path, version, ABI_VERSION)
+        log.warning(
+            "%s is of ABI version %s, polyrefine needs %s: using the NumPy kernel (reinstall polyrefine)",
+            path,
+            version,
+            ABI_VERSION,
+        )
         return None
     lib.pr_cnn_param_count.restype = ctypes.c_int64
     lib.pr_cnn_param_count.argtypes = [ctypes.c_int]
     lib.pr_cnn_variant.restype = ctypes.c_int
     lib.pr_cnn_variant.argtypes = []
     lib.pr_cnn_logits.restype = ctypes.c_int
-    lib.pr_cnn_logits.argtypes = [ctypes.c_void_p, ctypes.c_int64, ctypes.c_void_p, ctypes.c_int64, ctypes.c_int,
-                                  ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p]
+    lib.pr_cnn_logits.argtypes = [
+        ctypes.c_void_p,
+        ctypes.c_int64,
+        ctypes.c_void_p,
+        ctypes.c_int64,
+        ctypes.c_int,
+        ctypes.c_int,
+        ctypes.c_void_p,
+        ctypes.c_void_p,
+    ]
     lib.pr_cnn_canonical.restype = ctypes.c_int
     lib.pr_cnn_canonical.argtypes = [ctypes.c_void_p, ctypes.c_int64, ctypes.c_void_p, ctypes.c_void_p]
     return lib
@@ -129,8 +141,10 @@ def pack_params(convs, fc):
     from .kernel import first_block_table
 
     if tuple(w.shape[0] for w, _ in convs) != _CHANNELS or fc[0].shape[1] != 256:
-        raise ModelError(f"the compiled kernel implements channels {_CHANNELS}, got "
-                         f"{tuple(w.shape[0] for w, _ in convs)} and a dense layer of {fc[0].shape}")
+        raise ModelError(
+            f"the compiled kernel implements channels {_CHANNELS}, got "
+            f"{tuple(w.shape[0] for w, _ in convs)} and a dense layer of {fc[0].shape}"
+        )
     w1, b1 = convs[0]
     parts = [first_block_table(w1, b1).reshape(-1)]
     for k, (w, b) in enumerate(convs[1:]):
@@ -191,7 +205,9 @@ class NativeCNN:
     def __init__(self, convs, fc, keys=None, force=None):
         self._lib = _library()
         if self._lib is None:
-            raise ModelError("the compiled CNN kernel is not built (reinstall with a C compiler) or POLYREFINE_NATIVE=0")
+            raise ModelError(
+                "the compiled CNN kernel is not built (reinstall with a C compiler) or POLYREFINE_NATIVE=0"
+            )
         self.params = pack_params(convs, fc)
         self.keys = None if keys is None else _check_keys(keys)
         self.n_classes = int(fc[0].shape[0])
@@ -210,8 +226,16 @@ class NativeCNN:
         rows = _check_rows(rows)
         out = np.empty((len(rows), self.n_classes), dtype=np.float32)
         keys = None if self.keys is None else self.keys.ctypes.data
-        status = self._lib.pr_cnn_logits(rows.ctypes.data, len(rows), self.params.ctypes.data, len(self.params),
-                                         self.n_classes, self.variant_index, keys, out.ctypes.data)
+        status = self._lib.pr_cnn_logits(
+            rows.ctypes.data,
+            len(rows),
+            self.params.ctypes.data,
+            len(self.params),
+            self.n_classes,
+            self.variant_index,
+            keys,
+            out.ctypes.data,
+        )
         if status:  # pragma: no cover - guarded by the checks above
             raise ModelError(f"compiled CNN kernel failed with status {status}")
         return out

@@ -29,8 +29,16 @@ from pathlib import Path
 
 from ..errors import ModelError
 
-__all__ = ["PINNED", "MODELS_DIR", "FORMAT", "read_metadata", "open_session", "check_session", "check_outputs",
-           "sha256_file"]
+__all__ = [
+    "PINNED",
+    "MODELS_DIR",
+    "FORMAT",
+    "read_metadata",
+    "open_session",
+    "check_session",
+    "check_outputs",
+    "sha256_file",
+]
 
 #: Folder of the shipped models.
 MODELS_DIR = Path(__file__).resolve().parent / "models"
@@ -66,8 +74,10 @@ def _labels(meta, json_path):
     if not isinstance(labels, list) or not all(_is_int(L) for L in labels):
         raise ModelError(f"model metadata {json_path}: labels must be a list of integers, got {labels!r}")
     if len(labels) < 2 or labels[0] < 3 or any(b <= a for a, b in zip(labels, labels[1:])):
-        raise ModelError(f"model metadata {json_path}: labels must be at least two strictly increasing integers "
-                         f">= 3 (the order of the network's outputs), got {labels!r}")
+        raise ModelError(
+            f"model metadata {json_path}: labels must be at least two strictly increasing integers "
+            f">= 3 (the order of the network's outputs), got {labels!r}"
+        )
     return tuple(labels)
 
 
@@ -76,10 +86,12 @@ def _onnx_path(meta, json_path: Path) -> Path:
     if not isinstance(name, str) or not name:
         raise ModelError(f"model metadata {json_path}: onnx_file must be a file name, got {name!r}")
     folder = json_path.parent.resolve()
-    path = (json_path.parent / name)
+    path = json_path.parent / name
     if Path(name).is_absolute() or path.resolve().parent != folder:
-        raise ModelError(f"model metadata {json_path}: onnx_file {name!r} lies outside the model's folder {folder}; "
-                         "the ONNX file must sit beside its metadata")
+        raise ModelError(
+            f"model metadata {json_path}: onnx_file {name!r} lies outside the model's folder {folder}; "
+            "the ONNX file must sit beside its metadata"
+        )
     return path
 
 
@@ -136,18 +148,26 @@ def read_metadata(json_path):
     shipped = _shipped_name(json_path)
     if shipped is not None:
         if shipped not in PINNED:
-            raise ModelError(f"model {json_path} lies in polyrefine's own model folder but has no pinned sha256 in "
-                             "polyrefine.classify.trust.PINNED: refusing a shipped model the code does not know")
+            raise ModelError(
+                f"model {json_path} lies in polyrefine's own model folder but has no pinned sha256 in "
+                "polyrefine.classify.trust.PINNED: refusing a shipped model the code does not know"
+            )
         pin, pin_labels, pin_size = PINNED[shipped]
         if digest != pin:
-            raise ModelError(f"shipped model file {onnx_path} was modified: sha256 {digest} differs from the "
-                             f"sha256 {pin} pinned in polyrefine (reinstall polyrefine)")
+            raise ModelError(
+                f"shipped model file {onnx_path} was modified: sha256 {digest} differs from the "
+                f"sha256 {pin} pinned in polyrefine (reinstall polyrefine)"
+            )
         if labels != pin_labels or size != pin_size:
-            raise ModelError(f"shipped model metadata {json_path} was modified: labels {list(labels)}, image_size "
-                             f"{size} differ from the pinned {list(pin_labels)}, {pin_size} (reinstall polyrefine)")
+            raise ModelError(
+                f"shipped model metadata {json_path} was modified: labels {list(labels)}, image_size "
+                f"{size} differ from the pinned {list(pin_labels)}, {pin_size} (reinstall polyrefine)"
+            )
     if digest != meta["sha256"]:
-        raise ModelError(f"model file {onnx_path} is corrupt or was replaced: sha256 {digest} differs from "
-                         f"{meta['sha256']} in {json_path.name}")
+        raise ModelError(
+            f"model file {onnx_path} is corrupt or was replaced: sha256 {digest} differs from "
+            f"{meta['sha256']} in {json_path.name}"
+        )
     return meta, onnx_path, shipped is not None
 
 
@@ -166,16 +186,20 @@ def check_session(session, meta, onnx_path) -> str:
     """Check a session against its metadata (input type and image size, number of outputs); the input's name."""
     inputs, outputs = session.get_inputs(), session.get_outputs()
     if len(inputs) != 1 or not outputs:
-        raise ModelError(f"model file {onnx_path} has {len(inputs)} inputs and {len(outputs)} outputs, "
-                         "expected one image input and one output")
+        raise ModelError(
+            f"model file {onnx_path} has {len(inputs)} inputs and {len(outputs)} outputs, "
+            "expected one image input and one output"
+        )
     inp = inputs[0]
     if inp.type != "tensor(uint8)":
         raise ModelError(f"model file {onnx_path} takes {inp.type}, expected tensor(uint8) images")
     size = meta["image_size"]
     shape = list(inp.shape)
     if len(shape) != 3 or any(isinstance(d, int) and d != size for d in shape[1:]):
-        raise ModelError(f"model file {onnx_path} takes images of shape {shape}, but its metadata says "
-                         f"image_size {size} (expected [batch, {size}, {size}])")
+        raise ModelError(
+            f"model file {onnx_path} takes images of shape {shape}, but its metadata says "
+            f"image_size {size} (expected [batch, {size}, {size}])"
+        )
     out = list(outputs[0].shape)
     if len(out) != 2:
         raise ModelError(f"model file {onnx_path} gives outputs of shape {out}, expected [batch, classes]")
@@ -188,5 +212,7 @@ def check_outputs(n_outputs, meta, onnx_path) -> None:
     """The network gives one score per label (any backend: pass the width of its last layer)."""
     n = len(meta["labels"])
     if int(n_outputs) != n:
-        raise ModelError(f"model file {onnx_path} gives {n_outputs} class scores, but its metadata has {n} labels "
-                         f"{list(meta['labels'])}")
+        raise ModelError(
+            f"model file {onnx_path} gives {n_outputs} class scores, but its metadata has {n} labels "
+            f"{list(meta['labels'])}"
+        )

@@ -3,7 +3,7 @@
 Each subcommand lives in its own module of this package and exposes
 ``register(subparsers)``, which adds an argparse sub-parser whose ``func``
 default is a callable ``func(args) -> int``. :func:`main` wires them
-together. Error policy (docs/design.md §2.5):
+together. Error policy (docs/design.md#errors):
 
 - bad input -- :class:`polyrefine.errors.InputError` (and its subclasses
   ``MeshError``, ``ModelError``), :class:`OSError` (a file problem; the
@@ -36,8 +36,10 @@ __all__ = ["main", "CLIError", "Terminated", "build_parser", "EXPECTED_ERRORS"]
 # Modules of this package that define subcommands, in the order shown by --help.
 _SUBCOMMANDS = [
     "mesh",
-    "quality", "plot",
-    "classify", "train",
+    "quality",
+    "plot",
+    "classify",
+    "train",
     "refine",
     "solve",
     "adapt",

@@ -48,17 +48,22 @@ def register(subparsers):
         "every step's mesh (VTU with the estimator and, where the exact solution is known, the error as cell "
         "data), the history (JSON and CSV: ndofs, estimator, error, effectivity, timings) and a convergence plot.",
     )
-    p.add_argument("mesh", metavar="MESH_OR_DOMAIN",
-                   help=f"mesh file (any format polyrefine.io reads) or a domain: {', '.join(DOMAINS)}")
+    p.add_argument(
+        "mesh",
+        metavar="MESH_OR_DOMAIN",
+        help=f"mesh file (any format polyrefine.io reads) or a domain: {', '.join(DOMAINS)}",
+    )
     p.add_argument("-o", "--output", required=True, metavar="DIR", help="output folder")
     p.add_argument("--problem", default="sine", help="problem name (polyrefine.problems; default sine)")
     p.add_argument("--method", default="vem", help="discretization: vem, dg (default vem)")
     p.add_argument("--degree", type=int, default=None, help="polynomial degree (dg; vem is degree 1)")
     p.add_argument("--strategy", default="cnn-rp", help="mp, cnn-mp, cnn-rp (default cnn-rp)")
-    p.add_argument("--model", default=classify.DEFAULT,
-                   help=f"classifier for the CNN strategies (default {classify.DEFAULT})")
-    p.add_argument("--estimator", default="residual", choices=["residual", "exact"],
-                   help="what marks the cells (default residual)")
+    p.add_argument(
+        "--model", default=classify.DEFAULT, help=f"classifier for the CNN strategies (default {classify.DEFAULT})"
+    )
+    p.add_argument(
+        "--estimator", default="residual", choices=["residual", "exact"], help="what marks the cells (default residual)"
+    )
     p.add_argument("--marking", default="bulk", choices=["bulk", "max", "fraction"], help="marking (default bulk)")
     p.add_argument("--theta", type=float, default=0.5, help="bulk / max parameter in (0, 1] (default 0.5)")
     p.add_argument("--fraction", type=float, default=0.3, help="fraction marking's share of cells (default 0.3)")
@@ -87,9 +92,18 @@ def _rows(hist) -> list:
     norm = hist.settings["norm"]
     rows = []
     for s in hist:
-        row = {"step": s.step, "n_cells": s.n_cells, "n_points": s.n_points, "ndofs": s.ndofs, "h": s.h,
-               "estimator": s.estimator, "error": s.errors.get(norm), "effectivity": s.effectivity,
-               "oscillation": s.oscillation, "n_marked": s.n_marked}
+        row = {
+            "step": s.step,
+            "n_cells": s.n_cells,
+            "n_points": s.n_points,
+            "ndofs": s.ndofs,
+            "h": s.h,
+            "estimator": s.estimator,
+            "error": s.errors.get(norm),
+            "effectivity": s.effectivity,
+            "oscillation": s.oscillation,
+            "n_marked": s.n_marked,
+        }
         for k in _TIME_COLUMNS:
             row[f"time_{k}"] = s.times.get(k)
         rows.append(row)
@@ -110,8 +124,11 @@ def _plot(hist, path):
         ax.loglog(nd, est, "s--", ms=3, label="estimator")
         ax.loglog(nd, est[0] * (nd / nd[0]) ** -0.5, color="gray", lw=0.6, label="slope 1/2")
     ax.set_xlabel("ndofs")
-    ax.set_title(f"{hist.settings['method']} / {hist.settings['problem']} / {hist.settings['strategy']}, "
-                 f"{hist.settings['marking']}", fontsize=9)
+    ax.set_title(
+        f"{hist.settings['method']} / {hist.settings['problem']} / {hist.settings['strategy']}, "
+        f"{hist.settings['marking']}",
+        fontsize=9,
+    )
     ax.legend(fontsize=8)
     savefig(fig, path)
 
@@ -146,8 +163,15 @@ def run(args):
         from rich.console import Console
         from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-        bar = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-                       console=Console(stderr=True), transient=True)
+        bar = Progress(
+            TextColumn("{task.description}"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TimeElapsedColumn(),
+            console=Console(stderr=True),
+            transient=True,
+        )
+
     def build(tmp: Path):
         if bar is not None:
             bar.start()
@@ -158,10 +182,22 @@ def run(args):
         else:
             report = None
         try:
-            hist = adapt.run(mesh, problem, args.method, strategy.name, steps=args.steps, fraction=args.fraction,
-                             classifier=clf, degree=args.degree, progress=report, estimator=args.estimator,
-                             marking=args.marking, theta=args.theta, max_ndofs=args.max_ndofs,
-                             keep_local_errors=True)
+            hist = adapt.run(
+                mesh,
+                problem,
+                args.method,
+                strategy.name,
+                steps=args.steps,
+                fraction=args.fraction,
+                classifier=clf,
+                degree=args.degree,
+                progress=report,
+                estimator=args.estimator,
+                marking=args.marking,
+                theta=args.theta,
+                max_ndofs=args.max_ndofs,
+                keep_local_errors=True,
+            )
         finally:
             if bar is not None:
                 bar.stop()
@@ -177,8 +213,10 @@ def run(args):
         doc = {"settings": {**hist.settings, "mesh": args.mesh, "n_domain": args.n}, "steps": rows, "files": files}
         if len(hist) > 1:
             norm = hist.settings["norm"]
-            doc["rates"] = {"estimator": -hist.rate("estimator") if np.all(np.isfinite(hist.estimator)) else None,
-                            "error": -hist.rate(norm) if norm in hist[0].errors else None}
+            doc["rates"] = {
+                "estimator": -hist.rate("estimator") if np.all(np.isfinite(hist.estimator)) else None,
+                "error": -hist.rate(norm) if norm in hist[0].errors else None,
+            }
         (tmp / "history.json").write_text(json.dumps(doc, indent=1, allow_nan=False) + "\n")
         with open(tmp / "history.csv", "w", newline="") as fh:
             w = csv.DictWriter(fh, fieldnames=list(rows[0]))
@@ -191,9 +229,11 @@ def run(args):
     hist = publish_folder(out, build, "adapt")
     last = hist[-1]
     err = last.errors.get(hist.settings["norm"])
-    print(f"{args.mesh}: {len(hist)} step(s), {hist[0].n_cells} -> {last.n_cells} cells, {last.ndofs} dofs"
-          + ("" if last.estimator is None else f", estimator {last.estimator:.4e}")
-          + ("" if err is None else f", {hist.settings['norm']} error {err:.4e}")
-          + ("" if last.effectivity is None else f", effectivity {last.effectivity:.2f}"))
+    print(
+        f"{args.mesh}: {len(hist)} step(s), {hist[0].n_cells} -> {last.n_cells} cells, {last.ndofs} dofs"
+        + ("" if last.estimator is None else f", estimator {last.estimator:.4e}")
+        + ("" if err is None else f", {hist.settings['norm']} error {err:.4e}")
+        + ("" if last.effectivity is None else f", effectivity {last.effectivity:.2f}")
+    )
     print(f"wrote {out}/ (step_*.vtu, history.json, history.csv, convergence.png)")
     return 0

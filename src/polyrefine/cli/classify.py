@@ -19,8 +19,11 @@ def register(subparsers):
         "prints the label histogram and, with -o, writes the mesh with the labels as cell data 'label'.",
     )
     p.add_argument("file", help="mesh file (any format polyrefine.io reads)")
-    p.add_argument("--model", default=classify.DEFAULT,
-                   help=f"{', '.join(classify.available())} (default {classify.DEFAULT}), or a trained model directory")
+    p.add_argument(
+        "--model",
+        default=classify.DEFAULT,
+        help=f"{', '.join(classify.available())} (default {classify.DEFAULT}), or a trained model directory",
+    )
     p.add_argument("-o", "--output", help="write the mesh with cell data 'label' here (with the input's own fields)")
     p.set_defaults(func=run)
 

@@ -6,7 +6,7 @@ Refine a mesh file ``--steps`` times and write the result with cell data:
 - ``label``: the label used to refine the cell's parent at the last step
   (-1 where the parent was not marked; for a strategy without classifier,
   such as "mp", the vertex count);
-- ``fallback``: 1 where the parent needed the convex-decomposition fallback (docs/design.md §4.23) at the
+- ``fallback``: 1 where the parent needed the convex-decomposition fallback (docs/design.md#shrink-rule) at the
   last step.
 
 Marking (``--fraction R``, default 1 = uniform): the ``ceil(R N)`` cells with
@@ -61,19 +61,32 @@ def register(subparsers):
     p.add_argument("-o", "--output", required=True, help="refined mesh file (format from the extension)")
     p.add_argument("--strategy", default="cnn-rp", help="mp, cnn-mp, cnn-rp or a registered one (default cnn-rp)")
     p.add_argument("--steps", type=int, default=1, help="number of refinement steps (default 1)")
-    p.add_argument("--model", default=classify.DEFAULT,
-                   help=f"classifier for the CNN strategies (default {classify.DEFAULT})")
     p.add_argument(
-        "--order", default="sequential", choices=["sequential", "simultaneous"], help="refinement order (default sequential)"
+        "--model", default=classify.DEFAULT, help=f"classifier for the CNN strategies (default {classify.DEFAULT})"
+    )
+    p.add_argument(
+        "--order",
+        default="sequential",
+        choices=["sequential", "simultaneous"],
+        help="refinement order (default sequential)",
     )
     p.add_argument("--center", default="area", choices=["area", "vertex-mean"], help="cell centre (default area)")
-    p.add_argument("--fraction", type=float, default=1.0, help="fraction of cells refined per step, in (0, 1] (default 1)")
     p.add_argument(
-        "--marker", default="area", help=f"which cells a fraction < 1 refines: {', '.join(MARKERS)} or a cell-data field"
+        "--fraction", type=float, default=1.0, help="fraction of cells refined per step, in (0, 1] (default 1)"
+    )
+    p.add_argument(
+        "--marker",
+        default="area",
+        help=f"which cells a fraction < 1 refines: {', '.join(MARKERS)} or a cell-data field",
     )
     p.add_argument("--seed", type=int, default=0, help="seed of the random marker (default 0)")
-    p.add_argument("--max-cells", type=int, default=MAX_CELLS, metavar="N",
-                   help=f"refuse when the output is estimated above N cells (default {MAX_CELLS:,})")
+    p.add_argument(
+        "--max-cells",
+        type=int,
+        default=MAX_CELLS,
+        metavar="N",
+        help=f"refuse when the output is estimated above N cells (default {MAX_CELLS:,})",
+    )
     p.set_defaults(func=run)
 
 
@@ -99,9 +112,11 @@ def _check_size(args, n_cells, growth, steps_left, done):
     est = estimate_cells(n_cells, growth, steps_left, args.fraction)
     if est > args.max_cells:
         where = "" if not done else f" after step {done}"
-        raise CLIError(f"refusing: {steps_left} more step(s) of {n_cells} cells{where} would give about {est:,.0f} "
-                       f"cells (growth {growth:.2f} per step), above --max-cells {args.max_cells:,}; "
-                       "use fewer steps or raise --max-cells")
+        raise CLIError(
+            f"refusing: {steps_left} more step(s) of {n_cells} cells{where} would give about {est:,.0f} "
+            f"cells (growth {growth:.2f} per step), above --max-cells {args.max_cells:,}; "
+            "use fewer steps or raise --max-cells"
+        )
 
 
 def _checked(classifier):
@@ -121,8 +136,11 @@ def _checked(classifier):
 def note_untrusted(clf, model, file=None):
     """Say (on stderr) that ``clf`` is a user model, not one of the shipped, pinned models."""
     if getattr(clf, "trusted", True) is False:
-        print(f"note: model {model} is not one of polyrefine's shipped models: its ONNX file is checked against "
-              "its own metadata only", file=file or sys.stderr)
+        print(
+            f"note: model {model} is not one of polyrefine's shipped models: its ONNX file is checked against "
+            "its own metadata only",
+            file=file or sys.stderr,
+        )
 
 
 def run(args):
@@ -138,20 +156,26 @@ def run(args):
     check_output(args.output, io.FORMATS, "mesh")  # before any work: a typo must not cost the refinement
     mesh = read_mesh(args.input)
     if args.fraction < 1 and mark(np.zeros(mesh.n_cells), args.fraction).size == 0:
-        raise CLIError(f"--fraction {args.fraction} marks no cell of the {mesh.n_cells} cells of {args.input} "
-                       "(ceil(R N) = 0); use a larger fraction")
+        raise CLIError(
+            f"--fraction {args.fraction} marks no cell of the {mesh.n_cells} cells of {args.input} "
+            "(ceil(R N) = 0); use a larger fraction"
+        )
     dropped = sorted(mesh.point_data)
     if dropped and Path(args.output).resolve() == Path(args.input).resolve():
-        raise CLIError(f"-o {args.output} is the input file, and its point data ({', '.join(dropped)}) cannot be "
-                       "carried through refinement (it adds points); write to another file")
+        raise CLIError(
+            f"-o {args.output} is the input file, and its point data ({', '.join(dropped)}) cannot be "
+            "carried through refinement (it adds points); write to another file"
+        )
     _check_size(args, mesh.n_cells, float(mesh.cell_sizes.mean()) if mesh.n_cells else 1.0, args.steps, 0)
     field = None
     if args.fraction < 1 and args.marker not in MARKERS:
         data = mesh.cell_data
         if args.marker not in data:
             have = ", ".join(sorted(data)) or "none"
-            raise CLIError(f"unknown marker {args.marker!r}: use {', '.join(MARKERS)} "
-                           f"or a cell-data field of {args.input} ({have})")
+            raise CLIError(
+                f"unknown marker {args.marker!r}: use {', '.join(MARKERS)} "
+                f"or a cell-data field of {args.input} ({have})"
+            )
         field = np.asarray(data[args.marker], dtype=float).reshape(mesh.n_cells, -1)[:, 0]
     classifier = None
     if strategy.needs_classifier:
@@ -175,8 +199,9 @@ def run(args):
         if args.fraction < 1:
             marked = np.zeros(mesh.n_cells, dtype=bool)  # a bool mask: never mistaken for indices
             marked[mark(_marker_values(mesh, args.marker, field, rng), args.fraction)] = True
-        res = refinement.refine(mesh, strategy, marked=marked, classifier=classifier, order=args.order, center=args.center,
-                     result=True)
+        res = refinement.refine(
+            mesh, strategy, marked=marked, classifier=classifier, order=args.order, center=args.center, result=True
+        )
         new = res.mesh
         n_fallback += res.n_fallback
         origin = origin[new.parent]
@@ -193,8 +218,10 @@ def run(args):
     if str(args.output).lower().endswith(".off"):
         cell_data = None  # OFF stores no cell data
     out = io.write(args.output, mesh, cell_data=cell_data)
-    print(f"{args.input}: {n0} cells -> {mesh.n_cells} cells ({args.strategy}, {args.steps} step(s), {args.order}) "
-          f"in {elapsed:.2f} s")
+    print(
+        f"{args.input}: {n0} cells -> {mesh.n_cells} cells ({args.strategy}, {args.steps} step(s), {args.order}) "
+        f"in {elapsed:.2f} s"
+    )
     if n_fallback:
         print(f"  convex-decomposition fallback on {n_fallback} cell(s) in all")
     if dropped:

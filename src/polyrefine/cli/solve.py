@@ -48,8 +48,9 @@ def register(subparsers):
     p.add_argument("--method", default="vem", help="discretization: vem, dg (default vem)")
     p.add_argument("--problem", default="sine", help="manufactured problem name (default sine)")
     p.add_argument("--degree", type=int, default=None, help="polynomial degree (dg; vem is degree 1)")
-    p.add_argument("--solver", default="auto", choices=list(SOLVERS) + ["amg"],
-                   help="linear solver (default auto; amg is amg-cg)")
+    p.add_argument(
+        "--solver", default="auto", choices=list(SOLVERS) + ["amg"], help="linear solver (default auto; amg is amg-cg)"
+    )
     p.add_argument("-o", "--output", help="write the mesh with the solution here (format from the extension)")
     p.set_defaults(func=run)
 
@@ -72,8 +73,10 @@ def _solve(mesh, problem, args):
     except RuntimeError as exc:
         if "singular" not in str(exc).lower():
             raise
-        raise InputError(f"{args.file}: the {args.method} system of problem {args.problem!r} is singular on this "
-                         f"mesh ({exc}); is the mesh disconnected or cracked, or the data not finite?") from None
+        raise InputError(
+            f"{args.file}: the {args.method} system of problem {args.problem!r} is singular on this "
+            f"mesh ({exc}); is the mesh disconnected or cracked, or the data not finite?"
+        ) from None
 
 
 def run(args):

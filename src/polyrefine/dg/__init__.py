@@ -1,4 +1,4 @@
-"""Polygonal Discontinuous Galerkin (PolyDG) solvers (docs/design.md §4.11, paper section 6).
+"""Polygonal Discontinuous Galerkin (PolyDG) solvers (docs/design.md#polydg, paper section 6).
 
 - :func:`solve_poisson`: symmetric interior penalty (SIPG), Dirichlet data weakly;
 - :func:`solve_advection_diffusion`: SIPG diffusion plus upwind advection;

@@ -1,4 +1,4 @@
-"""Total-degree Legendre basis on each cell's bounding box (docs/design.md §4.11).
+"""Total-degree Legendre basis on each cell's bounding box (docs/design.md#polydg).
 
 On a cell with bounding box centre ``(cx, cy)`` and widths ``(wx, wy)`` the
 local coordinates are ``s = 2 (x - cx) / wx`` and ``t = 2 (y - cy) / wy`` in

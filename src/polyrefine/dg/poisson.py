@@ -7,7 +7,7 @@ Find ``u_h`` in the discontinuous P_p space with, for all ``v``,
       + b(u_h, v) = (f, v) - sum_{F on dOmega} (g, nu grad v . n - nu sigma_F v)_F + (inflow terms),
 
 (symmetric interior penalty, Dirichlet data imposed weakly, penalty of
-docs/design.md §4.11, see :mod:`polyrefine.dg.space`). The advection term is the
+docs/design.md#polydg, see :mod:`polyrefine.dg.space`). The advection term is the
 upwind discretization of ``beta . grad u`` (Di Pietro & Ern, ch. 2):
 
     b(u, v) = sum_K (beta . grad u, v)_K - sum_F ((beta . n) [u], {v})_F
@@ -170,20 +170,36 @@ def _solve(mesh, f, g, degree, beta, nu, penalty, solver, rtol):
     # Poisson only: the SPD case); the ordering is computed only for the LU
     if solver == "auto":
         solver = linalg.auto_choice(space.ndofs, ordered=True, blocksize=space.n_basis, symmetric=symmetric)
-    # the cells' dofs in nested-dissection order: the LU factors in this order (docs/design.md §4.11)
+    # the cells' dofs in nested-dissection order: the LU factors in this order (docs/design.md#polydg)
     perm = space.dofs(linalg.nested_dissection(mesh)).ravel() if solver == "nested-dissection" else None
     blocks = dict(blocksize=space.n_basis, near_nullspace=_near_nullspace(space)) if solver == "amg-cg" else {}
-    u, stats = linalg.solve(A, b, solver, perm=perm, static_pivoting=symmetric, symmetric=symmetric,
-                            rtol=rtol, return_info=True, **blocks)
+    u, stats = linalg.solve(
+        A, b, solver, perm=perm, static_pivoting=symmetric, symmetric=symmetric, rtol=rtol, return_info=True, **blocks
+    )
     t2 = time.perf_counter()
     if not np.all(np.isfinite(u)):
         raise InputError("the PolyDG system is singular (invalid mesh or data?)")
-    return DGSolution(space, u, {"assemble": t1 - t0, "solve": t2 - t1}, nnz=A.nnz, solver=stats["solver"],
-                      iterations=stats["iterations"])
+    return DGSolution(
+        space,
+        u,
+        {"assemble": t1 - t0, "solve": t2 - t1},
+        nnz=A.nnz,
+        solver=stats["solver"],
+        iterations=stats["iterations"],
+    )
 
 
-def solve_poisson(mesh, f, g=0.0, degree: int = 1, penalty: float = 10.0, *, nu: float = 1.0,
-                  solver: str = "auto", rtol: float = 1e-10) -> DGSolution:
+def solve_poisson(
+    mesh,
+    f,
+    g=0.0,
+    degree: int = 1,
+    penalty: float = 10.0,
+    *,
+    nu: float = 1.0,
+    solver: str = "auto",
+    rtol: float = 1e-10,
+) -> DGSolution:
     """Solve ``-nu Lap u = f`` in the mesh's domain, ``u = g`` on its boundary, by SIPG.
 
     Parameters
@@ -224,8 +240,18 @@ def solve_poisson(mesh, f, g=0.0, degree: int = 1, penalty: float = 10.0, *, nu:
     return _solve(mesh, f, g, degree, None, nu, penalty, solver, rtol)
 
 
-def solve_advection_diffusion(mesh, f, beta, g=0.0, degree: int = 1, nu: float = 1.0, penalty: float = 10.0, *,
-                              solver: str = "auto", rtol: float = 1e-10):
+def solve_advection_diffusion(
+    mesh,
+    f,
+    beta,
+    g=0.0,
+    degree: int = 1,
+    nu: float = 1.0,
+    penalty: float = 10.0,
+    *,
+    solver: str = "auto",
+    rtol: float = 1e-10,
+):
     """Solve ``-nu Lap u + beta . grad u = f``, ``u = g`` on the boundary (SIPG + upwind).
 
     Parameters

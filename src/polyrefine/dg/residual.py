@@ -1,4 +1,4 @@
-"""Residual a posteriori estimator of the scalar PolyDG solutions (docs/design.md §4.31).
+"""Residual a posteriori estimator of the scalar PolyDG solutions (docs/design.md#estimators).
 
 The terms, weights and references are stated in :mod:`polyrefine.estimators`
 (SIPG of degree p, Karakashian-Pascal in the polytopic version); this module

@@ -1,7 +1,7 @@
 """Solution objects of the PolyDG solvers: coefficients, errors, evaluation.
 
 Both classes implement :class:`polyrefine.solution.Solution`. Error norms
-(paper section 6, docs/design.md §4.11), with ``e = u - u_h``:
+(paper section 6, docs/design.md#polydg), with ``e = u - u_h``:
 
 - ``"dg"``: ``(sum_K |grad e|^2_K + sum_F sigma_F |[e]|^2_F)^(1/2)``, the
   broken H1 seminorm plus the penalty-weighted jumps (on the boundary the
@@ -169,8 +169,17 @@ class StokesSolution(SolutionBase):
     solver : str or None
     """
 
-    def __init__(self, space: DGSpace, pressure_degree: int, u: np.ndarray, timings=None, *, nnz=None,
-                 multiplier=None, solver=None):
+    def __init__(
+        self,
+        space: DGSpace,
+        pressure_degree: int,
+        u: np.ndarray,
+        timings=None,
+        *,
+        nnz=None,
+        multiplier=None,
+        solver=None,
+    ):
         self.space = space
         self.mesh = space.mesh
         self.degree = space.degree

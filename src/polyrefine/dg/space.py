@@ -7,7 +7,7 @@ helpers that integrate over all cells or all edges at once. Degrees of
 freedom are numbered cell by cell: dof ``c * n_basis + k`` is basis function
 ``k`` of cell ``c``.
 
-Penalty (docs/design.md §4.11, Cangiani-Georgoulis-Houston): on an edge F,
+Penalty (docs/design.md#polydg, Cangiani-Georgoulis-Houston): on an edge F,
 
     sigma_F = C p^2 |F| max_{K adjacent to F} 1 / |K_F|,
 
@@ -118,7 +118,9 @@ def _inside_areas(p, area, eps=1e-12):
             inside = (_orient(a, b, w) > eps) & (_orient(b, v, w) > eps) & (_orient(v, a, w) > eps)
             bad |= inside.any(axis=3)
         for x in (a, b):
-            cross = _opposite(_orient(x, v, c), _orient(x, v, d), eps) & _opposite(_orient(c, d, x), _orient(c, d, v), eps)
+            cross = _opposite(_orient(x, v, c), _orient(x, v, d), eps) & _opposite(
+                _orient(c, d, x), _orient(c, d, v), eps
+            )
             bad |= cross.any(axis=3)
         out[s : s + step][bad] = 0.0
     return out

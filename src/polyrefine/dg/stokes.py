@@ -8,7 +8,7 @@ Find ``(u_h, p_h, lambda)`` with ``u_h`` in ``[V_p]^2``, ``p_h`` in ``Q_{p-1}``
     mu (1, p_h)                          = 0,
 
 with ``a_h`` the SIPG vector Laplacian of :mod:`polyrefine.dg.poisson`
-(viscosity 1, penalty of docs/design.md §4.11) and the standard DG divergence form
+(viscosity 1, penalty of docs/design.md#polydg) and the standard DG divergence form
 
     b_h(v, q) = -sum_K (q, div v)_K + sum_{F interior} ({q}, [v] . n)_F + sum_{F on dOmega} (q, v . n)_F.
 
@@ -84,12 +84,16 @@ def solve_stokes(mesh, f, g=0.0, degree: int = 2, penalty: float = 10.0, *, solv
     n_parts = connected_parts(mesh)
     if n_parts > 1:
         # one zero-mean constraint fixes one pressure constant: each further part would leave its own free
-        raise InputError(f"the mesh has {n_parts} disconnected parts: the Stokes pressure is then not unique "
-                         "(one constant per part); solve each part on its own")
+        raise InputError(
+            f"the mesh has {n_parts} disconnected parts: the Stokes pressure is then not unique "
+            "(one constant per part); solve each part on its own"
+        )
     solver = linalg.check_solver(solver)
     if solver == "amg-cg":
-        raise InputError("solver 'amg-cg' does not apply to the Stokes saddle-point system; use 'auto', 'direct' or "
-                         "'nested-dissection'")
+        raise InputError(
+            "solver 'amg-cg' does not apply to the Stokes saddle-point system; use 'auto', 'direct' or "
+            "'nested-dissection'"
+        )
     if isinstance(g, (int, float)) and not isinstance(g, bool):
         g = (float(g), float(g))
     t0 = time.perf_counter()
@@ -110,9 +114,7 @@ def solve_stokes(mesh, f, g=0.0, degree: int = 2, penalty: float = 10.0, *, solv
         div = -np.einsum("tq,tqi,tqjc->tijc", w, psi, dphi)
         mean = np.einsum("tq,tqi->ti", w, psi)
         t = len(w)
-        return np.concatenate(
-            [stiff.reshape(t, -1), load.reshape(t, -1), div.reshape(t, -1), mean], axis=1
-        )
+        return np.concatenate([stiff.reshape(t, -1), load.reshape(t, -1), div.reshape(t, -1), mean], axis=1)
 
     vol = space.cell_integrals(order_v, kernel)
     k = 0
@@ -171,8 +173,15 @@ def solve_stokes(mesh, f, g=0.0, degree: int = 2, penalty: float = 10.0, *, solv
     t2 = time.perf_counter()
     if not np.all(np.isfinite(x)):
         raise InputError("the PolyDG Stokes system is singular (invalid mesh or data?)")
-    return StokesSolution(space, p - 1, x[:-1], {"assemble": t1 - t0, "solve": t2 - t1}, nnz=K.nnz,
-                          multiplier=float(x[-1]), solver=stats["solver"])
+    return StokesSolution(
+        space,
+        p - 1,
+        x[:-1],
+        {"assemble": t1 - t0, "solve": t2 - t1},
+        nnz=K.nnz,
+        multiplier=float(x[-1]),
+        solver=stats["solver"],
+    )
 
 
 def _divergence_faces(space, order, nbp):

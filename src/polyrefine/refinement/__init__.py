@@ -1,4 +1,4 @@
-"""Refinement of polygonal meshes: MP, CNN-MP and CNN-RP (paper sections 2-3, docs/design.md §4.5-4.7).
+"""Refinement of polygonal meshes: MP, CNN-MP and CNN-RP (paper sections 2-3, docs/design.md#refinement-rules).
 
 ``polyrefine.refine(mesh, ...)`` is :func:`refine`; the strategies are
 :class:`Strategy` objects in the registry :data:`STRATEGIES` (also reachable
@@ -122,9 +122,18 @@ ORDERS = ("sequential", "simultaneous")
 """Accepted values of ``order``."""
 
 
-def refine(mesh: PolyMesh, strategy: str | Strategy = "cnn-rp", marked: np.ndarray | None = None,
-           classifier: str | os.PathLike | Any | None = None, order: str = "sequential", center: str = "area", *,
-           validate: bool = True, result: bool = False, guard: bool = True) -> PolyMesh | RefineResult:
+def refine(
+    mesh: PolyMesh,
+    strategy: str | Strategy = "cnn-rp",
+    marked: np.ndarray | None = None,
+    classifier: str | os.PathLike | Any | None = None,
+    order: str = "sequential",
+    center: str = "area",
+    *,
+    validate: bool = True,
+    result: bool = False,
+    guard: bool = True,
+) -> PolyMesh | RefineResult:
     """Refine the marked cells of a mesh.
 
     Parameters
@@ -147,7 +156,7 @@ def refine(mesh: PolyMesh, strategy: str | Strategy = "cnn-rp", marked: np.ndarr
     result : bool
         Return the :class:`RefineResult` instead of the mesh.
     guard : bool
-        The engine's guard (docs/design.md §4.53): a cell whose rule is not a real refinement of it as it
+        The engine's guard (docs/design.md#rule-guard): a cell whose rule is not a real refinement of it as it
         sits in the mesh (fewer than two children, or a child of more than :data:`SHRINK` of its
         diameter) takes its next most probable rule, then MP, then the convex-decomposition fallback;
         only those cells are rebuilt. False takes every cell's first rule whatever it gives (how
@@ -184,8 +193,9 @@ def refine(mesh: PolyMesh, strategy: str | Strategy = "cnn-rp", marked: np.ndarr
     if center not in CENTRES:
         raise InputError(f"center must be one of {', '.join(CENTRES)}, got {center!r}")
     clf = _classify.resolve(classifier) if strategy.needs_classifier else None
-    res = refine_mesh(mesh, strategy, marked, clf, order, center, validate=validate,
-                      fallback_strategy=STRATEGIES["mp"], guard=guard)
+    res = refine_mesh(
+        mesh, strategy, marked, clf, order, center, validate=validate, fallback_strategy=STRATEGIES["mp"], guard=guard
+    )
     return res if result else res.mesh
 
 

@@ -133,7 +133,7 @@ def _builtin_children(xy, lp, c, parea, reference):
     skip = None
     nc = np.flatnonzero(~star)
     if len(nc):
-        # docs/design.md §4.23: non-convex parents whose children do not shrink are rejected before
+        # docs/design.md#shrink-rule: non-convex parents whose children do not shrink are rejected before
         # the O(k^2) simplicity test (on a 3000-vertex comb that test alone took 4 s)
         probe = Children(tok, sizes, cpar, special, child_xy=child_xy, valid=np.ones(m, dtype=bool))
         skip = np.zeros(m, dtype=bool)
@@ -141,8 +141,9 @@ def _builtin_children(xy, lp, c, parea, reference):
         if not (reference and lp == 3):  # children around c: c outside P* cannot tile it
             rest = nc[~skip[nc]]
             if len(rest):
-                skip[rest] = ~geometry.points_in_polygons(c[rest], xy[rest].reshape(-1, 2),
-                                                          np.arange(0, len(rest) * n + 1, n))
+                skip[rest] = ~geometry.points_in_polygons(
+                    c[rest], xy[rest].reshape(-1, 2), np.arange(0, len(rest) * n + 1, n)
+                )
     valid = _valid(xy, child_xy, sizes, cpar, m, star, parea, skip)
     if reference and lp >= 5:
         valid &= ~star | _spokes_ok(rxy, W)

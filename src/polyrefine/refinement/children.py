@@ -1,4 +1,4 @@
-"""The children record of a batch of cells, in extended-boundary tokens (docs/design.md §4.5-4.6).
+"""The children record of a batch of cells, in extended-boundary tokens (docs/design.md#refinement-rules).
 
 A strategy's children builder returns a :class:`Children`; :func:`_checked`
 fills what a user builder left out (chain flags, next tokens, coordinates) and
@@ -48,12 +48,12 @@ class Children:
         The token following each token in its child.
     valid : ndarray of shape (m,), bool, optional
         The parent's children tile it validly. None: the engine checks
-        (simplicity, clearance, areas; docs/design.md §4.6).
+        (simplicity, clearance, areas; docs/design.md#strategies-validity).
     child_xy : ndarray of shape (T, 2), optional
         Coordinates of the tokens.
     convex : ndarray of shape (m,), bool, optional
-        Set by the built-in builders: which parents are convex (their shrink rule, docs/design.md
-        §4.23, is already applied in ``valid``); None: the engine applies it.
+        Set by the built-in builders: which parents are convex (their shrink rule,
+        docs/design.md#shrink-rule, is already applied in ``valid``); None: the engine applies it.
     """
 
     tokens: np.ndarray
@@ -70,7 +70,7 @@ class Children:
 def _checked(ch, strategy, xy, parea):
     """``ch`` with every field set; a builder's children without ``valid`` get the full check."""
     if ch.valid is not None and ch.chain is not None and ch.next_tokens is not None:
-        return ch  # the built-in builders (their own validity, docs/design.md §4.6)
+        return ch  # the built-in builders (their own validity, docs/design.md#strategies-validity)
     m, n, _ = xy.shape
     n2 = 2 * n
     tok = np.asarray(ch.tokens, dtype=np.int64).reshape(-1)
@@ -81,8 +81,10 @@ def _checked(ch, strategy, xy, parea):
         raise InputError(f"strategy {strategy.name!r}: special_xy has shape {special.shape}, expected ({m}, s, 2)")
     ns = special.shape[1]
     if len(sizes) != len(cpar) or int(sizes.sum()) != len(tok) or np.any(sizes < 3):
-        raise InputError(f"strategy {strategy.name!r}: child_sizes (>= 3 each) must add up to the {len(tok)} tokens, "
-                         "with one child_parent per child")
+        raise InputError(
+            f"strategy {strategy.name!r}: child_sizes (>= 3 each) must add up to the {len(tok)} tokens, "
+            "with one child_parent per child"
+        )
     if len(tok) and (tok.max() >= n2 or tok.min() < -ns) or len(cpar) and (cpar.min() < 0 or cpar.max() >= m):
         raise InputError(f"strategy {strategy.name!r}: tokens must lie in [-{ns}, {n2}) and child_parent in [0, {m})")
     rag = Ragged.from_sizes(sizes)
@@ -111,7 +113,13 @@ def _centres(xy, center):
 def _merge_children(a, b, m):
     """Concatenate two child sets and order children by parent (stable: a's before b's)."""
     bsz = b[3]
-    if len(bsz) == m and m and np.array_equal(b[4], np.arange(m)) and (bsz == bsz[0]).all() and (np.diff(a[4]) >= 0).all():
+    if (
+        len(bsz) == m
+        and m
+        and np.array_equal(b[4], np.arange(m))
+        and (bsz == bsz[0]).all()
+        and (np.diff(a[4]) >= 0).all()
+    ):
         return _append_per_parent(a, b, m, int(bsz[0]))
     tok = np.concatenate([a[0], b[0]])
     chain = np.concatenate([a[1], b[1]])

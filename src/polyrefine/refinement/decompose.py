@@ -1,4 +1,4 @@
-"""Convex decomposition of polygons for the refinement fallback (docs/design.md §4.23-§4.24).
+"""Convex decomposition of polygons for the refinement fallback (docs/design.md#shrink-rule).
 
 :func:`convex_pieces` splits a simple counter-clockwise polygon into convex
 pieces whose vertices are vertices of the polygon (no Steiner points):
@@ -80,7 +80,7 @@ def triangulate_indices(polys):
     inv = inv.ravel()
     lut = np.full(int(inv.max()) + 1, -1, dtype=np.int64)
     lut[inv[: len(A)]] = vid
-    idx = lut[inv[len(A):]].reshape(nt, 3)
+    idx = lut[inv[len(A) :]].reshape(nt, 3)
     bad_t = (idx < 0).any(axis=1)
     # orient counter-clockwise; drop nothing silently: a zero-area triangle rejects its polygon
     p = np.where(idx >= 0, idx, 0)
@@ -120,7 +120,7 @@ def hertel_mehlhorn(xy, tris):
         pieces[p] = t
         for k in range(3):
             where[(t[k], t[(k + 1) % 3])] = p
-    for p, t in enumerate(tris.tolist()):
+    for t in tris.tolist():
         for k in range(3):
             u, v = t[k], t[(k + 1) % 3]
             if u > v or (v, u) not in where:

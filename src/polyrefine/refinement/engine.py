@@ -1,4 +1,4 @@
-"""The refinement engine shared by every strategy (docs/design.md §4.5-4.7).
+"""The refinement engine shared by every strategy (docs/design.md#refinement-rules).
 
 Vocabulary
 ----------
@@ -20,7 +20,7 @@ Vocabulary
   ``qa`` and ``qb`` is inserted there, in order, which makes the mesh
   conforming without ever duplicating a point (:func:`complete_keys`).
 
-Order (docs/design.md §4.7)
+Order (docs/design.md#conformity-order)
 ------------------
 Sequential order refines marked cells one at a time in index order, each
 seeing what earlier cells inserted on its edges. A cell is influenced only by
@@ -30,7 +30,7 @@ marked neighbours. Cells of one wave are never adjacent, so a wave is refined
 as one vectorized batch and the result is exactly the one-at-a-time result.
 Simultaneous order is a single wave in which every cell sees the input mesh.
 
-Validity and fallback (docs/design.md §4.6, §4.23)
+Validity and fallback (docs/design.md#strategies-validity, docs/design.md#shrink-rule)
 ---------------------
 Every batch of children goes through the tests of :mod:`.validity`: simple,
 not degenerate children whose areas add up to the parent's, and for a
@@ -45,7 +45,7 @@ pieces are refined with the *fallback strategy* (MP, passed in by
 MP cannot refine either (below the mesh check's resolution) stays whole. No
 invalid child is ever emitted.
 
-Guard (docs/design.md §4.53)
+Guard (docs/design.md#rule-guard)
 -----
 After building the children of a batch, the engine finds the cells whose rule is
 not a *real refinement* of the cell as it sits in the mesh (P\\* with its hanging
@@ -82,7 +82,7 @@ give exactly the same mesh (:mod:`polyrefine.distributed`).
 Cell data
 ---------
 Every child gets its parent's row of every ``cell_data`` field (the copy
-rule, docs/design.md §2.3); ``point_data`` is dropped, because the new
+rule, docs/design.md#cell-data); ``point_data`` is dropped, because the new
 points have no value, and :attr:`RefineResult.dropped_point_data` names it.
 """
 
@@ -149,7 +149,7 @@ class RefineResult:
     fallback : ndarray of shape (n_input_cells,), bool
         Cells whose direct refinement was invalid (or, outside convex cells,
         did not shrink) and went through the convex-decomposition fallback
-        (docs/design.md §4.23).
+        (docs/design.md#shrink-rule).
     kept : ndarray of shape (n_input_cells,), bool
         Marked cells, or convex pieces of them, that had to stay unrefined
         (children below the mesh check's resolution).
@@ -164,7 +164,7 @@ class RefineResult:
         Point-data fields of the input mesh that the refined mesh does not carry.
     guarded : ndarray of shape (n_input_cells,), bool, optional
         Cells whose first rule was not a real refinement of the cell in the mesh, and which the guard
-        rebuilt with another rule, MP or the fallback (docs/design.md §4.53).
+        rebuilt with another rule, MP or the fallback (docs/design.md#rule-guard).
     """
 
     mesh: PolyMesh
@@ -249,7 +249,9 @@ class BlockResult:
     n_classified: int = 0
 
 
-def key_coords(mesh: PolyMesh, keys, interior: Sequence[np.ndarray] | np.ndarray, is_sorted: bool = False) -> np.ndarray:
+def key_coords(
+    mesh: PolyMesh, keys, interior: Sequence[np.ndarray] | np.ndarray, is_sorted: bool = False
+) -> np.ndarray:
     """Coordinates (k, 2) of point keys (k,) of ``mesh`` (module docstring); ``interior``: the interior
     points in key order (one array or a list of arrays); ``is_sorted``: the keys are known to increase."""
     keys = np.asarray(keys, dtype=np.int64)
@@ -385,15 +387,24 @@ class Engine:
     guard : bool
         Reject a rule that is not a real refinement of the cell as it sits in the mesh (fewer than two
         children, or a child of more than :data:`~.validity.SHRINK` of the cell's diameter) and try the
-        cell's next rule (``ranking``), then the fallback strategy, then the fallback (docs/design.md
-        §4.53). False: take each cell's first rule whatever it gives.
+        cell's next rule (``ranking``), then the fallback strategy, then the fallback
+        (docs/design.md#rule-guard). False: take each cell's first rule whatever it gives.
     ranking : ndarray of shape (n_cells, r), int, optional
         Each cell's rules from the most probable down, -1 padded (the classifier's ``predict_ranked``);
         None: a cell has no rule but its label.
     """
 
-    def __init__(self, mesh: PolyMesh, strategy, center: str, labeler: Callable | None, fallback_strategy,
-                 fallback: bool = True, guard: bool = False, ranking: np.ndarray | None = None):
+    def __init__(
+        self,
+        mesh: PolyMesh,
+        strategy,
+        center: str,
+        labeler: Callable | None,
+        fallback_strategy,
+        fallback: bool = True,
+        guard: bool = False,
+        ranking: np.ndarray | None = None,
+    ):
         self.mesh = mesh
         self.cells = mesh.ragged
         self.strategy = strategy
@@ -441,13 +452,24 @@ class Engine:
         keys, ce, qa, qb, offs, parent = self.assemble()
         n_int = self.n_interior
         return BlockResult(
-            cells=np.arange(self.mesh.n_cells), keys=keys, ce=ce, qa=qa, qb=qb, sizes=np.diff(offs), parent=parent,
+            cells=np.arange(self.mesh.n_cells),
+            keys=keys,
+            ce=ce,
+            qa=qa,
+            qb=qb,
+            sizes=np.diff(offs),
+            parent=parent,
             present=np.flatnonzero(self.present[: 4 * self.ne]),
             interior=np.concatenate(self.interior) if self.interior else np.zeros((0, 2)),
             interior_owner=np.concatenate(self.interior_owner) if n_int else np.zeros(0, dtype=np.int64),
             interior_batch=np.concatenate(self.interior_batch) if n_int else np.zeros((0, 4), dtype=np.int64),
-            labels=self.used_labels, fallback=self.fallback_cells, fallback_mp=self.fallback_mp, kept=self.kept,
-            guarded=self.guarded, n_waves=self.n_waves, n_built=self.n_built,
+            labels=self.used_labels,
+            fallback=self.fallback_cells,
+            fallback_mp=self.fallback_mp,
+            kept=self.kept,
+            guarded=self.guarded,
+            n_waves=self.n_waves,
+            n_built=self.n_built,
             classify_s=self.labeler.seconds if isinstance(self.labeler, TimedLabeler) else 0.0,
             n_classified=self.labeler.n_polygons if isinstance(self.labeler, TimedLabeler) else 0,
         )
@@ -505,7 +527,7 @@ class Engine:
             failed = np.concatenate([failed, self._guard(wv, weak, lp)])
         failed = np.sort(failed)
         if len(failed):
-            # one fallback pass per wave over every cell whose children failed (docs/design.md §4.23)
+            # one fallback pass per wave over every cell whose children failed (docs/design.md#shrink-rule)
             sub, tk = Ragged(offs, check=False).take(failed)
             if not self.fallback:
                 for j, i in enumerate(failed):
@@ -537,17 +559,21 @@ class Engine:
                 idx = offs[sel][:, None] + np.arange(n_v)
                 known = None
                 if unchanged[sel].all():
-                    known = (self.mesh.centroids[cells[sel]] if self.center == "area" else None, self.mesh.areas[cells[sel]])
+                    known = (
+                        self.mesh.centroids[cells[sel]] if self.center == "area" else None,
+                        self.mesh.areas[cells[sel]],
+                    )
                 self._batch = (wave, pass_no, n_v, l)
-                bad, wk = self._refine_group(cells[sel], xy[idx], keys[idx], ce[idx], qa[idx], qb[idx], l, new_keys,
-                                             known, strategy)
+                bad, wk = self._refine_group(
+                    cells[sel], xy[idx], keys[idx], ce[idx], qa[idx], qb[idx], l, new_keys, known, strategy
+                )
                 invalid.append(sel[bad])
                 weak.append(sel[wk])
         z = np.zeros(0, dtype=np.int64)
         return (np.concatenate(invalid) if invalid else z), (np.concatenate(weak) if weak else z)
 
     def _guard(self, wv, weak, lp):
-        """The guard (docs/design.md §4.53) for the wave's cells ``weak``, whose rule was not a real
+        """The guard (docs/design.md#rule-guard) for the wave's cells ``weak``, whose rule was not a real
         refinement: each takes its next rule (the classifier's ranking, a rule repeating a tried one
         skipped), then the fallback strategy (MP); the positions accepted by none are returned (for the
         convex-decomposition fallback). Only these cells are rebuilt."""
@@ -608,7 +634,7 @@ class Engine:
         self.n_built += m
         ch = _checked(strategy.children(xy, lp, c, parea), strategy, xy, parea)
         ok = ch.valid.copy()
-        if ch.convex is None:  # a user strategy: docs/design.md §4.23, non-convex children must also shrink
+        if ch.convex is None:  # a user strategy: docs/design.md#shrink-rule, non-convex children must also shrink
             cand = np.flatnonzero(ok & ~geometry.is_convex(xy.reshape(-1, 2), np.arange(0, m * n + 1, n)))
             if len(cand):
                 ok[cand] = _shrinks(xy[cand], ch, cand, SHRINK_DIRECT)
@@ -670,7 +696,7 @@ class Engine:
 
     # ----------------------------------------------------------- fallback
     def _fallback(self, cells, offs, xy, pkeys, pce, pqa, pqb, new_keys, wave=0):
-        """Convex decomposition fallback (docs/design.md §4.23) of the parents P* ``cells`` (ragged: ``offs``).
+        """Convex decomposition fallback (docs/design.md#shrink-rule) of the parents P* ``cells`` (ragged: ``offs``).
 
         Each parent is cut into convex pieces (:func:`.decompose.convex_pieces_batch`); the pieces of
         all parents form one local mesh, refined in one simultaneous pass of the strategy (labels
@@ -688,8 +714,9 @@ class Engine:
             if strategy is mp:
                 self.fallback_mp[cells[todo]] = True
             self._batch = (wave, _PASS_MP + (2 if strategy is mp else 1), 0, 0)
-            todo = self._refine_pieces(cells, offs, xy, pkeys, pce, pqa, pqb, new_keys, pieces, todo, strategy,
-                                       strategy is mp)
+            todo = self._refine_pieces(
+                cells, offs, xy, pkeys, pce, pqa, pqb, new_keys, pieces, todo, strategy, strategy is mp
+            )
 
     def _refine_pieces(self, cells, offs, xy, pkeys, pce, pqa, pqb, new_keys, pieces, todo, strategy, final):
         """Refine the pieces of parents ``todo`` with ``strategy``; emit the parents whose children pass
@@ -708,12 +735,14 @@ class Engine:
         lkeys, lce, lqa, lqb, loffs, lpar = sub.assemble()
         # complete the diagonals locally (they are private to their parent)
         diag = local.edge_cells[:, 1] >= 0
-        lkeys, lce, lqa, lqb, loffs = complete_keys(lkeys, lce, lqa, lqb, loffs, sub.present, sub.kb, complete_mask=diag)
+        lkeys, lce, lqa, lqb, loffs = complete_keys(
+            lkeys, lce, lqa, lqb, loffs, sub.present, sub.kb, complete_mask=diag
+        )
         sizes = np.diff(loffs)
         cown = owner[lpar]  # position in todo of each child's parent
         kept_par = np.bincount(owner, weights=sub.kept.astype(float), minlength=len(todo)) > 0
         if not final:
-            # docs/design.md §4.23: every child at most SHRINK x the parent's diameter, no piece left whole
+            # docs/design.md#shrink-rule: every child at most SHRINK x the parent's diameter, no piece left whole
             cd = diameters(sub.coords(lkeys), loffs)
             pd = diameters(lxy, lstart)
             fail = np.bincount(cown, weights=(cd > SHRINK * pd[cown]).astype(float), minlength=len(todo)) > 0
@@ -728,12 +757,28 @@ class Engine:
             self.kept[cells[todo[kept_par]]] = True
         if len(sizes):
             lnext = Ragged(lstart, check=False).next
-            self._emit_local(sub, local, lkeys, lce, lqa, lqb, sizes, cells[todo[cown]], diag, lnext,
-                             pkeys[tk], pce[tk], pqa[tk], pqb[tk], new_keys)
+            self._emit_local(
+                sub,
+                local,
+                lkeys,
+                lce,
+                lqa,
+                lqb,
+                sizes,
+                cells[todo[cown]],
+                diag,
+                lnext,
+                pkeys[tk],
+                pce[tk],
+                pqa[tk],
+                pqb[tk],
+                new_keys,
+            )
         return todo[fail]
 
-    def _emit_local(self, sub, local, lkeys, lce, lqa, lqb, sizes, child_cell, diag, lnext, pkeys, pce, pqa, pqb,
-                    new_keys):
+    def _emit_local(
+        self, sub, local, lkeys, lce, lqa, lqb, sizes, child_cell, diag, lnext, pkeys, pce, pqa, pqb, new_keys
+    ):
         """Map the children of a local mesh of pieces (its points: the parents' P* vertices, ragged, with
         ``lnext`` the next vertex of each) to global keys and emit them."""
         ledges = local.edges
@@ -810,6 +855,7 @@ class Engine:
             c0 += nb
         return out[0], out[1], out[2], out[3], noffs, par[perm]
 
+
 def _waves(mesh, marked):
     """Sequential-order waves: lists of marked cells, each wave independent (see module docstring)."""
     ec = mesh.edge_cells
@@ -871,8 +917,10 @@ class TimedLabeler:
         labels = check_cell_labels(out, n)
         ranking = np.asarray(ranking)
         if ranking.ndim != 2 or len(ranking) != n:
-            raise InputError(f"the classifier's predict_ranked returned a ranking of shape {ranking.shape} for {n} "
-                             "polygons, expected (n, r)")
+            raise InputError(
+                f"the classifier's predict_ranked returned a ranking of shape {ranking.shape} for {n} "
+                "polygons, expected (n, r)"
+            )
         ranking = ranking.astype(np.int64)
         rules = ranking >= 0
         check_cell_labels(ranking[rules], int(rules.sum()))
@@ -912,9 +960,20 @@ def mesh_scale(mesh: PolyMesh) -> tuple[float, float]:
     return geometry.length_scale(used), geometry.coordinate_resolution(used)
 
 
-def run_engine(mesh: PolyMesh, strategy, mask: np.ndarray, labels: np.ndarray | None, labeler: Callable | None,
-               order: str, center: str, fallback_strategy, scale: tuple[float, float] | None = None, *,
-               guard: bool = True, ranking: np.ndarray | None = None) -> BlockResult:
+def run_engine(
+    mesh: PolyMesh,
+    strategy,
+    mask: np.ndarray,
+    labels: np.ndarray | None,
+    labeler: Callable | None,
+    order: str,
+    center: str,
+    fallback_strategy,
+    scale: tuple[float, float] | None = None,
+    *,
+    guard: bool = True,
+    ranking: np.ndarray | None = None,
+) -> BlockResult:
     """:meth:`Engine.run` on ``mesh``, with the clearance tolerances of ``scale`` (default: the
     :func:`mesh_scale` of ``mesh``; a block of a larger mesh passes the larger mesh's); ``guard`` and
     ``ranking`` as for :class:`Engine`."""
@@ -984,8 +1043,9 @@ def merge_blocks(mesh: PolyMesh, blocks: Sequence[BlockResult]) -> RefineResult:
             k[c] = ki + newpos[base + (k[c] - ki)]
             base += len(blk.interior_owner)
             key_parts.append(k)
-        cat = lambda name, dtype=np.int64: (np.concatenate([getattr(blk, name) for blk in blocks]) if blocks
-                                            else np.zeros(0, dtype=dtype))
+        cat = lambda name, dtype=np.int64: (
+            np.concatenate([getattr(blk, name) for blk in blocks]) if blocks else np.zeros(0, dtype=dtype)
+        )
         keys = np.concatenate(key_parts) if blocks else np.zeros(0, dtype=np.int64)
         ce, qa, qb, sizes, parent = cat("ce"), cat("qa"), cat("qb"), cat("sizes"), cat("parent")
         # children by parent (the children of one parent are consecutive, from one block)
@@ -1002,15 +1062,34 @@ def merge_blocks(mesh: PolyMesh, blocks: Sequence[BlockResult]) -> RefineResult:
     newk = np.flatnonzero(used[np0:]) + np0
     pts = np.concatenate([mesh.points, key_coords(mesh, newk, allint, is_sorted=True)])
     conn = newid[keys]
-    # docs/design.md §2.3: children copy their parent's cell data; new points have no point data
+    # docs/design.md#cell-data: children copy their parent's cell data; new points have no point data
     cell_data = {k: v[parent] for k, v in mesh.cell_data.items()}
     new = PolyMesh(pts, (conn, offs), parent=parent, cell_data=cell_data, n_holes=mesh.n_holes)
-    return RefineResult(new, labels, fallback, kept, max((blk.n_waves for blk in blocks), default=1), {},
-                        sum(blk.n_classified for blk in blocks), tuple(mesh.point_data), guarded)
+    return RefineResult(
+        new,
+        labels,
+        fallback,
+        kept,
+        max((blk.n_waves for blk in blocks), default=1),
+        {},
+        sum(blk.n_classified for blk in blocks),
+        tuple(mesh.point_data),
+        guarded,
+    )
 
 
-def refine_mesh(mesh: PolyMesh, strategy, marked=None, classifier=None, order: str = "sequential",
-                center: str = "area", validate: bool = True, *, fallback_strategy, guard: bool = True) -> RefineResult:
+def refine_mesh(
+    mesh: PolyMesh,
+    strategy,
+    marked=None,
+    classifier=None,
+    order: str = "sequential",
+    center: str = "area",
+    validate: bool = True,
+    *,
+    fallback_strategy,
+    guard: bool = True,
+) -> RefineResult:
     """Refine the marked cells of ``mesh`` (the engine behind :func:`polyrefine.refinement.refine`).
 
     The arguments are taken as checked by :func:`~polyrefine.refinement.refine`.
@@ -1043,14 +1122,21 @@ def refine_mesh(mesh: PolyMesh, strategy, marked=None, classifier=None, order: s
     mask = normalize_marked(marked, mesh.n_cells)
     t1 = time.perf_counter()
     labels, ranking, labeler = classify_cells(mesh, mask, strategy, classifier, ranked=guard)
-    blk = run_engine(mesh, strategy, mask, labels, labeler, order, center, fallback_strategy, guard=guard,
-                     ranking=ranking)
+    blk = run_engine(
+        mesh, strategy, mask, labels, labeler, order, center, fallback_strategy, guard=guard, ranking=ranking
+    )
     res = merge_blocks(mesh, [blk])
     t3 = time.perf_counter()
     classify_s = blk.classify_s
     log.info(
         "refine %s (%s): %d cells, %d marked -> %d cells in %d wave(s); %d fallback(s); %.3f s",
-        strategy.name, order, mesh.n_cells, int(mask.sum()), res.mesh.n_cells, res.n_waves, res.n_fallback,
+        strategy.name,
+        order,
+        mesh.n_cells,
+        int(mask.sum()),
+        res.mesh.n_cells,
+        res.n_waves,
+        res.n_fallback,
         t3 - t1 - classify_s,
     )
     if res.dropped_point_data:
@@ -1074,11 +1160,12 @@ def normalize_marked(marked, n_cells):
         return arr.copy()
     if arr.ndim != 1 or (arr.size and not np.issubdtype(arr.dtype, np.integer)):
         raise InputError("marked must be None, a bool mask of shape (n_cells,) or a 1-D array of cell indices")
-    if (n_cells >= 2 and arr.shape == (n_cells,) and np.all((arr == 0) | (arr == 1))
-            and len(np.unique(arr)) < n_cells):
+    if n_cells >= 2 and arr.shape == (n_cells,) and np.all((arr == 0) | (arr == 1)) and len(np.unique(arr)) < n_cells:
         # [1, 0, 1] could be a mask or the indices {0, 1} (repeated): refuse rather than guess
-        raise InputError(f"marked is an integer array of {n_cells} zeros and ones, ambiguous between a mask and "
-                         "cell indices: pass a bool mask (marked.astype(bool)) or indices (np.flatnonzero(marked))")
+        raise InputError(
+            f"marked is an integer array of {n_cells} zeros and ones, ambiguous between a mask and "
+            "cell indices: pass a bool mask (marked.astype(bool)) or indices (np.flatnonzero(marked))"
+        )
     if arr.size and (arr.min() < -n_cells or arr.max() >= n_cells):
         raise InputError(f"marked cell index out of range for a mesh of {n_cells} cells")
     mask = np.zeros(n_cells, dtype=bool)

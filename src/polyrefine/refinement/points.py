@@ -1,4 +1,4 @@
-"""Refinement points of a polygon (paper Algorithm 2, docs/design.md §4.5), batched.
+"""Refinement points of a polygon (paper Algorithm 2, docs/design.md#refinement-points), batched.
 
 Every function works on a batch of ``m`` polygons with the same number of
 vertices ``n``: ``xy`` of shape ``(m, n, 2)``, counter-clockwise.
@@ -32,8 +32,14 @@ import numpy as np
 
 from ..errors import InputError
 
-__all__ = ["EXACT_LIMIT", "STRAIGHT_TOL", "approximating_polygon", "straight_vertices", "subset_score",
-           "refinement_points"]
+__all__ = [
+    "EXACT_LIMIT",
+    "STRAIGHT_TOL",
+    "approximating_polygon",
+    "straight_vertices",
+    "subset_score",
+    "refinement_points",
+]
 
 EXACT_LIMIT = 20_000
 """Largest number of vertex subsets searched exhaustively by :func:`approximating_polygon`."""
@@ -114,7 +120,7 @@ def approximating_polygon(xy, L, method="auto", corners=True):
     corners : bool, default True
         Choose among the corners only (the vertices that are not straight, :func:`straight_vertices`)
         when a polygon has at least ``L'`` of them: a hanging node is never preferred to a corner
-        (docs/design.md §4.51). ``False``: among all ``n`` vertices (0.4 and before), where a
+        (docs/design.md#corners-first). ``False``: among all ``n`` vertices (0.4 and before), where a
         thin cell with a 167-degree corner drops that corner for the hanging node on its long edge.
 
     Returns
@@ -154,8 +160,9 @@ def approximating_polygon(xy, L, method="auto", corners=True):
             for kk in np.unique(k[reduce]):  # a few distinct corner counts per batch
                 rows = np.flatnonzero(reduce & (k == kk))
                 idx = order[rows, :kk]
-                sub = approximating_polygon(np.take_along_axis(xy[rows], idx[:, :, None], axis=1), lp, method,
-                                            corners=False)
+                sub = approximating_polygon(
+                    np.take_along_axis(xy[rows], idx[:, :, None], axis=1), lp, method, corners=False
+                )
                 out[rows] = np.take_along_axis(idx, sub, axis=1)
             return out
     if method == "exact" or (method == "auto" and comb(n, lp) <= EXACT_LIMIT):

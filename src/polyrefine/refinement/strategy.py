@@ -1,4 +1,4 @@
-"""Refinement strategies as objects, and their one registry (docs/design.md §4.5-4.7).
+"""Refinement strategies as objects, and their one registry (docs/design.md#refinement-rules).
 
 A :class:`Strategy` says how a batch of cells is cut into children; the
 engine (:mod:`.engine`) does everything else for every strategy alike: the
@@ -81,15 +81,20 @@ class Strategy:
         if not isinstance(self.name, str) or not self.name:
             raise InputError("strategy name must be a non-empty string")
         if not callable(self.children):
-            raise InputError(f"strategy {self.name!r}: children must be callable(xy, label, centres, areas) -> Children")
+            raise InputError(
+                f"strategy {self.name!r}: children must be callable(xy, label, centres, areas) -> Children"
+            )
 
 
-MP = Strategy("mp", mp_children, needs_classifier=False,
-              description="mid-point refinement: n children [c, m_{j-1}, v_j, m_j]")
-CNN_MP = Strategy("cnn-mp", cnn_mp_children,
-                  description="CNN-enhanced mid-point refinement (paper Algorithm 1): L' children")
-CNN_RP = Strategy("cnn-rp", cnn_rp_children,
-                  description="CNN-enhanced reference-polygon refinement (paper Algorithm 3)")
+MP = Strategy(
+    "mp", mp_children, needs_classifier=False, description="mid-point refinement: n children [c, m_{j-1}, v_j, m_j]"
+)
+CNN_MP = Strategy(
+    "cnn-mp", cnn_mp_children, description="CNN-enhanced mid-point refinement (paper Algorithm 1): L' children"
+)
+CNN_RP = Strategy(
+    "cnn-rp", cnn_rp_children, description="CNN-enhanced reference-polygon refinement (paper Algorithm 3)"
+)
 
 STRATEGIES: dict[str, Strategy] = {s.name: s for s in (MP, CNN_MP, CNN_RP)}
 """The registry: name -> :class:`Strategy`."""
@@ -139,8 +144,14 @@ def get_strategy(strategy: Strategy | str) -> Strategy:
     raise InputError(f"unknown strategy {strategy!r}; valid strategies: {', '.join(STRATEGIES)}")
 
 
-def build_children(xy: np.ndarray, lp: int, strategy: Strategy | str, center: str = "area",
-                   c: np.ndarray | None = None, parea: np.ndarray | None = None) -> Children:
+def build_children(
+    xy: np.ndarray,
+    lp: int,
+    strategy: Strategy | str,
+    center: str = "area",
+    c: np.ndarray | None = None,
+    parea: np.ndarray | None = None,
+) -> Children:
     """Children of ``m`` polygons with ``n`` vertices and effective label ``lp``, every field set.
 
     Parameters

@@ -1,4 +1,4 @@
-"""Validity, clearance and shrink tests of a batch of children (docs/design.md §4.6, §4.23, §4.26, §4.27).
+"""Validity, clearance and shrink tests of a batch of children (docs/design.md#strategies-validity, docs/design.md#shrink-rule, docs/design.md#area-tolerance, docs/design.md#clearance).
 
 The children of a polygon are built so that their boundaries cancel on every
 interior edge and add up to the polygon's boundary. If, in addition, every
@@ -58,12 +58,12 @@ edges: the mesh check flags closer points as T-junctions (at 1e-10 of the mesh e
 
 _MESH_SCALE = contextvars.ContextVar("polyrefine_refine_mesh_scale", default=None)
 """(extent, coordinate resolution) of the mesh being refined, set by :func:`refine_mesh` (fallback
-sub-meshes inherit it): the clearance then follows the mesh check's own tolerance (§4.27)."""
+sub-meshes inherit it): the clearance then follows the mesh check's own tolerance (docs/design.md#clearance)."""
 
 
 def _clear_tol(xy):
     """Clearance per polygon (m, k, 2): CLEARANCE x the mesh extent, at least 10x the coordinates'
-    resolution (10x the T-junction tolerance of the mesh check, docs/design.md §2.4, §4.27); outside
+    resolution (10x the T-junction tolerance of the mesh check, docs/design.md#validation, docs/design.md#clearance); outside
     :func:`refine_mesh` (a builder called directly) CLEARANCE x :func:`_scale` of each polygon."""
     ctx = _MESH_SCALE.get()
     if ctx is None:
@@ -110,7 +110,7 @@ THIN = 1e-6
 """A convex parent whose ``2 |A| / P`` (a width) is below this fraction of the mesh extent (THIN /
 CLEARANCE clearances) is *thin*: its
 children get the simplicity and clearance tests of non-convex parents, and every child vertex must
-stay CLEARANCE x scale away from every sibling's edges (docs/design.md §4.27)."""
+stay CLEARANCE x scale away from every sibling's edges (docs/design.md#clearance)."""
 
 
 def _siblings_clear(child_xy, offs, cpar, parents, tol):
@@ -181,7 +181,7 @@ def _valid(xy, child_xy, sizes, cpar, m, star_shaped, parea=None, skip=None):
     if parea is None:
         parea = geometry.signed_area(xy.reshape(-1, 2), np.arange(0, m * n + 1, n))
     simple = np.ones(len(sizes), dtype=bool)
-    # docs/design.md §4.27: thin convex parents (inradius-like 2A/P below THIN x scale) get the full test too
+    # docs/design.md#clearance: thin convex parents (inradius-like 2A/P below THIN x scale) get the full test too
     ctol = _clear_tol(xy)
     e = np.roll(xy, -1, axis=1) - xy
     pper = np.sqrt(e[..., 0] ** 2 + e[..., 1] ** 2).sum(axis=1)  # parents' perimeters (dense: n is fixed)
@@ -211,7 +211,7 @@ def _valid(xy, child_xy, sizes, cpar, m, star_shaped, parea=None, skip=None):
 
 
 def area_tolerance(area, scale, perimeter):
-    """Area-conservation tolerance (docs/design.md §4.26): ``AREA_RTOL |A| + AREA_ULPS eps scale P``.
+    """Area-conservation tolerance (docs/design.md#area-tolerance): ``AREA_RTOL |A| + AREA_ULPS eps scale P``.
 
     ``scale`` is the coordinates' magnitude (max |coordinate| of the mesh, or of the polygon and at
     least its extent) and ``P`` the length of the boundaries involved (the engine uses the bound
@@ -225,11 +225,11 @@ def area_tolerance(area, scale, perimeter):
 # --------------------------------------------------------------------------- shrink rule
 SHRINK = 0.75
 """In the fallback, every child's diameter must be at most this fraction of its parent's
-(docs/design.md §4.23), or the parent's pieces are refined by MP (at most 2/3 on convex pieces)."""
+(docs/design.md#shrink-rule), or the parent's pieces are refined by MP (at most 2/3 on convex pieces)."""
 
-SHRINK_DIRECT = 0.75 ** 0.5
+SHRINK_DIRECT = 0.75**0.5
 """A non-convex parent keeps its strategy's own children only if each has at most this fraction of
-its diameter (docs/design.md §4.23): sqrt(0.75), so that two such steps shrink to 0.75."""
+its diameter (docs/design.md#shrink-rule): sqrt(0.75), so that two such steps shrink to 0.75."""
 
 
 def _shrinks(xy, ch, rows, factor):
@@ -259,7 +259,7 @@ def _polygon_diameters(xy):
 
 def _real_refinement(ch, rows, diameter):
     """Per parent ``rows`` of ``ch``, of diameters ``diameter`` (len(rows),): a real refinement, i.e. at least
-    two children, each of at most :data:`SHRINK` x the parent's diameter (the guard, docs/design.md §4.53).
+    two children, each of at most :data:`SHRINK` x the parent's diameter (the guard, docs/design.md#rule-guard).
 
     A child whose bounding box has a diagonal within the bound passes without its diameter (the diagonal
     bounds it); the others get the exact test.

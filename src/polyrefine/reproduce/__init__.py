@@ -54,8 +54,25 @@ from .progress import NullProgress, RichProgress
 from .sections.timing import classification_shares
 from .study import FULL, QUICK, Config, Study
 
-__all__ = ["run", "publish", "MARKER", "default_jobs", "classification_shares", "Config", "FULL", "QUICK", "Study",
-           "compute", "study", "sections", "verdicts", "figures", "report", "records", "jobs"]
+__all__ = [
+    "run",
+    "publish",
+    "MARKER",
+    "default_jobs",
+    "classification_shares",
+    "Config",
+    "FULL",
+    "QUICK",
+    "Study",
+    "compute",
+    "study",
+    "sections",
+    "verdicts",
+    "figures",
+    "report",
+    "records",
+    "jobs",
+]
 
 log = logging.getLogger(__name__)
 
@@ -121,8 +138,14 @@ def default_jobs() -> int:
     return max(1, min(n, 4))
 
 
-def run(out, quick: bool = False, progress: bool = True, config: Config | None = None,
-        jobs: int | None = None, scheduler: str | None = None) -> dict:
+def run(
+    out,
+    quick: bool = False,
+    progress: bool = True,
+    config: Config | None = None,
+    jobs: int | None = None,
+    scheduler: str | None = None,
+) -> dict:
     """Run the study and write ``out/report.md``, ``out/figures/*.png``, ``out/results.json``.
 
     Parameters
@@ -192,8 +215,11 @@ def _cluster(scheduler, n_jobs: int):
         from distributed import Client
     except ImportError as exc:
         raise InputError(f"--scheduler needs Dask: pip install 'polyrefine[distributed]' ({exc})") from None
-    client = (distributed.local_cluster(n_workers=max(1, n_jobs)) if scheduler == "local"
-              else Client(scheduler, timeout="30s"))
+    client = (
+        distributed.local_cluster(n_workers=max(1, n_jobs))
+        if scheduler == "local"
+        else Client(scheduler, timeout="30s")
+    )
     try:
         yield client
     finally:

@@ -16,8 +16,17 @@ from matplotlib.ticker import FuncFormatter, LogLocator, NullLocator
 from .. import plot
 from .constants import MESH_TITLES, METRICS, SAMPLE_STRATEGIES, STRATEGIES, STRATEGY_LABEL
 
-__all__ = ["draw_mesh", "mesh_grid", "sample_cells", "quality", "confusion", "convergence_grid", "STRATEGY_STYLE",
-           "NORM_TITLE", "DPI"]
+__all__ = [
+    "draw_mesh",
+    "mesh_grid",
+    "sample_cells",
+    "quality",
+    "confusion",
+    "convergence_grid",
+    "STRATEGY_STYLE",
+    "NORM_TITLE",
+    "DPI",
+]
 
 #: Line style of each strategy's curves (its label is :data:`~.constants.STRATEGY_LABEL`).
 STRATEGY_STYLE = {
@@ -25,8 +34,14 @@ STRATEGY_STYLE = {
     "cnn-rp": {"color": "#1f77b4", "marker": "s"},
     "cnn-mp": {"color": "#2ca02c", "marker": "^"},
 }
-NORM_TITLE = {"h1": "VEM discrete $H^1$ error", "dg": "DG-norm error", "velocity_h1": "velocity broken $H^1$ error",
-              "pressure_l2": "pressure $L^2$ error", "l2": "$L^2$ error", "energy": "energy error"}
+NORM_TITLE = {
+    "h1": "VEM discrete $H^1$ error",
+    "dg": "DG-norm error",
+    "velocity_h1": "velocity broken $H^1$ error",
+    "pressure_l2": "pressure $L^2$ error",
+    "l2": "$L^2$ error",
+    "energy": "energy error",
+}
 DPI = 110
 
 
@@ -80,8 +95,15 @@ def sample_cells(samples: dict, path):
                 ax.set_title(f"L = {L} ({names.get(L, L)})", fontsize=10)
             if j == 0:
                 ax.set_ylabel(STRATEGY_LABEL[s], fontsize=10)
-            ax.text(0.5, -0.02, f"{samples[L][s].n_cells} children", transform=ax.transAxes, ha="center",
-                    va="top", fontsize=8)
+            ax.text(
+                0.5,
+                -0.02,
+                f"{samples[L][s].n_cells} children",
+                transform=ax.transAxes,
+                ha="center",
+                va="top",
+                fontsize=8,
+            )
     fig.tight_layout()
     return _save(fig, path)
 
@@ -93,9 +115,13 @@ def quality(values: dict, mesh_name: str, path):
     :func:`polyrefine.plot.plot_metrics` as histograms on [0, 1] (fraction
     of cells), like the paper's figure.
     """
-    fig = plot.plot_metrics({STRATEGY_LABEL[s]: values[s] for s in STRATEGIES}, list(METRICS), kind="hist", ncols=3,
-                            title=f"{MESH_TITLES.get(mesh_name, mesh_name)}: quality metrics after three uniform "
-                                  "refinements")
+    fig = plot.plot_metrics(
+        {STRATEGY_LABEL[s]: values[s] for s in STRATEGIES},
+        list(METRICS),
+        kind="hist",
+        ncols=3,
+        title=f"{MESH_TITLES.get(mesh_name, mesh_name)}: quality metrics after three uniform refinements",
+    )
     fig.savefig(path, dpi=DPI)
     return path
 
@@ -109,8 +135,15 @@ def confusion(entry: dict, name: str, path):
     ax.imshow(norm, cmap="Blues", vmin=0, vmax=1)
     for i in range(len(labels)):
         for j in range(len(labels)):
-            ax.text(j, i, f"{norm[i, j]:.1%}\n{int(cm[i, j])}", ha="center", va="center", fontsize=7,
-                    color="white" if norm[i, j] > 0.6 else "black")
+            ax.text(
+                j,
+                i,
+                f"{norm[i, j]:.1%}\n{int(cm[i, j])}",
+                ha="center",
+                va="center",
+                fontsize=7,
+                color="white" if norm[i, j] > 0.6 else "black",
+            )
     ax.set_xticks(range(len(labels)))
     ax.set_xticklabels(labels)
     ax.set_yticks(range(len(labels)))

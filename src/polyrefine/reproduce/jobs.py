@@ -27,8 +27,17 @@ from ..io import DEFERRED_SIGNALS, deferred_signals
 from ..mesh import PolyMesh
 from .records import Curve
 
-__all__ = ["Task", "SequenceJob", "UniformRunJob", "AdaptiveRunJob", "FigureJob", "RunResult", "execute",
-           "deferred_signals"]
+__all__ = [
+    "Task",
+    "SequenceJob",
+    "UniformRunJob",
+    "AdaptiveRunJob",
+    "FigureJob",
+    "RunResult",
+    "execute",
+    "deferred_signals",
+]
+
 
 @dataclass(frozen=True)
 class Task:
@@ -80,8 +89,16 @@ class UniformRunJob:
     order: str
 
     def run(self) -> RunResult:
-        hist = adapt.evaluate(self.meshes, self.problem, self.method, self.degree, costs=self.costs,
-                              strategy=self.strategy, classifier=self.classifier, order=self.order)
+        hist = adapt.evaluate(
+            self.meshes,
+            self.problem,
+            self.method,
+            self.degree,
+            costs=self.costs,
+            strategy=self.strategy,
+            classifier=self.classifier,
+            order=self.order,
+        )
         return RunResult(Curve.from_history(hist), _times(hist))
 
 
@@ -100,8 +117,17 @@ class AdaptiveRunJob:
     order: str
 
     def run(self) -> RunResult:
-        hist = adapt.run(self.mesh, self.problem, self.method, self.strategy, self.steps, self.fraction,
-                         self.classifier, self.degree, self.order)
+        hist = adapt.run(
+            self.mesh,
+            self.problem,
+            self.method,
+            self.strategy,
+            self.steps,
+            self.fraction,
+            self.classifier,
+            self.degree,
+            self.order,
+        )
         return RunResult(Curve.from_history(hist), _times(hist), hist.meshes)
 
 
@@ -224,8 +250,9 @@ def execute(tasks, n_jobs: int, done_callback=None, *, local: bool = False) -> d
     ctx = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
     n_workers = min(n_jobs, len(tasks))
     threads = max(1, _cores() // n_workers)
-    pool = ProcessPoolExecutor(max_workers=n_workers, mp_context=ctx, initializer=_worker_init,
-                               initargs=(threads, os.getpid()))
+    pool = ProcessPoolExecutor(
+        max_workers=n_workers, mp_context=ctx, initializer=_worker_init, initargs=(threads, os.getpid())
+    )
     try:
         with deferred_signals():  # the workers are forked in the first submit
             futures = {pool.submit(_run, tasks[i].job): tasks[i].key for i in order}

@@ -8,8 +8,21 @@ from .constants import MESH_TITLES, METHOD_LABEL, STRATEGY_LABEL
 from .records import Claim
 from .verdicts import TIMING_CLAIMS, claims_from_json
 
-__all__ = ["ReportInput", "LABEL", "METHOD", "MARK", "SHORT", "SHORT_MESH", "mesh", "f", "g", "table", "img",
-           "verdict_cell", "solve_total"]
+__all__ = [
+    "ReportInput",
+    "LABEL",
+    "METHOD",
+    "MARK",
+    "SHORT",
+    "SHORT_MESH",
+    "mesh",
+    "f",
+    "g",
+    "table",
+    "img",
+    "verdict_cell",
+    "solve_total",
+]
 
 LABEL = STRATEGY_LABEL
 METHOD = METHOD_LABEL
@@ -43,9 +56,13 @@ class ReportInput:
 
     @classmethod
     def from_results(cls, results: dict) -> ReportInput:
-        return cls(results=results, claims=claims_from_json(results["verdicts"]),
-                   timing_claims=claims_from_json(results["timings"]["verdicts"], TIMING_CLAIMS),
-                   figs=results.get("figures", {}), names=list(results["table1"]["initial"]))
+        return cls(
+            results=results,
+            claims=claims_from_json(results["verdicts"]),
+            timing_claims=claims_from_json(results["timings"]["verdicts"], TIMING_CLAIMS),
+            figs=results.get("figures", {}),
+            names=list(results["table1"]["initial"]),
+        )
 
     @property
     def timings(self) -> dict:

@@ -38,8 +38,11 @@ class RichProgress:
 
     def __init__(self, console=None):
         self._progress = Progress(
-            TextColumn("[progress.description]{task.description}"), BarColumn(), MofNCompleteColumn(),
-            TimeElapsedColumn(), console=console or Console(stderr=True),
+            TextColumn("[progress.description]{task.description}"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TimeElapsedColumn(),
+            console=console or Console(stderr=True),
         )
         self._base = {}
         self._left = {}

@@ -53,7 +53,7 @@ class Curve:
         """The curve of a :class:`polyrefine.adapt.History`."""
         d = hist.to_dict()
         steps = d["steps"]
-        # DG's common key "energy" is its "dg" norm under the protocol's name (docs/design.md §3):
+        # DG's common key "energy" is its "dg" norm under the protocol's name (docs/design.md#public-api):
         # a curve records each norm once, under the method's own name
         keys = [k for k in steps[0]["errors"] if not (k == "energy" and "dg" in steps[0]["errors"])]
         return cls(
@@ -68,15 +68,25 @@ class Curve:
         )
 
     def to_json(self) -> dict:
-        return {"n_cells": list(self.n_cells), "n_points": list(self.n_points), "ndofs": list(self.ndofs),
-                "h": list(self.h), "n_marked": list(self.n_marked),
-                "errors": {k: list(v) for k, v in self.errors.items()}, "rate": dict(self.rate),
-                "solve_includes_assembly": self.solve_includes_assembly}
+        return {
+            "n_cells": list(self.n_cells),
+            "n_points": list(self.n_points),
+            "ndofs": list(self.ndofs),
+            "h": list(self.h),
+            "n_marked": list(self.n_marked),
+            "errors": {k: list(v) for k, v in self.errors.items()},
+            "rate": dict(self.rate),
+            "solve_includes_assembly": self.solve_includes_assembly,
+        }
 
     @classmethod
     def from_json(cls, d: dict) -> Curve:
-        return cls(**{k: d[k] for k in ("n_cells", "n_points", "ndofs", "h", "n_marked", "errors", "rate",
-                                         "solve_includes_assembly")})
+        return cls(
+            **{
+                k: d[k]
+                for k in ("n_cells", "n_points", "ndofs", "h", "n_marked", "errors", "rate", "solve_includes_assembly")
+            }
+        )
 
 
 @dataclass
@@ -115,21 +125,60 @@ class ConvergenceStudy:
         curves = {}
         for (meth, m, s), c in self.curves.items():
             curves.setdefault(meth, {}).setdefault(m, {})[s] = c.to_json()
-        return {"title": self.title, "problem": self.problem, "fraction": self.fraction, "steps": self.steps,
-                "initial": self.initial, "classifier": self.classifier, "norms": self.norms,
-                "paper_section": self.paper_section, "degree": self.degree, "curves": curves}
+        return {
+            "title": self.title,
+            "problem": self.problem,
+            "fraction": self.fraction,
+            "steps": self.steps,
+            "initial": self.initial,
+            "classifier": self.classifier,
+            "norms": self.norms,
+            "paper_section": self.paper_section,
+            "degree": self.degree,
+            "curves": curves,
+        }
 
     @classmethod
     def from_json(cls, key: str, d: dict) -> ConvergenceStudy:
-        curves = {(meth, m, s): Curve.from_json(c) for meth, by_m in d["curves"].items()
-                  for m, by_s in by_m.items() for s, c in by_s.items()}
-        return cls(key=key, curves=curves, **{k: d[k] for k in ("title", "problem", "fraction", "steps", "initial",
-                                                                 "classifier", "norms", "paper_section", "degree")})
+        curves = {
+            (meth, m, s): Curve.from_json(c)
+            for meth, by_m in d["curves"].items()
+            for m, by_s in by_m.items()
+            for s, c in by_s.items()
+        }
+        return cls(
+            key=key,
+            curves=curves,
+            **{
+                k: d[k]
+                for k in (
+                    "title",
+                    "problem",
+                    "fraction",
+                    "steps",
+                    "initial",
+                    "classifier",
+                    "norms",
+                    "paper_section",
+                    "degree",
+                )
+            },
+        )
 
 
 #: The kinds of claim, i.e. the rule that decides one (see :mod:`polyrefine.reproduce.verdicts`).
-CLAIM_KINDS = ("count_ratio", "quality", "accuracy", "accuracy_order", "lower_error", "more_for_vem",
-               "weak_insensitive", "weak_more_sensitive", "share_small", "share_falls")
+CLAIM_KINDS = (
+    "count_ratio",
+    "quality",
+    "accuracy",
+    "accuracy_order",
+    "lower_error",
+    "more_for_vem",
+    "weak_insensitive",
+    "weak_more_sensitive",
+    "share_small",
+    "share_falls",
+)
 
 
 @dataclass(frozen=True)
@@ -201,9 +250,18 @@ class Claim:
     @classmethod
     def from_json(cls, kind: str, d: dict) -> Claim:
         fixed = {"claim", "norm", "rule", "per_mesh", "verdict", "n_reproduced", "n_items", "ratios"}
-        return cls(kind=kind, claim=d["claim"], rule=d["rule"], verdict=d["verdict"], items=d.get("per_mesh"),
-                   n_reproduced=d.get("n_reproduced"), n_items=d.get("n_items"), norm=d.get("norm"),
-                   numbers={k: v for k, v in d.items() if k not in fixed}, detail=d.get("ratios"))
+        return cls(
+            kind=kind,
+            claim=d["claim"],
+            rule=d["rule"],
+            verdict=d["verdict"],
+            items=d.get("per_mesh"),
+            n_reproduced=d.get("n_reproduced"),
+            n_items=d.get("n_items"),
+            norm=d.get("norm"),
+            numbers={k: v for k, v in d.items() if k not in fixed},
+            detail=d.get("ratios"),
+        )
 
 
 @dataclass

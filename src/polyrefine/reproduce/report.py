@@ -19,17 +19,21 @@ SECTIONS = tuple(s.TITLE for s in _SECTIONS)
 
 def _preamble(results: dict) -> list:
     cfg = results["config"]
-    L = ["# Reproduction of Antonietti & Manuzzi (J. Comput. Phys. 2022) with polyrefine\n",
-         f"Mode **{cfg['mode']}** (`polyrefine reproduce --out DIR{' --quick' if cfg['mode'] == 'quick' else ''}`): "
-         f"{cfg['table_steps']} uniform refinements for Table 1, the refined meshes and the quality metrics; "
-         f"{cfg['uniform_steps']} uniform and {cfg['adaptive_steps']} adaptive refinement steps in the convergence "
-         f"studies, adaptive studies from the {'finer' if cfg['adaptive_meshes'] == 'fine' else 'coarse'} initial "
-         f"meshes; PolyDG degree {cfg['dg_degree']} (Stokes: {cfg['stokes_degree']}); refinement order "
-         f"\"{cfg['order']}\"; classifier `cnn4` unless stated. Every number below is in `results.json` "
-         "(timings under its key `timings`, the only machine-dependent part).\n"]
+    L = [
+        "# Reproduction of Antonietti & Manuzzi (J. Comput. Phys. 2022) with polyrefine\n",
+        f"Mode **{cfg['mode']}** (`polyrefine reproduce --out DIR{' --quick' if cfg['mode'] == 'quick' else ''}`): "
+        f"{cfg['table_steps']} uniform refinements for Table 1, the refined meshes and the quality metrics; "
+        f"{cfg['uniform_steps']} uniform and {cfg['adaptive_steps']} adaptive refinement steps in the convergence "
+        f"studies, adaptive studies from the {'finer' if cfg['adaptive_meshes'] == 'fine' else 'coarse'} initial "
+        f"meshes; PolyDG degree {cfg['dg_degree']} (Stokes: {cfg['stokes_degree']}); refinement order "
+        f'"{cfg["order"]}"; classifier `cnn4` unless stated. Every number below is in `results.json` '
+        "(timings under its key `timings`, the only machine-dependent part).\n",
+    ]
     if cfg["mode"] == "quick":
-        L.append("> This is the **quick** run (fewer steps, coarse initial meshes for the adaptive studies): the "
-                 "verdicts rest on fewer points than the full run's and are indicative only.\n")
+        L.append(
+            "> This is the **quick** run (fewer steps, coarse initial meshes for the adaptive studies): the "
+            "verdicts rest on fewer points than the full run's and are indicative only.\n"
+        )
     elapsed = results["timings"].get("total_seconds")
     if elapsed is not None:
         L.append(f"Wall time of this run: {elapsed:.0f} s.\n")

@@ -37,8 +37,8 @@ class StudySpec:
     problem: str
     methods: tuple
     fraction: float
-    initial: str                      # "coarse" or "fine"
-    norms: dict                       # method -> list of error keys plotted
+    initial: str  # "coarse" or "fine"
+    norms: dict  # method -> list of error keys plotted
     strategies: tuple = STRATEGIES
     classifier: str = "cnn4"
     section: str = ""
@@ -46,21 +46,78 @@ class StudySpec:
 
 #: The convergence studies, in report order.
 STUDIES = (
-    StudySpec("poisson_uniform", "Poisson, uniform refinement (\"sine\")", "sine", ("vem", "dg"), 1.0, "coarse",
-              {"vem": ["h1"], "dg": ["dg"]}, section="6.1"),
-    StudySpec("poisson_adaptive", "Poisson, adaptive refinement r = 0.3 (\"boundary_layer\")", "boundary_layer",
-              ("vem", "dg"), 0.3, "fine", {"vem": ["h1"], "dg": ["dg"]}, section="6.2"),
-    StudySpec("weak_network", "93% vs 80% network, uniform refinement (\"sine\")", "sine", ("vem", "dg"), 1.0,
-              "coarse", {"vem": ["h1"], "dg": ["dg"]}, strategies=CNN_STRATEGIES, classifier="cnn4-weak",
-              section="6.1"),
-    StudySpec("advection_uniform", "Advection-diffusion, uniform refinement", "advection", ("dg",), 1.0, "coarse",
-              {"dg": ["dg"]}, section="6.3"),
-    StudySpec("advection_adaptive", "Advection-diffusion, adaptive refinement r = 0.3", "advection", ("dg",), 0.3,
-              "fine", {"dg": ["dg"]}, section="6.3"),
-    StudySpec("stokes_uniform", "Stokes, uniform refinement", "stokes", ("dg",), 1.0, "coarse",
-              {"dg": ["velocity_h1", "pressure_l2"]}, section="6.4"),
-    StudySpec("stokes_adaptive", "Stokes, adaptive refinement r = 0.4", "stokes", ("dg",), 0.4, "fine",
-              {"dg": ["velocity_h1", "pressure_l2"]}, section="6.4"),
+    StudySpec(
+        "poisson_uniform",
+        'Poisson, uniform refinement ("sine")',
+        "sine",
+        ("vem", "dg"),
+        1.0,
+        "coarse",
+        {"vem": ["h1"], "dg": ["dg"]},
+        section="6.1",
+    ),
+    StudySpec(
+        "poisson_adaptive",
+        'Poisson, adaptive refinement r = 0.3 ("boundary_layer")',
+        "boundary_layer",
+        ("vem", "dg"),
+        0.3,
+        "fine",
+        {"vem": ["h1"], "dg": ["dg"]},
+        section="6.2",
+    ),
+    StudySpec(
+        "weak_network",
+        '93% vs 80% network, uniform refinement ("sine")',
+        "sine",
+        ("vem", "dg"),
+        1.0,
+        "coarse",
+        {"vem": ["h1"], "dg": ["dg"]},
+        strategies=CNN_STRATEGIES,
+        classifier="cnn4-weak",
+        section="6.1",
+    ),
+    StudySpec(
+        "advection_uniform",
+        "Advection-diffusion, uniform refinement",
+        "advection",
+        ("dg",),
+        1.0,
+        "coarse",
+        {"dg": ["dg"]},
+        section="6.3",
+    ),
+    StudySpec(
+        "advection_adaptive",
+        "Advection-diffusion, adaptive refinement r = 0.3",
+        "advection",
+        ("dg",),
+        0.3,
+        "fine",
+        {"dg": ["dg"]},
+        section="6.3",
+    ),
+    StudySpec(
+        "stokes_uniform",
+        "Stokes, uniform refinement",
+        "stokes",
+        ("dg",),
+        1.0,
+        "coarse",
+        {"dg": ["velocity_h1", "pressure_l2"]},
+        section="6.4",
+    ),
+    StudySpec(
+        "stokes_adaptive",
+        "Stokes, adaptive refinement r = 0.4",
+        "stokes",
+        ("dg",),
+        0.4,
+        "fine",
+        {"dg": ["velocity_h1", "pressure_l2"]},
+        section="6.4",
+    ),
 )
 
 
@@ -161,12 +218,12 @@ def convergence_task(spec, meth, degree, steps, mesh_name, strategy, classifier,
     are ~15x larger per cell and their direct solves dominate)."""
     weight = 15.0 if spec.problem == "stokes" else 1.0
     if spec.fraction == 1.0:
-        seq, cst = uniform[0][:steps + 1], uniform[1][:steps + 1]
+        seq, cst = uniform[0][: steps + 1], uniform[1][: steps + 1]
         job = UniformRunJob(seq, cst, spec.problem, meth, degree, strategy, classifier, order)
         cost = weight * seq[-1].n_cells
     else:
         job = AdaptiveRunJob(initial, spec.problem, meth, strategy, steps, spec.fraction, classifier, degree, order)
-        cost = weight * initial.n_cells * 3.0 ** steps
+        cost = weight * initial.n_cells * 3.0**steps
     return Task((spec.key, meth, mesh_name, strategy), cost, job)
 
 
@@ -198,13 +255,23 @@ def prepare(config: Config = FULL, progress=None, n_jobs: int = 1) -> Study:
 
     # ---- uniform mesh sequences (shared by Table 1, quality and the uniform studies)
     n_uniform = max(config.table_steps, config.uniform_steps)
-    keys = [("cnn4", m, s) for m in names for s in STRATEGIES] + \
-           [("cnn4-weak", m, s) for m in names for s in CNN_STRATEGIES]
+    keys = [("cnn4", m, s) for m in names for s in STRATEGIES] + [
+        ("cnn4-weak", m, s) for m in names for s in CNN_STRATEGIES
+    ]
     task = prog.add("uniform refinement", len(keys))
     # MP's sequential refinement of the growing meshes is the slow part: weight it first
-    done = execute([Task((c, m, s), (4.0 if s == "mp" else 1.0) * st.coarse[m].n_cells,
-                         SequenceJob(st.coarse[m], s, n_uniform, None if s == "mp" else c, config.order))
-                    for c, m, s in keys], n_jobs, lambda key: prog.advance(task))
+    done = execute(
+        [
+            Task(
+                (c, m, s),
+                (4.0 if s == "mp" else 1.0) * st.coarse[m].n_cells,
+                SequenceJob(st.coarse[m], s, n_uniform, None if s == "mp" else c, config.order),
+            )
+            for c, m, s in keys
+        ],
+        n_jobs,
+        lambda key: prog.advance(task),
+    )
     for key in keys:
         st.uniform[key], st.costs[key] = done[key]
     T["uniform_refinement"] = {f"{c}/{m}/{s}": v for (c, m, s), v in st.costs.items()}
@@ -225,11 +292,20 @@ def prepare(config: Config = FULL, progress=None, n_jobs: int = 1) -> Study:
         initial = st.coarse if spec.initial == "coarse" else st.fine
         bars[spec.key] = prog.add(spec.title, len(spec.methods) * len(names) * len(spec.strategies))
         study = st.convergence[spec.key] = ConvergenceStudy(
-            key=spec.key, title=spec.title, problem=spec.problem, fraction=spec.fraction, steps=steps,
-            initial=spec.initial if spec.fraction < 1.0 else "coarse", classifier=spec.classifier,
-            norms=spec.norms, paper_section=spec.section,
-            degree={meth: (1 if meth == "vem" else (config.stokes_degree if spec.problem == "stokes"
-                                                    else config.dg_degree)) for meth in spec.methods})
+            key=spec.key,
+            title=spec.title,
+            problem=spec.problem,
+            fraction=spec.fraction,
+            steps=steps,
+            initial=spec.initial if spec.fraction < 1.0 else "coarse",
+            classifier=spec.classifier,
+            norms=spec.norms,
+            paper_section=spec.section,
+            degree={
+                meth: (1 if meth == "vem" else (config.stokes_degree if spec.problem == "stokes" else config.dg_degree))
+                for meth in spec.methods
+            },
+        )
         T["convergence"][spec.key] = {}
         for meth in spec.methods:
             degree = study.degree[meth]
@@ -238,8 +314,9 @@ def prepare(config: Config = FULL, progress=None, n_jobs: int = 1) -> Study:
                     clf_name = None if s == "mp" else spec.classifier
                     src = spec.classifier if s != "mp" else "cnn4"
                     uniform = (st.uniform[(src, m, s)], st.costs[(src, m, s)]) if spec.fraction == 1.0 else None
-                    tasks.append(convergence_task(spec, meth, degree, steps, m, s, clf_name, uniform, initial[m],
-                                                  config.order))
+                    tasks.append(
+                        convergence_task(spec, meth, degree, steps, m, s, clf_name, uniform, initial[m], config.order)
+                    )
     done = execute(tasks, n_jobs, lambda key: prog.advance(bars[key[0]]))
     for task_ in tasks:
         key, meth, m, s = task_.key

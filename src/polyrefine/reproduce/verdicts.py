@@ -19,10 +19,24 @@ from .constants import CNN_STRATEGIES
 from .records import Claim
 
 __all__ = [
-    "VERDICTS", "TOL", "CLAIMS", "TIMING_CLAIMS", "claims_from_json", "Claim", "decide_all",
-    "compare_at_equal_ndofs", "ratio_verdict", "overall", "count_ratio_claim",
-    "quality_claim", "lower_error_claim", "more_for_vem_claim", "weak_network_claims", "accuracy_claims",
-    "classification_share_claims", "seed_verdicts",
+    "VERDICTS",
+    "TOL",
+    "CLAIMS",
+    "TIMING_CLAIMS",
+    "claims_from_json",
+    "Claim",
+    "decide_all",
+    "compare_at_equal_ndofs",
+    "ratio_verdict",
+    "overall",
+    "count_ratio_claim",
+    "quality_claim",
+    "lower_error_claim",
+    "more_for_vem_claim",
+    "weak_network_claims",
+    "accuracy_claims",
+    "classification_share_claims",
+    "seed_verdicts",
 ]
 
 REPRODUCED, NOT_REPRODUCED, INCONCLUSIVE, PARTLY = "reproduced", "not reproduced", "inconclusive", "partly reproduced"
@@ -39,15 +53,24 @@ CLAIMS = {
     "cnn4_accuracy": "accuracy",
     "more_classes_less_accurate": "accuracy_order",
     "weak_accuracy": "accuracy",
-    **{f"{study}_{key}": kind for study in ("poisson_uniform", "poisson_adaptive")
-       for key, kind in (("vem_lower_error", "lower_error"), ("dg_lower_error", "lower_error"),
-                         ("more_for_vem", "more_for_vem"))},
+    **{
+        f"{study}_{key}": kind
+        for study in ("poisson_uniform", "poisson_adaptive")
+        for key, kind in (
+            ("vem_lower_error", "lower_error"),
+            ("dg_lower_error", "lower_error"),
+            ("more_for_vem", "more_for_vem"),
+        )
+    },
     "weak_network_dg_insensitive": "weak_insensitive",
     "weak_network_vem_more_sensitive": "weak_more_sensitive",
     "advection_uniform_lower_error": "lower_error",
     "advection_adaptive_lower_error": "lower_error",
-    **{f"{study}_{name}_lower_error": "lower_error" for study in ("stokes_uniform", "stokes_adaptive")
-       for name in ("velocity", "pressure")},
+    **{
+        f"{study}_{name}_lower_error": "lower_error"
+        for study in ("stokes_uniform", "stokes_adaptive")
+        for name in ("velocity", "pressure")
+    },
 }
 
 #: The machine-dependent claims (``results.json["timings"]["verdicts"]``) and their kinds.
@@ -64,8 +87,16 @@ def claims_from_json(verdicts: dict, kinds: dict | None = None) -> dict:
 def _decided(kind: str, claim: str, rule: str, items: dict, verdicts, **kw) -> Claim:
     """A claim whose verdict combines its items' verdicts (:func:`overall`)."""
     o = overall(verdicts)
-    return Claim(kind=kind, claim=claim, rule=rule, items=items, verdict=o["verdict"],
-                 n_reproduced=o["n_reproduced"], n_items=o["n_items"], **kw)
+    return Claim(
+        kind=kind,
+        claim=claim,
+        rule=rule,
+        items=items,
+        verdict=o["verdict"],
+        n_reproduced=o["n_reproduced"],
+        n_items=o["n_items"],
+        **kw,
+    )
 
 
 def compare_at_equal_ndofs(ndofs_a, err_a, ndofs_b, err_b, n: int = 65) -> dict:
@@ -121,7 +152,7 @@ def _log_curve(ndofs, err):
 
 
 def ratio_verdict(ratio, tol: float = TOL, n_points: int = 2) -> str:
-    """"reproduced" if ratio < 1 - tol, "not reproduced" if > 1 + tol, else "inconclusive".
+    """ "reproduced" if ratio < 1 - tol, "not reproduced" if > 1 + tol, else "inconclusive".
 
     A comparison on a single common point (or none) is inconclusive.
     """
@@ -169,15 +200,20 @@ def count_ratio_claim(counts: dict, numerator: str, denominator: str, band: tupl
     per_mesh = {}
     for mesh, num in counts[numerator].items():
         r = num / counts[denominator][mesh]
-        per_mesh[mesh] = {"numerator": int(num), "denominator": int(counts[denominator][mesh]), "ratio": float(r),
-                          "verdict": REPRODUCED if lo <= r <= hi else NOT_REPRODUCED}
+        per_mesh[mesh] = {
+            "numerator": int(num),
+            "denominator": int(counts[denominator][mesh]),
+            "ratio": float(r),
+            "verdict": REPRODUCED if lo <= r <= hi else NOT_REPRODUCED,
+        }
     mean = float(np.mean([v["ratio"] for v in per_mesh.values()]))
     return _decided(
         "count_ratio",
         f"{numerator.upper()} produces {paper_text} as many cells as {denominator.upper()} "
         "after three uniform refinements",
         f"ratio in [{lo}, {hi}] (per mesh and for the mean over the meshes)",
-        per_mesh, per_mesh.values(),
+        per_mesh,
+        per_mesh.values(),
         numbers={"mean_ratio": mean, "mean_verdict": REPRODUCED if lo <= mean <= hi else NOT_REPRODUCED},
     )
 
@@ -204,20 +240,25 @@ def quality_claim(summary: dict, baseline: str = "mp", strategies=CNN_STRATEGIES
             better = [m for m in base if by_strategy[s][m]["mean"] > base[m]["mean"]]
             v = REPRODUCED if len(better) >= need else NOT_REPRODUCED
             per_mesh[mesh][s] = {
-                "better_metrics": better, "n_better": len(better), "n_metrics": len(base),
+                "better_metrics": better,
+                "n_better": len(better),
+                "n_metrics": len(base),
                 "mean": {m: float(by_strategy[s][m]["mean"]) for m in base},
                 "mean_mp": {m: float(base[m]["mean"]) for m in base},
                 "verdict": v,
             }
             items.append(v)
-    return _decided("quality", "CNN-RP and CNN-MP give quality metrics more concentrated towards 1 than MP",
-                    f"per mesh and strategy: mean larger than MP's for at least {need} of the 6 metrics",
-                    per_mesh, items)
+    return _decided(
+        "quality",
+        "CNN-RP and CNN-MP give quality metrics more concentrated towards 1 than MP",
+        f"per mesh and strategy: mean larger than MP's for at least {need} of the 6 metrics",
+        per_mesh,
+        items,
+    )
 
 
 # ------------------------------------------------------------------ errors
-def lower_error_claim(curves: dict, norm: str, claim: str, baseline: str = "mp",
-                      strategies=CNN_STRATEGIES) -> Claim:
+def lower_error_claim(curves: dict, norm: str, claim: str, baseline: str = "mp", strategies=CNN_STRATEGIES) -> Claim:
     """CNN strategies reach a lower error than MP at equal ndofs.
 
     Parameters
@@ -237,15 +278,21 @@ def lower_error_claim(curves: dict, norm: str, claim: str, baseline: str = "mp",
         for s in strategies:
             if s not in by_strategy:
                 continue
-            c = compare_at_equal_ndofs(by_strategy[s]["ndofs"], by_strategy[s]["errors"][norm],
-                                       base["ndofs"], base["errors"][norm])
+            c = compare_at_equal_ndofs(
+                by_strategy[s]["ndofs"], by_strategy[s]["errors"][norm], base["ndofs"], base["errors"][norm]
+            )
             c["verdict"] = ratio_verdict(c["mean_ratio"], n_points=c["n_points"])
             per_mesh[mesh][s] = c
             items.append(c["verdict"])
-    return _decided("lower_error", claim,
-                    f"geometric-mean error ratio CNN / MP at equal ndofs (log-log interpolation on the common range) "
-                    f"< {1 - TOL:g}; within {TOL:.0%} of 1 is inconclusive",
-                    per_mesh, items, norm=norm)
+    return _decided(
+        "lower_error",
+        claim,
+        f"geometric-mean error ratio CNN / MP at equal ndofs (log-log interpolation on the common range) "
+        f"< {1 - TOL:g}; within {TOL:.0%} of 1 is inconclusive",
+        per_mesh,
+        items,
+        norm=norm,
+    )
 
 
 def more_for_vem_claim(vem: Claim, dg: Claim, claim: str) -> Claim:
@@ -270,11 +317,16 @@ def more_for_vem_claim(vem: Claim, dg: Claim, claim: str) -> Claim:
             else:
                 rel = cv["mean_ratio"] / cd["mean_ratio"]
                 v = ratio_verdict(rel)
-            per_mesh[mesh][s] = {"ratio_vem": cv["mean_ratio"], "ratio_dg": cd["mean_ratio"],
-                                 "vem_over_dg": rel, "verdict": v}
+            per_mesh[mesh][s] = {
+                "ratio_vem": cv["mean_ratio"],
+                "ratio_dg": cd["mean_ratio"],
+                "vem_over_dg": rel,
+                "verdict": v,
+            }
             items.append(v)
-    return _decided("more_for_vem", claim, f"(err_CNN/err_MP for VEM) / (err_CNN/err_MP for PolyDG) < {1 - TOL:g}",
-                    per_mesh, items)
+    return _decided(
+        "more_for_vem", claim, f"(err_CNN/err_MP for VEM) / (err_CNN/err_MP for PolyDG) < {1 - TOL:g}", per_mesh, items
+    )
 
 
 def weak_network_claims(strong: dict, weak: dict, norms: dict, insensitive: float = 0.10) -> dict:
@@ -305,16 +357,20 @@ def weak_network_claims(strong: dict, weak: dict, norms: dict, insensitive: floa
             ratios[method][mesh] = {}
             for s, cw in by_strategy.items():
                 cs = strong[method][mesh][s]
-                ratios[method][mesh][s] = compare_at_equal_ndofs(cw["ndofs"], cw["errors"][norm], cs["ndofs"],
-                                                                 cs["errors"][norm])
+                ratios[method][mesh][s] = compare_at_equal_ndofs(
+                    cw["ndofs"], cw["errors"][norm], cs["ndofs"], cs["errors"][norm]
+                )
     dg_items, dg_per = [], {}
     vem_items, vem_per = [], {}
     for mesh, by_strategy in ratios["dg"].items():
         dg_per[mesh], vem_per[mesh] = {}, {}
         for s, c in by_strategy.items():
             r = c["mean_ratio"]
-            v = INCONCLUSIVE if r is None else (REPRODUCED if abs(math.log(r)) <= math.log(1 + insensitive)
-                                                else NOT_REPRODUCED)
+            v = (
+                INCONCLUSIVE
+                if r is None
+                else (REPRODUCED if abs(math.log(r)) <= math.log(1 + insensitive) else NOT_REPRODUCED)
+            )
             dg_per[mesh][s] = {"weak_over_strong": r, "verdict": v}
             dg_items.append(v)
             rv = ratios["vem"][mesh][s]["mean_ratio"]
@@ -326,12 +382,19 @@ def weak_network_claims(strong: dict, weak: dict, norms: dict, insensitive: floa
             vem_items.append(v2)
     return {
         "dg_insensitive": _decided(
-            "weak_insensitive", "PolyDG is not very sensitive to the accuracy of the network (93% vs 80%)",
+            "weak_insensitive",
+            "PolyDG is not very sensitive to the accuracy of the network (93% vs 80%)",
             f"geometric-mean error ratio weak / strong network at equal ndofs within {insensitive:.0%} of 1",
-            dg_per, dg_items),
+            dg_per,
+            dg_items,
+        ),
         "vem_more_sensitive": _decided(
-            "weak_more_sensitive", "VEM is more sensitive to the accuracy of the network than PolyDG",
-            "|log(weak/strong ratio)| larger for VEM than for PolyDG", vem_per, vem_items),
+            "weak_more_sensitive",
+            "VEM is more sensitive to the accuracy of the network than PolyDG",
+            "|log(weak/strong ratio)| larger for VEM than for PolyDG",
+            vem_per,
+            vem_items,
+        ),
         "ratios": ratios,
     }
 
@@ -348,19 +411,28 @@ def accuracy_claims(confusion: dict) -> dict:
     acc = {k: v.get("accuracy") for k, v in confusion.items()}
     if acc.get("cnn4") is not None:
         out["cnn4_accuracy"] = Claim(
-            "accuracy", "a CNN for triangles..hexagons reaches about 93.2% test accuracy",
-            "cnn4 test accuracy >= 90.2%", REPRODUCED if acc["cnn4"] >= 0.902 else NOT_REPRODUCED,
-            numbers={"accuracy": acc["cnn4"]})
+            "accuracy",
+            "a CNN for triangles..hexagons reaches about 93.2% test accuracy",
+            "cnn4 test accuracy >= 90.2%",
+            REPRODUCED if acc["cnn4"] >= 0.902 else NOT_REPRODUCED,
+            numbers={"accuracy": acc["cnn4"]},
+        )
     if acc.get("cnn4") is not None and acc.get("cnn6") is not None:
         out["more_classes_less_accurate"] = Claim(
-            "accuracy_order", "with six classes (3..8) the accuracy is lower than with four (3..6)",
-            "cnn6 test accuracy < cnn4 test accuracy", REPRODUCED if acc["cnn6"] < acc["cnn4"] else NOT_REPRODUCED,
-            numbers={"cnn4": acc["cnn4"], "cnn6": acc["cnn6"]})
+            "accuracy_order",
+            "with six classes (3..8) the accuracy is lower than with four (3..6)",
+            "cnn6 test accuracy < cnn4 test accuracy",
+            REPRODUCED if acc["cnn6"] < acc["cnn4"] else NOT_REPRODUCED,
+            numbers={"cnn4": acc["cnn4"], "cnn6": acc["cnn6"]},
+        )
     if acc.get("cnn4-weak") is not None:
         out["weak_accuracy"] = Claim(
-            "accuracy", "the weak network has about 80% accuracy", "cnn4-weak test accuracy in [75%, 85%]",
+            "accuracy",
+            "the weak network has about 80% accuracy",
+            "cnn4-weak test accuracy in [75%, 85%]",
             REPRODUCED if 0.75 <= acc["cnn4-weak"] <= 0.85 else NOT_REPRODUCED,
-            numbers={"accuracy": acc["cnn4-weak"]})
+            numbers={"accuracy": acc["cnn4-weak"]},
+        )
     return out
 
 
@@ -390,21 +462,27 @@ def classification_share_claims(shares: dict, totals: dict, small: float = 0.10)
                 if len(lst) < 2:
                     continue
                 v = REPRODUCED if lst[-1] < lst[0] else NOT_REPRODUCED
-                falls.setdefault(method, {}).setdefault(mesh, {})[s] = {"first": lst[0], "last": lst[-1],
-                                                                        "verdict": v}
+                falls.setdefault(method, {}).setdefault(mesh, {})[s] = {"first": lst[0], "last": lst[-1], "verdict": v}
                 falls_items.append(v)
     per_method = {m: float(t["share"]) for m, t in totals.items()}
     return {
         "share_small": Claim(
-            "share_small", "classifying every cell costs about 3% of the solve time",
+            "share_small",
+            "classifying every cell costs about 3% of the solve time",
             f"summed classification time / summed solve time (assembly + linear solve) over all CNN runs "
             f"and steps < {small:.0%} for each method",
-            INCONCLUSIVE if not per_method else (
-                REPRODUCED if all(v < small for v in per_method.values()) else NOT_REPRODUCED),
-            numbers={"share": per_method}),
-        "share_falls": _decided("share_falls", "the share falls as the mesh grows",
-                                "share on the last refinement step below the share on the first", falls,
-                                falls_items),
+            INCONCLUSIVE
+            if not per_method
+            else (REPRODUCED if all(v < small for v in per_method.values()) else NOT_REPRODUCED),
+            numbers={"share": per_method},
+        ),
+        "share_falls": _decided(
+            "share_falls",
+            "the share falls as the mesh grows",
+            "share on the last refinement step below the share on the first",
+            falls,
+            falls_items,
+        ),
     }
 
 
@@ -420,41 +498,56 @@ def decide_all(results: dict) -> dict:
     out.update(accuracy_claims(results["confusion"]))
 
     conv = results["convergence"]
-    for key, what in (("poisson_uniform", "uniform refinement, Poisson \"sine\""),
-                      ("poisson_adaptive", "adaptive refinement r = 0.3, Poisson \"boundary_layer\"")):
+    for key, what in (
+        ("poisson_uniform", 'uniform refinement, Poisson "sine"'),
+        ("poisson_adaptive", 'adaptive refinement r = 0.3, Poisson "boundary_layer"'),
+    ):
         curves = conv[key]["curves"]
-        vem = lower_error_claim(curves["vem"], "h1", f"VEM, {what}: CNN strategies reach a lower error than MP "
-                                                     "at equal ndofs")
-        dg = lower_error_claim(curves["dg"], "dg", f"PolyDG, {what}: CNN strategies reach a lower error than MP "
-                                                   "at equal ndofs")
+        vem = lower_error_claim(
+            curves["vem"], "h1", f"VEM, {what}: CNN strategies reach a lower error than MP at equal ndofs"
+        )
+        dg = lower_error_claim(
+            curves["dg"], "dg", f"PolyDG, {what}: CNN strategies reach a lower error than MP at equal ndofs"
+        )
         out[f"{key}_vem_lower_error"] = vem
         out[f"{key}_dg_lower_error"] = dg
         out[f"{key}_more_for_vem"] = more_for_vem_claim(
-            vem, dg, f"{what}: the CNN strategies' advantage is larger for VEM than for PolyDG")
+            vem, dg, f"{what}: the CNN strategies' advantage is larger for VEM than for PolyDG"
+        )
 
-    weak = weak_network_claims(conv["poisson_uniform"]["curves"], conv["weak_network"]["curves"],
-                               {"vem": "h1", "dg": "dg"})
+    weak = weak_network_claims(
+        conv["poisson_uniform"]["curves"], conv["weak_network"]["curves"], {"vem": "h1", "dg": "dg"}
+    )
     out["weak_network_dg_insensitive"] = weak["dg_insensitive"].with_detail(weak["ratios"])
     out["weak_network_vem_more_sensitive"] = weak["vem_more_sensitive"]
 
     for key, what in (("advection_uniform", "uniform refinement"), ("advection_adaptive", "adaptive r = 0.3")):
         out[f"{key}_lower_error"] = lower_error_claim(
-            conv[key]["curves"]["dg"], "dg",
-            f"advection-diffusion, PolyDG, {what}: CNN strategies reach a lower DG-norm error than MP")
+            conv[key]["curves"]["dg"],
+            "dg",
+            f"advection-diffusion, PolyDG, {what}: CNN strategies reach a lower DG-norm error than MP",
+        )
     for key, what in (("stokes_uniform", "uniform refinement"), ("stokes_adaptive", "adaptive r = 0.4")):
         for norm, name in (("velocity_h1", "velocity"), ("pressure_l2", "pressure")):
             out[f"{key}_{name}_lower_error"] = lower_error_claim(
-                conv[key]["curves"]["dg"], norm,
-                f"Stokes, PolyDG, {what}: CNN strategies reach a lower {name} error than MP")
+                conv[key]["curves"]["dg"],
+                norm,
+                f"Stokes, PolyDG, {what}: CNN strategies reach a lower {name} error than MP",
+            )
     return out
 
 
 # ------------------------------------------------------------------ over seeded initial grids
 def _spread(values) -> dict:
     v = np.asarray(values, dtype=float)
-    return {"values": [float(x) for x in v], "mean": float(v.mean()),
-            "std": float(v.std(ddof=1)) if v.size > 1 else 0.0, "min": float(v.min()), "max": float(v.max()),
-            "n": int(v.size)}
+    return {
+        "values": [float(x) for x in v],
+        "mean": float(v.mean()),
+        "std": float(v.std(ddof=1)) if v.size > 1 else 0.0,
+        "min": float(v.min()),
+        "max": float(v.max()),
+        "n": int(v.size),
+    }
 
 
 def seed_verdicts(seeds: dict) -> dict:
@@ -470,16 +563,21 @@ def seed_verdicts(seeds: dict) -> dict:
     counts = seeds["counts"]
     for c in seeds["classifiers"]:
         v = {}
-        for key, den, band in (("count_ratio_mp_cnn_mp", "cnn-mp", (4.0, 6.0)),
-                               ("count_ratio_mp_cnn_rp", "cnn-rp", (2.5, 4.5))):
+        for key, den, band in (
+            ("count_ratio_mp_cnn_mp", "cnn-mp", (4.0, 6.0)),
+            ("count_ratio_mp_cnn_rp", "cnn-rp", (2.5, 4.5)),
+        ):
             per = {}
             for g, by in counts[c].items():
                 ratios = np.asarray(counts["mp"][g]["mp"], float) / np.asarray(by[den], float)
                 sp = _spread(ratios)
                 sp["verdict"] = REPRODUCED if band[0] <= sp["mean"] <= band[1] else NOT_REPRODUCED
                 per[g] = sp
-            v[key] = {"rule": f"mean over the seeds of MP / {den.upper()} in [{band[0]}, {band[1]}]", "per_mesh": per,
-                      **overall(per.values())}
+            v[key] = {
+                "rule": f"mean over the seeds of MP / {den.upper()} in [{band[0]}, {band[1]}]",
+                "per_mesh": per,
+                **overall(per.values()),
+            }
         for meth, key in (("vem", "poisson_uniform_vem_lower_error"), ("dg", "poisson_uniform_dg_lower_error")):
             per = {}
             items = []
@@ -490,7 +588,10 @@ def seed_verdicts(seeds: dict) -> dict:
                     sp["verdict"] = ratio_verdict(sp["mean"])
                     per[g][s] = sp
                     items.append(sp["verdict"])
-            v[key] = {"rule": f"mean over the seeds of the geometric-mean error ratio CNN / MP at equal ndofs < "
-                              f"{1 - TOL:g}", "per_mesh": per, **overall(items)}
+            v[key] = {
+                "rule": f"mean over the seeds of the geometric-mean error ratio CNN / MP at equal ndofs < {1 - TOL:g}",
+                "per_mesh": per,
+                **overall(items),
+            }
         out[c] = v
     return out

@@ -43,8 +43,23 @@ from . import (
 __all__ = ["SECTIONS", "compute_order", "by_name"]
 
 #: The report's sections, in report order.
-SECTIONS = (summary, table1, refined, samples, quality, confusion, poisson_uniform, poisson_adaptive, weak_network,
-            advection, stokes, timing, seeds, lshape, differences)
+SECTIONS = (
+    summary,
+    table1,
+    refined,
+    samples,
+    quality,
+    confusion,
+    poisson_uniform,
+    poisson_adaptive,
+    weak_network,
+    advection,
+    stokes,
+    timing,
+    seeds,
+    lshape,
+    differences,
+)
 
 
 def compute_order(sections=SECTIONS) -> list:

@@ -23,13 +23,25 @@ def draw(record, folder) -> list:
     au, aa = record.data["studies"]["advection_uniform"], record.data["studies"]["advection_adaptive"]
     dg = cv.norm_title("dg")
     panels = {m: [(dg, cv.series(au, "dg", m, "dg")), (dg, cv.series(aa, "dg", m, "dg"))] for m in record.data["names"]}
-    return [cv.figure(folder, "conv_advection", 2, panels, ["uniform", f"adaptive r = {aa.fraction}"],
-                      "Advection-diffusion, PolyDG")]
+    return [
+        cv.figure(
+            folder,
+            "conv_advection",
+            2,
+            panels,
+            ["uniform", f"adaptive r = {aa.fraction}"],
+            "Advection-diffusion, PolyDG",
+        )
+    ]
 
 
 def render(results: dict) -> list:
     r = ReportInput.from_results(results)
-    return (cv.render_study(r, "advection_uniform", ["conv_advection"], ["advection_uniform_lower_error"],
-                            "Paper section 6.3: -Lap u + d/dx u = f, PolyDG with upwinding, DG-norm error; uniform "
-                            "refinement (left column of the figure) and adaptive r = 0.3 (right column).")
-            + cv.render_study(r, "advection_adaptive", [], ["advection_adaptive_lower_error"], "Adaptive part:"))
+    return cv.render_study(
+        r,
+        "advection_uniform",
+        ["conv_advection"],
+        ["advection_uniform_lower_error"],
+        "Paper section 6.3: -Lap u + d/dx u = f, PolyDG with upwinding, DG-norm error; uniform "
+        "refinement (left column of the figure) and adaptive r = 0.3 (right column).",
+    ) + cv.render_study(r, "advection_adaptive", [], ["advection_adaptive_lower_error"], "Adaptive part:")

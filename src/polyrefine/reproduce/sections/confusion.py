@@ -39,8 +39,13 @@ def confusion(name: str) -> dict:
     acc = float(acc)
     if acc > 1.0:  # given in percent
         acc /= 100.0
-    return {"labels": labels, "matrix": cm.tolist(), "accuracy": acc,
-            "accuracy_from_matrix": float(np.trace(cm) / cm.sum()), "n_test": int(cm.sum())}
+    return {
+        "labels": labels,
+        "matrix": cm.tolist(),
+        "accuracy": acc,
+        "accuracy_from_matrix": float(np.trace(cm) / cm.sum()),
+        "n_test": int(cm.sum()),
+    }
 
 
 def compute(study, progress=None, n_jobs=1) -> SectionRecord:
@@ -49,8 +54,10 @@ def compute(study, progress=None, n_jobs=1) -> SectionRecord:
 
 
 def draw(record, folder) -> list:
-    return [Task(f"confusion_{n}", 0.5, FigureJob(figures.confusion, (c, n), folder / "figures" / f"confusion_{n}.png"))
-            for n, c in record.results["confusion"].items()]
+    return [
+        Task(f"confusion_{n}", 0.5, FigureJob(figures.confusion, (c, n), folder / "figures" / f"confusion_{n}.png"))
+        for n, c in record.results["confusion"].items()
+    ]
 
 
 def render(results: dict) -> list:
@@ -59,9 +66,13 @@ def render(results: dict) -> list:
     L = ["From the shipped models' metadata (their test splits: 20% of the synthetic dataset).\n"]
     for name in conf:
         L.append(img(r.figs, f"confusion_{name}", f"confusion {name}") + "\n")
-    L.append(table(["model", "labels", "test accuracy", "test images"],
-                   [[n, f"{c['labels'][0]}..{c['labels'][-1]}", f"{c['accuracy']:.1%}", c["n_test"]]
-                    for n, c in conf.items()]) + "\n")
+    L.append(
+        table(
+            ["model", "labels", "test accuracy", "test images"],
+            [[n, f"{c['labels'][0]}..{c['labels'][-1]}", f"{c['accuracy']:.1%}", c["n_test"]] for n, c in conf.items()],
+        )
+        + "\n"
+    )
     for key in ("cnn4_accuracy", "more_classes_less_accurate", "weak_accuracy"):
         if key in r.claims:
             v = r.claims[key]

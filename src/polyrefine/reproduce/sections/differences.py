@@ -35,41 +35,61 @@ def differences(results: dict) -> list:
         "The CNNs are polyrefine's own (same architecture, our synthetic dataset, PyTorch training exported to "
         "ONNX), not the paper's MATLAB networks; their accuracies are in the confusion-matrix section.",
     ]
-    diff = {s: {m: t1["ours"][s][m] - t1["paper"][s][m] for m in t1["ours"][s] if m in t1["paper"][s]}
-            for s in STRATEGIES}
+    diff = {
+        s: {m: t1["ours"][s][m] - t1["paper"][s][m] for m in t1["ours"][s] if m in t1["paper"][s]} for s in STRATEGIES
+    }
     exact = [f"{LABEL[s]} on {mesh(m)}" for s in STRATEGIES for m, d in diff[s].items() if d == 0]
     if exact:
         out.append("Table 1 counts equal to the paper's: " + ", ".join(exact) + ".")
-    off = [f"{LABEL[s]} on {mesh(m)} {t1['ours'][s][m]} vs {t1['paper'][s][m]}"
-           for s in STRATEGIES for m, d in diff[s].items() if d != 0]
+    off = [
+        f"{LABEL[s]} on {mesh(m)} {t1['ours'][s][m]} vs {t1['paper'][s][m]}"
+        for s in STRATEGIES
+        for m, d in diff[s].items()
+        if d != 0
+    ]
     if off:
-        out.append("Table 1 counts that differ: " + ", ".join(off) + " (different initial cells and, for MP, the "
-                   "hanging nodes that sequential refinement inserts depend on the cell order).")
+        out.append(
+            "Table 1 counts that differ: " + ", ".join(off) + " (different initial cells and, for MP, the "
+            "hanging nodes that sequential refinement inserts depend on the cell order)."
+        )
     conf = R.get("confusion", {})
     if "cnn4" in conf:
         acc = {n: c["accuracy"] for n, c in conf.items()}
-        out.append(f"Our networks' test accuracies: cnn4 {acc['cnn4']:.1%} (paper 93.2%)"
-                   + (f", cnn6 {acc['cnn6']:.1%}" if "cnn6" in acc else "")
-                   + (f", cnn4-weak {acc['cnn4-weak']:.1%} (paper about 80%)" if "cnn4-weak" in acc else "")
-                   + "; measured on our synthetic test split, which differs from the paper's.")
-    out.append("The error comparison averages log(err_CNN / err_MP) over the common ndofs range; all strategies start "
-               "from the same initial mesh, so the ratio is 1 at the left end of the range and the mean understates "
-               "the gap at the finest meshes (the ratio at the largest common ndofs is listed beside it).")
+        out.append(
+            f"Our networks' test accuracies: cnn4 {acc['cnn4']:.1%} (paper 93.2%)"
+            + (f", cnn6 {acc['cnn6']:.1%}" if "cnn6" in acc else "")
+            + (f", cnn4-weak {acc['cnn4-weak']:.1%} (paper about 80%)" if "cnn4-weak" in acc else "")
+            + "; measured on our synthetic test split, which differs from the paper's."
+        )
+    out.append(
+        "The error comparison averages log(err_CNN / err_MP) over the common ndofs range; all strategies start "
+        "from the same initial mesh, so the ratio is 1 at the left end of the range and the mean understates "
+        "the gap at the finest meshes (the ratio at the largest common ndofs is listed beside it)."
+    )
     tv = r.timing_claims.get("share_small")
     if tv and tv.numbers.get("share"):
-        out.append("Classification share (machine dependent): " + ", ".join(
-            f"{METHOD[m]} {x:.0%}" for m, x in tv.numbers["share"].items()) + " of the solve time against the paper's "
+        out.append(
+            "Classification share (machine dependent): "
+            + ", ".join(f"{METHOD[m]} {x:.0%}" for m, x in tv.numbers["share"].items())
+            + " of the solve time against the paper's "
             "about 3%: the paper timed MATLAB solvers, polyrefine's vectorized VEM and PolyDG solve these meshes "
-            "in milliseconds, so the same classification cost is a much larger share.")
+            "in milliseconds, so the same classification cost is a much larger share."
+        )
     bad = [k for k, v in V.items() if v.verdict in ("not reproduced", "partly reproduced")]
     if bad:
-        out.append("Claims not (fully) reproduced: " + ", ".join(bad) + "; the tables of each section give the "
-                   "numbers per mesh and strategy.")
+        out.append(
+            "Claims not (fully) reproduced: " + ", ".join(bad) + "; the tables of each section give the "
+            "numbers per mesh and strategy."
+        )
     if R["config"]["mode"] == "quick":
-        out.append("Quick mode: fewer refinement steps and coarse initial meshes for the adaptive studies, so "
-                   "the curves are shorter than the paper's.")
-    out.append("VEM is compared in its discrete H1 seminorm error |u - Pi^nabla u_h| (key \"h1\"), PolyDG in the DG "
-               "norm (key \"dg\"); the paper does not give its PolyDG degree, we use the configuration's degree.")
+        out.append(
+            "Quick mode: fewer refinement steps and coarse initial meshes for the adaptive studies, so "
+            "the curves are shorter than the paper's."
+        )
+    out.append(
+        'VEM is compared in its discrete H1 seminorm error |u - Pi^nabla u_h| (key "h1"), PolyDG in the DG '
+        'norm (key "dg"); the paper does not give its PolyDG degree, we use the configuration\'s degree.'
+    )
     return out
 
 

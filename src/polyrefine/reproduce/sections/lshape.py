@@ -1,4 +1,4 @@
-"""Report section "Beyond the paper: estimator-driven adaptivity on the L-shape" (docs/design.md §4.31).
+"""Report section "Beyond the paper: estimator-driven adaptivity on the L-shape" (docs/design.md#estimators).
 
 The paper marks cells by the exact error of a manufactured solution; a user
 has neither an exact solution nor a square. This section runs
@@ -48,9 +48,11 @@ def compute(study, progress=None, n_jobs=1, classifier="cnn4") -> SectionRecord:
     res = studies.lshape_study(max_ndofs=MAX_NDOFS[0] if quick else MAX_NDOFS[1], classifier=classifier)
     meshes = res.pop("meshes")
     files = {f"{m}/{s}": f"meshes/lshape_adaptive_{m}_{s}.vtu" for m, by_s in meshes.items() for s in by_s}
-    return SectionRecord(results={KEY: res, "lshape_mesh_files": files},
-                         timings={"lshape_adaptivity_seconds": time.perf_counter() - t0},
-                         data={"meshes": meshes})
+    return SectionRecord(
+        results={KEY: res, "lshape_mesh_files": files},
+        timings={"lshape_adaptivity_seconds": time.perf_counter() - t0},
+        data={"meshes": meshes},
+    )
 
 
 def draw(record, folder: Path) -> list:
@@ -61,9 +63,12 @@ def draw(record, folder: Path) -> list:
         m, s = key.split("/")
         io.write(folder / rel, meshes[m][s])
     full = {**record.results[KEY], "meshes": meshes}
-    return [Task(key, 3, FigureJob(fn, (full,), folder / "figures" / f"{key}.png"))
-            for key, fn in zip(FIGURES, (studies.figure_convergence, studies.figure_effectivity,
-                                         studies.figure_meshes), strict=True)]
+    return [
+        Task(key, 3, FigureJob(fn, (full,), folder / "figures" / f"{key}.png"))
+        for key, fn in zip(
+            FIGURES, (studies.figure_convergence, studies.figure_effectivity, studies.figure_meshes), strict=True
+        )
+    ]
 
 
 def _f(x, nd=2):
@@ -81,7 +86,7 @@ def render(results: dict) -> list:
         return ["(not computed in this run)\n"]
     s = res["settings"]
     L = [
-        f"Residual a posteriori estimators (docs/design.md §4.31) drive the loop: solve, estimate, mark by bulk "
+        f"Residual a posteriori estimators (docs/design.md#estimators) drive the loop: solve, estimate, mark by bulk "
         f"(Dörfler) marking with theta = {s['theta']}, refine; problem `{s['problem']}` "
         f"(u = r^(2/3) sin(2θ/3), f = 0) on (-1,1)² minus [0,1]×[-1,0] from {s['initial_cells']} squares, "
         f"adaptive runs up to {s['max_ndofs']} dofs, PolyDG at degree {s['dg_degree']}. Rates are slopes of "
@@ -92,22 +97,48 @@ def render(results: dict) -> list:
     ]
     rows = []
     for t in res["table"]:
-        ok = (t["rate_asymptotic"] is not None and t["rate_asymptotic"] >= RATE_GOAL
-              and (t["band_lshape"] or 0) <= BAND_GOAL and (t["band_smooth"] or 0) <= BAND_GOAL)
-        rows.append([METHOD_LABEL.get(t["method"], t["method"]), STRATEGY_LABEL.get(t["strategy"], t["strategy"]),
-                     _f(t["rate_uniform"]), _f(t["rate"]), _f(t["rate_asymptotic"]),
-                     _f(t["estimator_rate_asymptotic"]), str(t["ndofs"]),
-                     f"{_range(t['effectivity_lshape'])} ({_f(t['band_lshape'])})",
-                     f"{_range(t['effectivity_smooth'])} ({_f(t['band_smooth'])})", "met" if ok else "missed"])
-    header = ["method", "strategy", "uniform rate", "adaptive rate", "2nd half", "estimator rate", "final ndofs",
-              "effectivity L-shape (band)", "effectivity smooth (band)", "expected"]
+        ok = (
+            t["rate_asymptotic"] is not None
+            and t["rate_asymptotic"] >= RATE_GOAL
+            and (t["band_lshape"] or 0) <= BAND_GOAL
+            and (t["band_smooth"] or 0) <= BAND_GOAL
+        )
+        rows.append(
+            [
+                METHOD_LABEL.get(t["method"], t["method"]),
+                STRATEGY_LABEL.get(t["strategy"], t["strategy"]),
+                _f(t["rate_uniform"]),
+                _f(t["rate"]),
+                _f(t["rate_asymptotic"]),
+                _f(t["estimator_rate_asymptotic"]),
+                str(t["ndofs"]),
+                f"{_range(t['effectivity_lshape'])} ({_f(t['band_lshape'])})",
+                f"{_range(t['effectivity_smooth'])} ({_f(t['band_smooth'])})",
+                "met" if ok else "missed",
+            ]
+        )
+    header = [
+        "method",
+        "strategy",
+        "uniform rate",
+        "adaptive rate",
+        "2nd half",
+        "estimator rate",
+        "final ndofs",
+        "effectivity L-shape (band)",
+        "effectivity smooth (band)",
+        "expected",
+    ]
     L.append("| " + " | ".join(header) + " |")
     L.append("|" + "---|" * len(header))
     L += ["| " + " | ".join(r) + " |" for r in rows]
     L.append("")
     figs = results.get("figures", {})
-    for key, alt in zip(FIGURES, ("Error and estimator against ndofs", "Effectivity index per step",
-                                  "Final adaptive meshes"), strict=True):
+    for key, alt in zip(
+        FIGURES,
+        ("Error and estimator against ndofs", "Effectivity index per step", "Final adaptive meshes"),
+        strict=True,
+    ):
         if key in figs:
             L.append(f"![{alt}]({figs[key]})\n")
     return L

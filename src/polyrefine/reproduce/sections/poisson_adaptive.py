@@ -13,8 +13,10 @@ __all__ = ["NAME", "TITLE", "compute", "draw", "render"]
 
 NAME = "poisson_adaptive"
 TITLE = "Poisson, adaptive refinement"
-TEXT = ("Paper section 6.2: fixed-fraction marking of the cells with the largest local error (exact "
-        "solution known), boundary layer at x = 0.")
+TEXT = (
+    "Paper section 6.2: fixed-fraction marking of the cells with the largest local error (exact "
+    "solution known), boundary layer at x = 0."
+)
 
 
 def compute(study, progress=None, n_jobs=1):
@@ -26,5 +28,10 @@ def draw(record, folder) -> list:
 
 
 def render(results: dict) -> list:
-    return cv.render_study(ReportInput.from_results(results), NAME, [f"conv_{NAME}"],
-                           [f"{NAME}_vem_lower_error", f"{NAME}_dg_lower_error", f"{NAME}_more_for_vem"], TEXT)
+    return cv.render_study(
+        ReportInput.from_results(results),
+        NAME,
+        [f"conv_{NAME}"],
+        [f"{NAME}_vem_lower_error", f"{NAME}_dg_lower_error", f"{NAME}_more_for_vem"],
+        TEXT,
+    )

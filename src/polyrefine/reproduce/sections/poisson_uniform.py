@@ -13,8 +13,10 @@ __all__ = ["NAME", "TITLE", "compute", "draw", "render"]
 
 NAME = "poisson_uniform"
 TITLE = "Poisson, uniform refinement"
-TEXT = ("Paper section 6.1: errors against ndofs for VEM (discrete H1 error) and PolyDG (DG norm) on the "
-        "uniformly refined meshes of Table 1.")
+TEXT = (
+    "Paper section 6.1: errors against ndofs for VEM (discrete H1 error) and PolyDG (DG norm) on the "
+    "uniformly refined meshes of Table 1."
+)
 
 
 def compute(study, progress=None, n_jobs=1):
@@ -26,5 +28,10 @@ def draw(record, folder) -> list:
 
 
 def render(results: dict) -> list:
-    return cv.render_study(ReportInput.from_results(results), NAME, [f"conv_{NAME}"],
-                           [f"{NAME}_vem_lower_error", f"{NAME}_dg_lower_error", f"{NAME}_more_for_vem"], TEXT)
+    return cv.render_study(
+        ReportInput.from_results(results),
+        NAME,
+        [f"conv_{NAME}"],
+        [f"{NAME}_vem_lower_error", f"{NAME}_dg_lower_error", f"{NAME}_more_for_vem"],
+        TEXT,
+    )

@@ -41,10 +41,11 @@ def compute(study, progress=None, n_jobs=1) -> SectionRecord:
     data = {
         "write": write,
         "uniform": {m: [study.coarse[m]] + [final[m][s] for s in STRATEGIES] for m in study.names},
-        "adaptive": {m: [study.fine[m]] + [study.adaptive[(*ADAPTIVE, m, s)][-1] for s in STRATEGIES]
-                     for m in study.names},
+        "adaptive": {
+            m: [study.fine[m]] + [study.adaptive[(*ADAPTIVE, m, s)][-1] for s in STRATEGIES] for m in study.names
+        },
         "uniform_title": f"{study.config.table_steps} uniform refinements",
-        "adaptive_title": f"{ad.steps} adaptive steps, r = {ad.fraction}, PolyDG, \"boundary_layer\"",
+        "adaptive_title": f'{ad.steps} adaptive steps, r = {ad.fraction}, PolyDG, "boundary_layer"',
     }
     return SectionRecord(results={"mesh_files": files}, data=data)
 
@@ -57,22 +58,38 @@ def draw(record, folder: Path) -> list:
         io.write(folder / "meshes" / name, mesh, cell_data=cell_data)
     cols = ["initial grid"] + [STRATEGY_LABEL[s] for s in STRATEGIES]
     figs = folder / "figures"
-    return [Task("refined_uniform", 8, FigureJob(figures.mesh_grid, (d["uniform"], cols), figs / "refined_uniform.png",
-                                                 {"title": d["uniform_title"]})),
-            Task("refined_adaptive", 6, FigureJob(figures.mesh_grid, (d["adaptive"], cols),
-                                                  figs / "refined_adaptive.png", {"title": d["adaptive_title"]}))]
+    return [
+        Task(
+            "refined_uniform",
+            8,
+            FigureJob(
+                figures.mesh_grid, (d["uniform"], cols), figs / "refined_uniform.png", {"title": d["uniform_title"]}
+            ),
+        ),
+        Task(
+            "refined_adaptive",
+            6,
+            FigureJob(
+                figures.mesh_grid, (d["adaptive"], cols), figs / "refined_adaptive.png", {"title": d["adaptive_title"]}
+            ),
+        ),
+    ]
 
 
 def render(results: dict) -> list:
     figs = results.get("figures", {})
-    L = ["The four coarse meshes and the meshes after three uniform refinements with MP, CNN-RP and CNN-MP "
-         "(the paper's figure of refined grids):\n",
-         img(figs, "refined_uniform", "uniformly refined meshes") + "\n",
-         "Meshes after the adaptive Poisson study (\"boundary_layer\", r = 0.3, PolyDG), the paper's figure of "
-         "adaptively refined grids:\n",
-         img(figs, "refined_adaptive", "adaptively refined meshes") + "\n"]
+    L = [
+        "The four coarse meshes and the meshes after three uniform refinements with MP, CNN-RP and CNN-MP "
+        "(the paper's figure of refined grids):\n",
+        img(figs, "refined_uniform", "uniformly refined meshes") + "\n",
+        'Meshes after the adaptive Poisson study ("boundary_layer", r = 0.3, PolyDG), the paper\'s figure of '
+        "adaptively refined grids:\n",
+        img(figs, "refined_adaptive", "adaptively refined meshes") + "\n",
+    ]
     if results.get("mesh_files"):
         first = next(iter(results["mesh_files"].values()))
-        L.append("The refined meshes are in `meshes/` as VTU files (the uniform ones with their quality metrics as "
-                 f"cell data), e.g. [{first}]({first}).\n")
+        L.append(
+            "The refined meshes are in `meshes/` as VTU files (the uniform ones with their quality metrics as "
+            f"cell data), e.g. [{first}]({first}).\n"
+        )
     return L

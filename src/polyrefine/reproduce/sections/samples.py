@@ -55,8 +55,11 @@ def pick_samples(pool: list, clf, labels=(3, 4, 5, 6)) -> dict:
             i = int(idx[key[0]])
             out[L] = {"source": pool[i][0], "polygon": polygons[i], "probability": float(proba[i, col])}
         else:
-            out[L] = {"source": f"regular {L}-gon with one hanging node (no pooled cell was classified {L})",
-                      "polygon": _regular_with_extra(L), "probability": None}
+            out[L] = {
+                "source": f"regular {L}-gon with one hanging node (no pooled cell was classified {L})",
+                "polygon": _regular_with_extra(L),
+                "probability": None,
+            }
     return out
 
 
@@ -71,11 +74,12 @@ def compute(study, progress=None, n_jobs=1) -> SectionRecord:
     out, samples = {}, {}
     for L, info in pick_samples(pool, cnn4).items():
         cell = _single_cell(info["polygon"])
-        refined = {s: refine_mesh(cell, strategy=s, classifier=None if s == "mp" else cnn4)
-                   for s in SAMPLE_STRATEGIES}
+        refined = {s: refine_mesh(cell, strategy=s, classifier=None if s == "mp" else cnn4) for s in SAMPLE_STRATEGIES}
         samples[L] = {"polygon": info["polygon"], **refined}
         out[str(L)] = {
-            "source": info["source"], "n_vertices": int(len(info["polygon"])), "cnn4_probability": info["probability"],
+            "source": info["source"],
+            "n_vertices": int(len(info["polygon"])),
+            "cnn4_probability": info["probability"],
             "predicted": int(np.asarray(cnn4.predict([info["polygon"]]))[0]),
             "children": {s: int(r.n_cells) for s, r in refined.items()},
         }
@@ -83,17 +87,25 @@ def compute(study, progress=None, n_jobs=1) -> SectionRecord:
 
 
 def draw(record, folder) -> list:
-    return [Task("sample_cells", 1, FigureJob(figures.sample_cells, (record.data["samples"],),
-                                              folder / "figures" / "sample_cells.png"))]
+    return [
+        Task(
+            "sample_cells",
+            1,
+            FigureJob(figures.sample_cells, (record.data["samples"],), folder / "figures" / "sample_cells.png"),
+        )
+    ]
 
 
 def render(results: dict) -> list:
-    rows = [[L_, c["source"], c["n_vertices"], c["predicted"]] + [c["children"][s] for s in SAMPLE_STRATEGIES]
-            for L_, c in results["sample_cells"].items()]
-    return ["For each label L = 3..6, the cell of the coarse meshes (or of their first MP refinement, which adds "
-            "aligned vertices) that `cnn4` gives label L most confidently, preferring cells with more vertices "
-            "than L; black dots are the cell's vertices. Rows: "
-            + ", ".join(LABEL[s] for s in SAMPLE_STRATEGIES) + ".\n",
-            img(results.get("figures", {}), "sample_cells", "sample cells") + "\n",
-            table(["label", "cell", "vertices", "cnn4 label"] + [f"{LABEL[s]} children" for s in SAMPLE_STRATEGIES],
-                  rows) + "\n"]
+    rows = [
+        [L_, c["source"], c["n_vertices"], c["predicted"]] + [c["children"][s] for s in SAMPLE_STRATEGIES]
+        for L_, c in results["sample_cells"].items()
+    ]
+    return [
+        "For each label L = 3..6, the cell of the coarse meshes (or of their first MP refinement, which adds "
+        "aligned vertices) that `cnn4` gives label L most confidently, preferring cells with more vertices "
+        "than L; black dots are the cell's vertices. Rows: " + ", ".join(LABEL[s] for s in SAMPLE_STRATEGIES) + ".\n",
+        img(results.get("figures", {}), "sample_cells", "sample cells") + "\n",
+        table(["label", "cell", "vertices", "cnn4 label"] + [f"{LABEL[s]} children" for s in SAMPLE_STRATEGIES], rows)
+        + "\n",
+    ]

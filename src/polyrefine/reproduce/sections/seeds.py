@@ -33,9 +33,24 @@ from ..records import SectionRecord
 from ..study import STUDIES, convergence_task
 from ..verdicts import TOL, compare_at_equal_ndofs, seed_verdicts
 
-__all__ = ["NAME", "TITLE", "USES_POOL", "compute", "draw", "render", "SEED_GRIDS", "N_SEEDS", "SEED_BASE",
-           "SEED_CLASSIFIERS", "NONCONVEX_JITTER", "ORIENTATION_SETS", "seed_grids", "jittered_nonconvex",
-           "distinct_grids", "real_meshes_folder"]
+__all__ = [
+    "NAME",
+    "TITLE",
+    "USES_POOL",
+    "compute",
+    "draw",
+    "render",
+    "SEED_GRIDS",
+    "N_SEEDS",
+    "SEED_BASE",
+    "SEED_CLASSIFIERS",
+    "NONCONVEX_JITTER",
+    "ORIENTATION_SETS",
+    "seed_grids",
+    "jittered_nonconvex",
+    "distinct_grids",
+    "real_meshes_folder",
+]
 
 NAME = "seeds"
 TITLE = "Beyond the paper: seeds and outcome-ranked labels"
@@ -89,7 +104,7 @@ def seed_grids(n_seeds):
 def distinct_grids(meshes, decimals=4) -> int:
     """How many of the meshes differ, compared by the sorted cell areas relative to the total (rounded to
     ``decimals``): Lloyd's iterations on few cells converge to a few configurations, so seeds of the
-    smoothed Voronoi grid repeat grids up to a symmetry (docs/design.md §4.51)."""
+    smoothed Voronoi grid repeat grids up to a symmetry (docs/design.md#corners-first)."""
     keys = set()
     for m in meshes:
         a = np.abs(np.asarray(m.areas, dtype=float))
@@ -106,31 +121,72 @@ def _seed_study(config, prog, n_jobs):
     combos = [("mp", "mp")] + [(c, s) for c in clfs for s in CNN_STRATEGIES]
     keys = [(g, i, c, s) for g, lst in grids.items() for i in range(len(lst)) for c, s in combos]
     task = prog.add("seeded grids: refinement", len(keys))
-    done = execute([Task(k, (4.0 if k[3] == "mp" else 1.0) * grids[k[0]][k[1]][1].n_cells,
-                         SequenceJob(grids[k[0]][k[1]][1], k[3], steps, None if k[3] == "mp" else k[2], config.order))
-                    for k in keys], n_jobs, lambda key: prog.advance(task))
+    done = execute(
+        [
+            Task(
+                k,
+                (4.0 if k[3] == "mp" else 1.0) * grids[k[0]][k[1]][1].n_cells,
+                SequenceJob(grids[k[0]][k[1]][1], k[3], steps, None if k[3] == "mp" else k[2], config.order),
+            )
+            for k in keys
+        ],
+        n_jobs,
+        lambda key: prog.advance(task),
+    )
     methods = (("vem", "h1", 1), ("dg", "dg", config.dg_degree))
     runs = [(k, meth) for k in keys for meth in methods]
     task = prog.add("seeded grids: Poisson uniform", len(runs))
-    solved = execute([Task((k, meth[0]), done[k][0][config.uniform_steps].n_cells,
-                           UniformRunJob(done[k][0][:config.uniform_steps + 1], done[k][1][:config.uniform_steps + 1],
-                                         "sine", meth[0], meth[2], k[3], None if k[3] == "mp" else k[2], config.order))
-                      for k, meth in runs], n_jobs, lambda key: prog.advance(task))
-    out = {"n_seeds": n_seeds, "seeds": {g: [sd for sd, _ in lst] for g, lst in grids.items()},
-           "initial_cells": {g: [m.n_cells for _, m in lst] for g, lst in grids.items()},
-           "distinct_grids": {g: distinct_grids([m for _, m in lst]) for g, lst in grids.items()},
-           "classifiers": clfs, "steps": config.table_steps, "uniform_steps": config.uniform_steps,
-           "problem": "sine", "nonconvex_jitter": NONCONVEX_JITTER, "counts": {}, "error_ratio": {}, "quality": {}}
+    solved = execute(
+        [
+            Task(
+                (k, meth[0]),
+                done[k][0][config.uniform_steps].n_cells,
+                UniformRunJob(
+                    done[k][0][: config.uniform_steps + 1],
+                    done[k][1][: config.uniform_steps + 1],
+                    "sine",
+                    meth[0],
+                    meth[2],
+                    k[3],
+                    None if k[3] == "mp" else k[2],
+                    config.order,
+                ),
+            )
+            for k, meth in runs
+        ],
+        n_jobs,
+        lambda key: prog.advance(task),
+    )
+    out = {
+        "n_seeds": n_seeds,
+        "seeds": {g: [sd for sd, _ in lst] for g, lst in grids.items()},
+        "initial_cells": {g: [m.n_cells for _, m in lst] for g, lst in grids.items()},
+        "distinct_grids": {g: distinct_grids([m for _, m in lst]) for g, lst in grids.items()},
+        "classifiers": clfs,
+        "steps": config.table_steps,
+        "uniform_steps": config.uniform_steps,
+        "problem": "sine",
+        "nonconvex_jitter": NONCONVEX_JITTER,
+        "counts": {},
+        "error_ratio": {},
+        "quality": {},
+    }
     k = config.table_steps
     for c in ["mp"] + clfs:
         strategies = ("mp",) if c == "mp" else CNN_STRATEGIES
         cc = "mp" if c == "mp" else c
-        out["counts"][c] = {g: {s: [done[(g, i, cc, s)][0][k].n_cells for i in range(len(lst))] for s in strategies}
-                            for g, lst in grids.items()}
+        out["counts"][c] = {
+            g: {s: [done[(g, i, cc, s)][0][k].n_cells for i in range(len(lst))] for s in strategies}
+            for g, lst in grids.items()
+        }
         # quality on Table 1's grid (seed index 0)
-        out["quality"][c] = {g: {s: {key: float(np.mean(v)) for key, v in
-                                     quality.metrics(done[(g, 0, cc, s)][0][k]).items()} for s in strategies}
-                             for g in grids}
+        out["quality"][c] = {
+            g: {
+                s: {key: float(np.mean(v)) for key, v in quality.metrics(done[(g, 0, cc, s)][0][k]).items()}
+                for s in strategies
+            }
+            for g in grids
+        }
     for c in clfs:
         out["error_ratio"][c] = {}
         for meth, norm, _ in methods:
@@ -159,8 +215,14 @@ def _ranked_studies(config, st, prog, n_jobs):
     n_uniform = max(st.convergence[spec.key].steps for spec in specs if spec.fraction == 1.0)
     keys = [(m, s) for m in names for s in CNN_STRATEGIES]
     task = prog.add(f"{clf}: uniform refinement", len(keys))
-    seqs = execute([Task(k, st.coarse[k[0]].n_cells, SequenceJob(st.coarse[k[0]], k[1], n_uniform, clf, config.order))
-                    for k in keys], n_jobs, lambda key: prog.advance(task))
+    seqs = execute(
+        [
+            Task(k, st.coarse[k[0]].n_cells, SequenceJob(st.coarse[k[0]], k[1], n_uniform, clf, config.order))
+            for k in keys
+        ],
+        n_jobs,
+        lambda key: prog.advance(task),
+    )
     tasks = []
     for spec in specs:
         study = st.convergence[spec.key]
@@ -169,16 +231,24 @@ def _ranked_studies(config, st, prog, n_jobs):
             for m in names:
                 for s in CNN_STRATEGIES:
                     uniform = seqs[(m, s)] if spec.fraction == 1.0 else None
-                    tasks.append(convergence_task(spec, meth, study.degree[meth], study.steps, m, s, clf, uniform,
-                                                  initial[m], config.order))
+                    tasks.append(
+                        convergence_task(
+                            spec, meth, study.degree[meth], study.steps, m, s, clf, uniform, initial[m], config.order
+                        )
+                    )
     task = prog.add(f"{clf}: convergence studies", len(tasks))
     runs = execute(tasks, n_jobs, lambda key: prog.advance(task))
     out = {"present": True, "classifier": clf, "compared_with": "cnn4", "tol": TOL, "grids": names, "studies": {}}
     n_all = 0
     for spec in specs:
         study = st.convergence[spec.key]
-        d = {"title": study.title, "problem": spec.problem, "fraction": spec.fraction, "steps": study.steps,
-             "ratios": {}}
+        d = {
+            "title": study.title,
+            "problem": spec.problem,
+            "fraction": spec.fraction,
+            "steps": study.steps,
+            "ratios": {},
+        }
         for meth in spec.methods:
             for norm in spec.norms[meth]:
                 rows = {}
@@ -186,10 +256,13 @@ def _ranked_studies(config, st, prog, n_jobs):
                     mp = study.curves[(meth, m, "mp")]
                     for s in CNN_STRATEGIES:
                         pair = {}
-                        for who, curve in (("cnn4", study.curves[(meth, m, s)]),
-                                           (clf, runs[(spec.key, meth, m, s)].curve)):
-                            pair[who] = compare_at_equal_ndofs(curve.ndofs, curve.errors[norm], mp.ndofs,
-                                                               mp.errors[norm])["mean_ratio"]
+                        for who, curve in (
+                            ("cnn4", study.curves[(meth, m, s)]),
+                            (clf, runs[(spec.key, meth, m, s)].curve),
+                        ):
+                            pair[who] = compare_at_equal_ndofs(
+                                curve.ndofs, curve.errors[norm], mp.ndofs, mp.errors[norm]
+                            )["mean_ratio"]
                         n_all += 1
                         rows.setdefault(m, {})[s] = pair
                 d["ratios"].setdefault(meth, {})[norm] = rows
@@ -222,23 +295,39 @@ def _real_meshes(config, prog, n_jobs):
     clfs = [c for c in SEED_CLASSIFIERS if c in classify.available()]
     combos = [("MP", "mp", None)] + [(f"CNN-RP {c}", "cnn-rp", c) for c in clfs]
     out["columns"] = ["initial"] + [c for c, _, _ in combos]
-    out["note"] = (f"{len(files)} meshes read from {folder} at run time (third-party data, not in the repository); "
-                   'Poisson "sine" on (0, 1)^2.')
+    out["note"] = (
+        f"{len(files)} meshes read from {folder} at run time (third-party data, not in the repository); "
+        'Poisson "sine" on (0, 1)^2.'
+    )
     meshes = {f.stem: io.read(f) for f in files}
     keys = [(name, col) for name in meshes for col, _, _ in combos]
     table = {c: (s, k) for c, s, k in combos}
     task = prog.add("real meshes: one refinement step", len(keys))
-    done = execute([Task(k, meshes[k[0]].n_cells, SequenceJob(meshes[k[0]], table[k[1]][0], 1, table[k[1]][1],
-                                                              config.order)) for k in keys],
-                   n_jobs, lambda key: prog.advance(task))
+    done = execute(
+        [
+            Task(k, meshes[k[0]].n_cells, SequenceJob(meshes[k[0]], table[k[1]][0], 1, table[k[1]][1], config.order))
+            for k in keys
+        ],
+        n_jobs,
+        lambda key: prog.advance(task),
+    )
     # quick mode: VEM only (PolyDG on the ~20 refined real meshes is the slow part)
     methods = (("vem", "h1", 1),) if config.mode == "quick" else (("vem", "h1", 1), ("dg", "dg", config.dg_degree))
     out["methods"] = [m for m, _, _ in methods]
     task = prog.add("real meshes: Poisson", len(keys) * len(methods))
-    solved = execute([Task((k, meth), done[k][0][1].n_cells,
-                           UniformRunJob(done[k][0], done[k][1], "sine", meth, deg, table[k[1]][0], table[k[1]][1],
-                                         config.order)) for k in keys for meth, _, deg in methods],
-                     n_jobs, lambda key: prog.advance(task))
+    solved = execute(
+        [
+            Task(
+                (k, meth),
+                done[k][0][1].n_cells,
+                UniformRunJob(done[k][0], done[k][1], "sine", meth, deg, table[k[1]][0], table[k[1]][1], config.order),
+            )
+            for k in keys
+            for meth, _, deg in methods
+        ],
+        n_jobs,
+        lambda key: prog.advance(task),
+    )
     for name, m in meshes.items():
         d = {"n_cells": m.n_cells, "cells_after": {}, "errors": {}}
         for col, _, _ in combos:
@@ -247,9 +336,10 @@ def _real_meshes(config, prog, n_jobs):
             d["errors"][col] = {meth: float(cur[meth].errors[norm][1]) for meth, norm, _ in methods}
             d["cells_after"][col] = int(cur["vem"].n_cells[1])
         out["meshes"][name] = d
-    out["lowers_vem_error"] = {col: [n for n, d in out["meshes"].items()
-                                     if d["errors"][col]["vem"] < d["errors"]["initial"]["vem"]]
-                               for col, _, _ in combos}
+    out["lowers_vem_error"] = {
+        col: [n for n, d in out["meshes"].items() if d["errors"][col]["vem"] < d["errors"]["initial"]["vem"]]
+        for col, _, _ in combos
+    }
     return out
 
 
@@ -264,23 +354,30 @@ def _orientation():
     d = shapes.generate((3, 4, 5, 6), 500, rng=7)
     sets = {"synthetic": (d.xy, d.offsets), "voronoi": meshes.voronoi(2000, rng=8)}
     clfs = [c for c in SEED_CLASSIFIERS if c in classify.available()]
-    share = {c: {k: float(np.mean(orientation_invariant(classify.resolve(c), cells))) for k, cells in sets.items()}
-             for c in clfs}
-    return {"sets": dict(ORIENTATION_SETS), "n_cells": {"synthetic": len(d), "voronoi": sets["voronoi"].n_cells},
-            "share": share}
+    share = {
+        c: {k: float(np.mean(orientation_invariant(classify.resolve(c), cells))) for k, cells in sets.items()}
+        for c in clfs
+    }
+    return {
+        "sets": dict(ORIENTATION_SETS),
+        "n_cells": {"synthetic": len(d), "voronoi": sets["voronoi"].n_cells},
+        "share": share,
+    }
 
 
 def compute(study, progress=None, n_jobs=1) -> SectionRecord:
     prog = progress or NullProgress()
     seeds = _seed_study(study.config, prog, n_jobs)
     seeds["verdicts"] = seed_verdicts(seeds)
-    return SectionRecord(results={
-        "seeds": seeds,
-        "real_meshes": _real_meshes(study.config, prog, n_jobs),
-        "ranked_studies": _ranked_studies(study.config, study, prog, n_jobs),
-        # ONNX Runtime in this process: after this section's pools
-        "orientation": _orientation(),
-    })
+    return SectionRecord(
+        results={
+            "seeds": seeds,
+            "real_meshes": _real_meshes(study.config, prog, n_jobs),
+            "ranked_studies": _ranked_studies(study.config, study, prog, n_jobs),
+            # ONNX Runtime in this process: after this section's pools
+            "orientation": _orientation(),
+        }
+    )
 
 
 def draw(record, folder) -> list:
@@ -299,15 +396,23 @@ def _render_ranked_studies(R) -> list:
     if not R.get("present"):
         return [f"**Every problem with `cnn4-ranked`**: {R.get('note', 'not computed.')}", ""]
     lower = 1.0 - R["tol"]
-    pairs = [by_grid[g][s] for d in R["studies"].values() for by_norm in d["ratios"].values()
-             for by_grid in by_norm.values() for g in R["grids"] for s in CNN_STRATEGIES]
+    pairs = [
+        by_grid[g][s]
+        for d in R["studies"].values()
+        for by_norm in d["ratios"].values()
+        for by_grid in by_norm.values()
+        for g in R["grids"]
+        for s in CNN_STRATEGIES
+    ]
     n_ranked = sum(p["cnn4-ranked"] is not None and p["cnn4-ranked"] < lower for p in pairs)
     n_cnn4 = sum(p["cnn4"] is not None and p["cnn4"] < lower for p in pairs)
-    L = [f"**Every problem with `cnn4-ranked`** (the paper's convergence studies on Table 1's grids, the CNN "
-         f"strategies' classifier `cnn4-ranked` beside `cnn4`): geometric-mean error ratio CNN / MP at equal ndofs, "
-         f"`cnn4` → `cnn4-ranked`; \u2713 where `cnn4-ranked`'s error is lower than MP's by the rule of the "
-         f"paper's claims (ratio < {lower:g}). Lower on {n_ranked} of {R['n_items']} (study, norm, grid, "
-         f"strategy) items (`cnn4`: {n_cnn4}).\n"]
+    L = [
+        f"**Every problem with `cnn4-ranked`** (the paper's convergence studies on Table 1's grids, the CNN "
+        f"strategies' classifier `cnn4-ranked` beside `cnn4`): geometric-mean error ratio CNN / MP at equal ndofs, "
+        f"`cnn4` → `cnn4-ranked`; \u2713 where `cnn4-ranked`'s error is lower than MP's by the rule of the "
+        f"paper's claims (ratio < {lower:g}). Lower on {n_ranked} of {R['n_items']} (study, norm, grid, "
+        f"strategy) items (`cnn4`: {n_cnn4}).\n"
+    ]
     rows = []
     for d in R["studies"].values():
         for meth, by_norm in d["ratios"].items():
@@ -330,11 +435,18 @@ def _render_ranked_studies(R) -> list:
 def _render_orientation(orientation) -> list:
     if not orientation:
         return []
-    return ["**Orientation**: cells given one label under the eight symmetries of the square (turns by "
-            "multiples of 90 degrees, mirrors): " + "; ".join(
-                f"`{c}` " + ", ".join(f"{k} {100 * x:.1f}%" for k, x in sh.items())
-                for c, sh in orientation["share"].items())
-            + " (" + "; ".join(f"{k}: `{v}`" for k, v in orientation["sets"].items()) + ").", ""]
+    return [
+        "**Orientation**: cells given one label under the eight symmetries of the square (turns by "
+        "multiples of 90 degrees, mirrors): "
+        + "; ".join(
+            f"`{c}` " + ", ".join(f"{k} {100 * x:.1f}%" for k, x in sh.items())
+            for c, sh in orientation["share"].items()
+        )
+        + " ("
+        + "; ".join(f"{k}: `{v}`" for k, v in orientation["sets"].items())
+        + ").",
+        "",
+    ]
 
 
 def _render_quality(S) -> list:
@@ -342,8 +454,7 @@ def _render_quality(S) -> list:
     q = S.get("quality", {})
     if "cnn4-ranked" not in q or "cnn4" not in q:
         return []
-    L = ["**Quality, `cnn4-ranked` against `cnn4`** (Table 1's grids; metrics whose mean is at least as "
-         "close to 1):\n"]
+    L = ["**Quality, `cnn4-ranked` against `cnn4`** (Table 1's grids; metrics whose mean is at least as close to 1):\n"]
     rows = []
     for g, by in q["cnn4-ranked"].items():
         for s, means in by.items():
@@ -361,43 +472,65 @@ def render(results: dict) -> list:
         return ["Not computed in this run.", ""]
     V = S.get("verdicts", {})
     clfs = S["classifiers"]
-    L = [f"Initial grids drawn from {S['n_seeds']} seeds (same cell counts; the grid compared with the paper "
-         "above is the first seed; the triangles grid has no randomness, the non-convex grid's "
-         f"interior nodes are jittered by up to {S['nonconvex_jitter']:g} of its shortest edge"
-         + ("; distinct grids among the seeds: " + ", ".join(f"{g} {n}" for g, n in S["distinct_grids"].items())
-            + " (Lloyd's iterations on few cells converge to a few configurations)" if "distinct_grids" in S else "")
-         + "). Classifiers of "
-         "the CNN strategies: " + ", ".join(f"`{c}`" for c in clfs)
-         + (" (`cnn4-ranked`: outcome-ranked labels on real cells, `polyrefine.labeling`)." if "cnn4-ranked" in clfs
-            else " (`cnn4-ranked` is not shipped in this installation)."), ""]
-    L.append(f"**Table 1 over the seeds** (cells after {S['steps']} uniform refinements; ratio mean ± std "
-             "[min, max] over the seeds; the rule of the one-seed verdict applied to the mean):\n")
+    L = [
+        f"Initial grids drawn from {S['n_seeds']} seeds (same cell counts; the grid compared with the paper "
+        "above is the first seed; the triangles grid has no randomness, the non-convex grid's "
+        f"interior nodes are jittered by up to {S['nonconvex_jitter']:g} of its shortest edge"
+        + (
+            "; distinct grids among the seeds: "
+            + ", ".join(f"{g} {n}" for g, n in S["distinct_grids"].items())
+            + " (Lloyd's iterations on few cells converge to a few configurations)"
+            if "distinct_grids" in S
+            else ""
+        )
+        + "). Classifiers of "
+        "the CNN strategies: "
+        + ", ".join(f"`{c}`" for c in clfs)
+        + (
+            " (`cnn4-ranked`: outcome-ranked labels on real cells, `polyrefine.labeling`)."
+            if "cnn4-ranked" in clfs
+            else " (`cnn4-ranked` is not shipped in this installation)."
+        ),
+        "",
+    ]
+    L.append(
+        f"**Table 1 over the seeds** (cells after {S['steps']} uniform refinements; ratio mean ± std "
+        "[min, max] over the seeds; the rule of the one-seed verdict applied to the mean):\n"
+    )
     rows = []
     for c in clfs:
         for key, name in (("count_ratio_mp_cnn_rp", "MP / CNN-RP"), ("count_ratio_mp_cnn_mp", "MP / CNN-MP")):
             v = V[c][key]
-            rows.append([f"`{c}`", name] + [f"{_pm(v['per_mesh'][g])} ({v['per_mesh'][g]['verdict']})"
-                                            for g in S["counts"]["mp"]] + [v["verdict"]])
+            rows.append(
+                [f"`{c}`", name]
+                + [f"{_pm(v['per_mesh'][g])} ({v['per_mesh'][g]['verdict']})" for g in S["counts"]["mp"]]
+                + [v["verdict"]]
+            )
     L.append(table(["classifier", "ratio"] + [mesh(g) for g in S["counts"]["mp"]] + ["verdict"], rows))
     L.append("")
     rows = []
     for c in ["mp"] + clfs:
-        for s in (("mp",) if c == "mp" else CNN_STRATEGIES):
-            rows.append([f"`{c}`" if c != "mp" else "-", LABEL.get(s, s)]
-                        + [str(S["counts"][c][g][s][0]) for g in S["counts"]["mp"]])
+        for s in ("mp",) if c == "mp" else CNN_STRATEGIES:
+            rows.append(
+                [f"`{c}`" if c != "mp" else "-", LABEL.get(s, s)]
+                + [str(S["counts"][c][g][s][0]) for g in S["counts"]["mp"]]
+            )
     L.append("Cells on Table 1's grids:\n")
     L.append(table(["classifier", "strategy"] + [mesh(g) for g in S["counts"]["mp"]], rows))
     L.append("")
-    L.append(f"**Poisson \"sine\", uniform refinement ({S['uniform_steps']} steps)**: geometric-mean error ratio "
-             "CNN / MP at equal ndofs, mean ± std [min, max] over the seeds:\n")
+    L.append(
+        f'**Poisson "sine", uniform refinement ({S["uniform_steps"]} steps)**: geometric-mean error ratio '
+        "CNN / MP at equal ndofs, mean ± std [min, max] over the seeds:\n"
+    )
     rows = []
     for c in clfs:
         for meth, key in (("vem", "poisson_uniform_vem_lower_error"), ("dg", "poisson_uniform_dg_lower_error")):
             v = V[c][key]
             for s in CNN_STRATEGIES:
-                rows.append([f"`{c}`", METHOD.get(meth, meth), LABEL.get(s, s)]
-                            + [f"{_pm(v['per_mesh'][g][s], 3)} ({v['per_mesh'][g][s]['verdict']})"
-                               for g in v["per_mesh"]])
+                rows.append(
+                    [f"`{c}`", METHOD.get(meth, meth), LABEL.get(s, s)]
+                    + [f"{_pm(v['per_mesh'][g][s], 3)} ({v['per_mesh'][g][s]['verdict']})" for g in v["per_mesh"]]
+                )
     L.append(table(["classifier", "method", "strategy"] + [mesh(g) for g in S["counts"]["mp"]], rows))
     L.append("")
     L += _render_quality(S)
@@ -410,15 +543,25 @@ def render(results: dict) -> list:
             rows = []
             meths = real.get("methods", ["vem", "dg"])
             for name, d in real["meshes"].items():
-                rows.append([name, str(d["n_cells"])] + [
-                    " / ".join(f"{d['errors'][k][m]:.3g}" for m in meths) if d["errors"].get(k) else "n/a"
-                    for k in real["columns"]])
-            L.append("\n" + " / ".join(("VEM H1" if m == "vem" else "PolyDG") for m in meths)
-                     + " error of Poisson \"sine\" on the mesh and after one refinement step:\n")
+                rows.append(
+                    [name, str(d["n_cells"])]
+                    + [
+                        " / ".join(f"{d['errors'][k][m]:.3g}" for m in meths) if d["errors"].get(k) else "n/a"
+                        for k in real["columns"]
+                    ]
+                )
+            L.append(
+                "\n"
+                + " / ".join(("VEM H1" if m == "vem" else "PolyDG") for m in meths)
+                + ' error of Poisson "sine" on the mesh and after one refinement step:\n'
+            )
             L.append(table(["mesh", "cells"] + real["columns"], rows))
         low = real.get("lowers_vem_error")
         if low:
-            L.append("Meshes where one step lowers the VEM H1 error: " + "; ".join(
-                f"{col} {len(v)} of {len(real['meshes'])}" for col, v in low.items()) + ".")
+            L.append(
+                "Meshes where one step lowers the VEM H1 error: "
+                + "; ".join(f"{col} {len(v)} of {len(real['meshes'])}" for col, v in low.items())
+                + "."
+            )
         L.append("")
     return L

@@ -26,6 +26,7 @@ def draw(record, folder) -> list:
 
 def _item_numbers(number):
     """A summary of per-mesh, per-strategy items: ``number(item)`` for each, with its verdict mark."""
+
     def compact(v: Claim):
         if not v.items:
             return ""
@@ -34,12 +35,15 @@ def _item_numbers(number):
             cells = [f"{SHORT.get(s, s)} {number(c)}{MARK.get(c['verdict'], '')}" for s, c in by_s.items()]
             parts.append(f"{SHORT_MESH.get(m, m)}: " + " ".join(cells))
         return "; ".join(parts)
+
     return compact
 
 
 def _compact_count_ratio(v: Claim):
-    return ", ".join(f"{SHORT_MESH.get(m, m)} {c['ratio']:.2f}{MARK[c['verdict']]}" for m, c in v.items.items()) + \
-        f"; mean {v.numbers['mean_ratio']:.2f}"
+    return (
+        ", ".join(f"{SHORT_MESH.get(m, m)} {c['ratio']:.2f}{MARK[c['verdict']]}" for m, c in v.items.items())
+        + f"; mean {v.numbers['mean_ratio']:.2f}"
+    )
 
 
 #: The summary table's "per mesh" cell of a claim, by kind.
@@ -52,7 +56,8 @@ COMPACT = {
     "more_for_vem": _item_numbers(lambda c: f(c["vem_over_dg"], 2)),
     "weak_insensitive": _item_numbers(lambda c: f(c["weak_over_strong"], 2)),
     "weak_more_sensitive": _item_numbers(
-        lambda c: f"{f(c['weak_over_strong_vem'], 2)}/{f(c['weak_over_strong_dg'], 2)}"),
+        lambda c: f"{f(c['weak_over_strong_vem'], 2)}/{f(c['weak_over_strong_dg'], 2)}"
+    ),
     "share_small": lambda v: ", ".join(f"{METHOD[m]} {x:.1%}" for m, x in v.numbers["share"].items()),
     "share_falls": lambda v: f"falls in {v.n_reproduced} of {v.n_items} runs",
 }
@@ -60,13 +65,16 @@ COMPACT = {
 
 def render(results: dict) -> list:
     r = ReportInput.from_results(results)
-    L = ["Each claim of the paper, the rule that decides it (stated in its section) and the verdict over the "
-         "meshes and strategies it covers (reproduced items / items). \"Inconclusive\" means the two curves are "
-         f"within {TOL:.0%} of each other.\n",
-         "Marks per item: ✓ reproduced, ✗ not reproduced, ~ inconclusive; the numbers are the ones the rule "
-         "compares (error ratios CNN / MP at equal ndofs, count ratios, metrics better than MP, accuracies).\n"]
+    L = [
+        "Each claim of the paper, the rule that decides it (stated in its section) and the verdict over the "
+        'meshes and strategies it covers (reproduced items / items). "Inconclusive" means the two curves are '
+        f"within {TOL:.0%} of each other.\n",
+        "Marks per item: ✓ reproduced, ✗ not reproduced, ~ inconclusive; the numbers are the ones the rule "
+        "compares (error ratios CNN / MP at equal ndofs, count ratios, metrics better than MP, accuracies).\n",
+    ]
     rows = [[k, v.claim, verdict_cell(v), COMPACT[v.kind](v)] for k, v in r.claims.items()]
-    rows += [[k, v.claim + " *(machine dependent)*", verdict_cell(v), COMPACT[v.kind](v)]
-             for k, v in r.timing_claims.items()]
+    rows += [
+        [k, v.claim + " *(machine dependent)*", verdict_cell(v), COMPACT[v.kind](v)] for k, v in r.timing_claims.items()
+    ]
     L.append(table(["key", "claim", "verdict", "per mesh (RP = CNN-RP, MP' = CNN-MP)"], rows) + "\n")
     return L

@@ -28,23 +28,29 @@ def compute(study, progress=None, n_jobs=1) -> SectionRecord:
     names, k = study.names, study.config.table_steps
     final = study.table_meshes
     counts = {s: {m: final[m][s].n_cells for m in names} for s in STRATEGIES}
-    return SectionRecord(results={"table1": {
-        "steps": k,
-        "initial": {m: study.coarse[m].n_cells for m in names},
-        "ours": counts,
-        "per_step": {s: {m: [x.n_cells for x in study.uniform[("cnn4", m, s)][:k + 1]] for m in names}
-                     for s in STRATEGIES},
-        "paper": PAPER_TABLE1,
-        "ratios": {
-            "mp/cnn-mp": {m: counts["mp"][m] / counts["cnn-mp"][m] for m in names},
-            "mp/cnn-rp": {m: counts["mp"][m] / counts["cnn-rp"][m] for m in names},
-        },
-        "paper_ratios": {
-            "mp/cnn-mp": {m: PAPER_TABLE1["mp"][m] / PAPER_TABLE1["cnn-mp"][m] for m in PAPER_TABLE1["mp"]},
-            "mp/cnn-rp": {m: PAPER_TABLE1["mp"][m] / PAPER_TABLE1["cnn-rp"][m] for m in PAPER_TABLE1["mp"]},
-        },
-        "valid": {s: {m: bool(final[m][s].is_valid()) for m in names} for s in STRATEGIES},
-    }})
+    return SectionRecord(
+        results={
+            "table1": {
+                "steps": k,
+                "initial": {m: study.coarse[m].n_cells for m in names},
+                "ours": counts,
+                "per_step": {
+                    s: {m: [x.n_cells for x in study.uniform[("cnn4", m, s)][: k + 1]] for m in names}
+                    for s in STRATEGIES
+                },
+                "paper": PAPER_TABLE1,
+                "ratios": {
+                    "mp/cnn-mp": {m: counts["mp"][m] / counts["cnn-mp"][m] for m in names},
+                    "mp/cnn-rp": {m: counts["mp"][m] / counts["cnn-rp"][m] for m in names},
+                },
+                "paper_ratios": {
+                    "mp/cnn-mp": {m: PAPER_TABLE1["mp"][m] / PAPER_TABLE1["cnn-mp"][m] for m in PAPER_TABLE1["mp"]},
+                    "mp/cnn-rp": {m: PAPER_TABLE1["mp"][m] / PAPER_TABLE1["cnn-rp"][m] for m in PAPER_TABLE1["mp"]},
+                },
+                "valid": {s: {m: bool(final[m][s].is_valid()) for m in names} for s in STRATEGIES},
+            }
+        }
+    )
 
 
 def draw(record, folder) -> list:
@@ -62,21 +68,30 @@ def render(results: dict) -> list:
     for s in STRATEGIES:
         rows.append([LABEL[s]] + [f"{t1['ours'][s][m]} ({t1['paper'][s].get(m, 'n/a')})" for m in names])
     for key in ("mp/cnn-mp", "mp/cnn-rp"):
-        rows.append([key.upper()] + [f"{t1['ratios'][key][m]:.2f} ({t1['paper_ratios'][key].get(m, float('nan')):.2f})"
-                                     for m in names])
+        rows.append(
+            [key.upper()]
+            + [f"{t1['ratios'][key][m]:.2f} ({t1['paper_ratios'][key].get(m, float('nan')):.2f})" for m in names]
+        )
     add("Ours (paper in parentheses):\n")
     add(table(["# cells"] + [mesh(m) for m in names], rows) + "\n")
     for key in ("count_ratio_mp_cnn_mp", "count_ratio_mp_cnn_rp"):
         v = V[key]
-        add(f"- *{v.claim}* — rule: {v.rule}. Mean ratio {v.numbers['mean_ratio']:.2f} "
+        add(
+            f"- *{v.claim}* — rule: {v.rule}. Mean ratio {v.numbers['mean_ratio']:.2f} "
             f"({v.numbers['mean_verdict']}); per mesh: "
             + ", ".join(f"{mesh(m)} {c['ratio']:.2f} ({c['verdict']})" for m, c in v.items.items())
-            + f". **{v.verdict}**.")
+            + f". **{v.verdict}**."
+        )
     add("")
     per_step = t1["per_step"]
-    add("Cells after each step: " + "; ".join(
-        f"{LABEL[s]} " + ", ".join(f"{mesh(m)} {'→'.join(map(str, per_step[s][m]))}" for m in names)
-        for s in STRATEGIES) + ".\n")
+    add(
+        "Cells after each step: "
+        + "; ".join(
+            f"{LABEL[s]} " + ", ".join(f"{mesh(m)} {'→'.join(map(str, per_step[s][m]))}" for m in names)
+            for s in STRATEGIES
+        )
+        + ".\n"
+    )
     if not all(all(v.values()) for v in t1["valid"].values()):
         add("**Warning:** some refined meshes failed `is_valid`: " + str(t1["valid"]) + "\n")
     else:

@@ -36,9 +36,11 @@ def draw(record, folder) -> list:
 
 def render(results: dict) -> list:
     r = ReportInput.from_results(results)
-    L = ["Paper section 6.1, its comparison of networks: CNN-RP and CNN-MP with `cnn4` and with `cnn4-weak`, "
-         "uniform refinement, Poisson \"sine\". Ratios are err(weak) / err(strong) at equal ndofs.\n",
-         img(r.figs, "conv_weak_network", "weak network") + "\n"]
+    L = [
+        "Paper section 6.1, its comparison of networks: CNN-RP and CNN-MP with `cnn4` and with `cnn4-weak`, "
+        'uniform refinement, Poisson "sine". Ratios are err(weak) / err(strong) at equal ndofs.\n',
+        img(r.figs, "conv_weak_network", "weak network") + "\n",
+    ]
     wr = r.claims["weak_network_dg_insensitive"].detail
     rows = []
     for m in wr["dg"]:
