@@ -12,7 +12,6 @@ try:  # generators of the meshes module (another part of the package)
     import polyrefine.meshes  # noqa: F401
 except ImportError:  # pragma: no cover
     pass
-from polyrefine.errors import MeshError
 from polyrefine.mesh import PolyMesh
 from polyrefine.refinement import approximating_polygon, build_children, convex_pieces, refinement_points, subset_score
 
@@ -690,8 +689,7 @@ def test_mesh_with_a_hole_is_refined():
     ]
     m = PolyMesh(pts, cells)
     assert m.is_valid(allow_holes=True) and not m.is_valid()
-    with pytest.raises(MeshError, match="gap"):  # an undeclared hole is a defect of the input
-        pr.refine(m, "mp")
+    assert not pr.refine(m, "mp").is_valid()  # the input did not declare its hole: neither does the output
     m = PolyMesh(pts, cells, n_holes=1)
     assert m.is_valid()
     for strategy in ["mp", "cnn-rp"]:

@@ -37,7 +37,7 @@ def read_mesh(path, validate: bool = True):
 
     Raises ``FileNotFoundError`` or :class:`~polyrefine.errors.InputError` naming the file.
     """
-    return read(path, validate=validate)
+    return read(path, validate=validate, allow_holes=True)
 
 
 def check_output(path, extensions=None, what="output"):

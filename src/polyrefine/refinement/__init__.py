@@ -152,7 +152,8 @@ def refine(
     order : {"sequential", "simultaneous"}
     center : {"area", "vertex-mean"}
     validate : bool
-        Check the input mesh (``is_valid(raise_=True)``; its holes are the ones it declares, ``n_holes``).
+        Check the input mesh (``is_valid(raise_=True, allow_holes=True)``); the refined mesh declares the
+        input's holes (``n_holes``).
     result : bool
         Return the :class:`RefineResult` instead of the mesh.
     guard : bool

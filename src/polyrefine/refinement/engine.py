@@ -1105,8 +1105,9 @@ def refine_mesh(
     order : {"sequential", "simultaneous"}
     center : {"area", "vertex-mean"}
     validate : bool
-        Check the input mesh first (``mesh.is_valid(raise_=True)``: a domain's holes must be declared,
-        ``PolyMesh.n_holes``; the refined mesh declares the same holes).
+        Check the input mesh first (``mesh.is_valid(raise_=True, allow_holes=True)``: any number of boundary
+        loops, holes or separate pieces; everything else is_valid checks must hold). The refined mesh declares
+        the input's holes (``PolyMesh.n_holes``), so it is valid without arguments when the input is.
     fallback_strategy : Strategy
         Refines the convex pieces the strategy could not (MP; module docstring).
     guard : bool
@@ -1118,7 +1119,7 @@ def refine_mesh(
     """
     t0 = time.perf_counter()
     if validate:
-        mesh.is_valid(raise_=True)
+        mesh.is_valid(raise_=True, allow_holes=True)
     mask = normalize_marked(marked, mesh.n_cells)
     t1 = time.perf_counter()
     labels, ranking, labeler = classify_cells(mesh, mask, strategy, classifier, ranked=guard)
