@@ -33,7 +33,8 @@ def read_mesh(path, validate: bool = True):
     """Read a mesh file with :func:`polyrefine.io.read`; the mesh has ``cell_data``/``point_data``.
 
     A mesh may cover a domain with holes (``polyrefine mesh --domain square-with-hole`` writes one): the
-    file's own boundary declares them (``PolyMesh.n_holes``), and the check holds the mesh to it.
+    file's own boundary declares them (``PolyMesh.n_holes``). The check accepts any number of boundary
+    loops, as :func:`polyrefine.refine` does, so a mesh of separate pieces is read too.
 
     Raises ``FileNotFoundError`` or :class:`~polyrefine.errors.InputError` naming the file.
     """
