@@ -114,10 +114,12 @@ def _real_job(args):
 #: The FVCA5 mesh of the strictest real-mesh target (skewed quadrilaterals).
 MESH4_1 = "fvca5_mesh4_1_1"
 #: The targets of the outcome-ranked labels, in the order :func:`targets` lists them.
+#: Ruled (docs/design.md#label-targets): the error at equal ndofs decides between classifiers; counts are held
+#: to the paper's claim rules and quality is compared with MP's, as the paper compares it.
 TARGETS = (
-    "MP / CNN-RP >= 3 on all four grids (means over the seeds)",
-    "MP / CNN-MP >= 4.5 on all four grids (means over the seeds)",
-    "quality at least cnn4's on >= 5 of 6 metrics, every grid and strategy",
+    "MP / CNN-RP in [2.5, 4.5] on all four grids (the paper's rule; means over the seeds)",
+    "MP / CNN-MP in [4, 6] on all four grids (the paper's rule; means over the seeds)",
+    "quality at least MP's on >= 4 of 6 metrics, every grid and CNN strategy (the paper's quality claim)",
     "VEM error at equal ndofs <= MP's, uniform, every grid (means over the seeds)",
     "PolyDG error at equal ndofs <= MP's, uniform, every grid (means over the seeds)",
     "VEM error at equal ndofs <= MP's, adaptive, every grid (the paper's grids)",
@@ -130,10 +132,16 @@ TARGETS = (
 
 def quality_vs(seeds, clf="cnn4-ranked", ref="cnn4"):
     """``{grid: {strategy: [metrics]}}``: the metrics whose mean with ``clf`` is at least ``ref``'s, on the
-    paper's grids (``results.json["seeds"]["quality"]``); None if either is absent."""
+    paper's grids (``results.json["seeds"]["quality"]``); None if either is absent. ``ref="mp"`` compares each
+    CNN strategy with MP's mesh of the same grid."""
     q = seeds.get("quality", {})
     if clf not in q or ref not in q:
         return None
+    if ref == "mp":
+        return {
+            g: {s: [m for m in means if means[m] >= q["mp"][g]["mp"][m]] for s, means in by.items()}
+            for g, by in q[clf].items()
+        }
     return {
         g: {s: [m for m in means if means[m] >= q[ref][g][s][m]] for s, means in by.items()} for g, by in q[clf].items()
     }
@@ -163,7 +171,10 @@ def targets(results: dict, clf: str = "cnn4-ranked") -> dict:
 
     seeds = results.get("seeds") or {}
     v = (seeds.get("verdicts") or {}).get(clf)
-    for key, target, bound in (("count_ratio_mp_cnn_rp", TARGETS[0], 3.0), ("count_ratio_mp_cnn_mp", TARGETS[1], 4.5)):
+    for key, target, (lo, hi) in (
+        ("count_ratio_mp_cnn_rp", TARGETS[0], (2.5, 4.5)),
+        ("count_ratio_mp_cnn_mp", TARGETS[1], (4.0, 6.0)),
+    ):
         if v is None:
             add(target, "not computed", None)
             continue
@@ -171,14 +182,14 @@ def targets(results: dict, clf: str = "cnn4-ranked") -> dict:
         add(
             target,
             ", ".join(f"{g} {d['mean']:.2f}" for g, d in per.items()),
-            all(d["mean"] >= bound for d in per.values()),
+            all(lo <= d["mean"] <= hi for d in per.values()),
         )
-    q = quality_vs(seeds, clf)
+    q = quality_vs(seeds, clf, ref="mp")
     if q is None:
         add(TARGETS[2], "not computed", None)
     else:
-        pairs = [(g, s, len(ok)) for g, by in q.items() for s, ok in by.items()]
-        bad = [f"{g} {s} {n}/6" for g, s, n in pairs if n < 5]
+        pairs = [(g, s, len(ok)) for g, by in q.items() for s, ok in by.items() if s != "mp"]
+        bad = [f"{g} {s} {n}/6" for g, s, n in pairs if n < 4]
         add(TARGETS[2], f"{len(pairs) - len(bad)} of {len(pairs)} pairs" + _listed("misses", bad), not bad)
     for key, target in (
         ("poisson_uniform_vem_lower_error", TARGETS[3]),

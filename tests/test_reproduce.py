@@ -529,16 +529,18 @@ def test_label_study_targets_follow_from_the_results(quick):
     rows = {t["target"].split(" ")[0] + " " + t["target"].split(" ")[2]: t for t in T["targets"]}
     assert T["n"] == len(T["targets"]) == 10 and T["n_hold"] == sum(t["holds"] is True for t in T["targets"])
     v = res["seeds"]["verdicts"]["cnn4-ranked"]
-    rp = min(d["mean"] for d in v["count_ratio_mp_cnn_rp"]["per_mesh"].values())
-    mp = min(d["mean"] for d in v["count_ratio_mp_cnn_mp"]["per_mesh"].values())
-    assert rows["MP CNN-RP"]["holds"] == (rp >= 3.0) and rows["MP CNN-MP"]["holds"] == (mp >= 4.5)
+    rp = [d["mean"] for d in v["count_ratio_mp_cnn_rp"]["per_mesh"].values()]
+    mp = [d["mean"] for d in v["count_ratio_mp_cnn_mp"]["per_mesh"].values()]
+    # the paper's claim rules: MP / CNN-RP in [2.5, 4.5], MP / CNN-MP in [4, 6]
+    assert rows["MP CNN-RP"]["holds"] == (2.5 <= min(rp) and max(rp) <= 4.5)
+    assert rows["MP CNN-MP"]["holds"] == (4.0 <= min(mp) and max(mp) <= 6.0)
     qs = res["seeds"]["quality"]
     q = [
-        sum(qs["cnn4-ranked"][g][s][k] >= qs["cnn4"][g][s][k] for k in constants.METRICS)
-        for g in qs["cnn4"]
+        sum(qs["cnn4-ranked"][g][s][k] >= qs["mp"][g]["mp"][k] for k in constants.METRICS)
+        for g in qs["mp"]
         for s in ("cnn-rp", "cnn-mp")
     ]
-    assert T["targets"][2]["holds"] == (min(q) >= 5)
+    assert T["targets"][2]["holds"] == (min(q) >= 4)
     dg = [d["mean"] for by in v["poisson_uniform_dg_lower_error"]["per_mesh"].values() for d in by.values()]
     assert T["targets"][4]["holds"] == (max(dg) <= 1 + verdicts.TOL)
     real = res["real_meshes"]
