@@ -8,11 +8,13 @@ one label per polygon, the number of sides of the class (3 = triangle, ...),
 ``polygons()`` method.
 
 - :class:`CNNClassifier`: the paper's CNN on rasterized images, run by ONNX
-  Runtime; :func:`load` gives the shipped models ``"cnn4"`` (labels 3..6),
-  ``"cnn6"`` (3..8) and ``"cnn4-weak"`` (3..6, deliberately undertrained,
-  about 80% test accuracy), or a model directory trained by the user
-  (``polyrefine train --out DIR``). Importing this package never imports
-  PyTorch.
+  Runtime; :func:`load` gives the shipped models ``"cnn4-ranked"`` (labels
+  3..6, trained on outcome-ranked labels of real cells; its labels do not
+  change under the square's eight symmetries: the library's :data:`DEFAULT`),
+  the paper's ``"cnn4"`` (labels 3..6), ``"cnn6"`` (3..8) and ``"cnn4-weak"``
+  (3..6, deliberately undertrained, about 80% test accuracy), or a model
+  directory trained by the user (``polyrefine train --out DIR``). Importing
+  this package never imports PyTorch.
 - :class:`ProcrustesClassifier`: shape analysis, nearest regular polygon in
   full Procrustes distance.
 - :class:`CornerClassifier`: count of corners whose turning angle exceeds a
@@ -68,8 +70,11 @@ MODELS_DIR = Path(__file__).resolve().parent / "models"
 CLASSICAL = {"procrustes": ProcrustesClassifier, "corner": CornerClassifier}
 
 
-#: The classifier that ``resolve(None)`` gives.
-DEFAULT = "cnn4"
+#: The classifier that ``resolve(None)`` gives: ``cnn4-ranked``, whose labels are invariant under the square's
+#: symmetries, so that a refined mesh turns and mirrors with its mesh (the engine's guard checks every rule it
+#: picks). The paper's classifier ``cnn4`` stays loadable by name; ``polyrefine reproduce`` uses it for the
+#: paper's claims.
+DEFAULT = "cnn4-ranked"
 
 # (process id, name) -> classifier loaded by resolve(). The process id keeps a forked worker (reproduce's
 # process pool) from using its parent's ONNX Runtime session, which is not fork-safe: the child loads its
@@ -83,7 +88,7 @@ def resolve(classifier=None):
     Parameters
     ----------
     classifier : None, str, os.PathLike or object with ``predict(polygons)``
-        None: the shipped :data:`DEFAULT` ("cnn4"); a name accepted by
+        None: the shipped :data:`DEFAULT` ("cnn4-ranked"); a name accepted by
         :func:`load` (a shipped model or a classical classifier); the path of
         a model directory, ``.json`` or ``.onnx``; an object with a
         ``predict`` method, returned as it is.
@@ -150,7 +155,7 @@ def load(name_or_path, **kwargs):
     Parameters
     ----------
     name_or_path : str or Path
-        ``"cnn4"``, ``"cnn6"``, ``"cnn4-weak"`` (shipped CNNs),
+        ``"cnn4-ranked"``, ``"cnn4"``, ``"cnn6"``, ``"cnn4-weak"`` (shipped CNNs),
         ``"procrustes"`` or ``"corner"`` (classical, labels 3..6 unless
         ``labels=`` is given), or the path of a model directory (holding one
         ``*.json``), of its ``.json`` or of its ``.onnx`` file.

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import sys
 
+from .. import classify
+
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
@@ -12,7 +14,8 @@ def register(subparsers) -> None:
         description="Reproduce Antonietti & Manuzzi (2022), sections 5-6, on the shipped models: Table 1, refined "
         "meshes, quality metrics, confusion matrices, convergence of VEM and PolyDG (uniform and "
         "adaptive; Poisson, advection-diffusion, Stokes), the 93% vs 80% network comparison and the "
-        "classification-time share. Writes DIR/report.md, DIR/figures/*.png, DIR/meshes/*.vtu and "
+        "classification-time share, with the paper's classifier cnn4 (the library's default classifier is "
+        f"{classify.DEFAULT}). Writes DIR/report.md, DIR/figures/*.png, DIR/meshes/*.vtu and "
         "DIR/results.json. "
         "The folder is swapped into place complete at the end: an interrupted (Ctrl-C, SIGTERM) or "
         "failed run leaves the previous report as it was; concurrent runs into one folder all succeed "

@@ -27,6 +27,12 @@ travel as typed records (:mod:`.records`: curves, convergence studies,
 claims, section records) and are written to JSON through them; the runs are
 jobs (:mod:`.jobs`); :mod:`.report` puts the sections' Markdown together.
 
+Every CNN run names its classifier: the paper's claims rest on the paper's
+classifier ``cnn4`` (``cnn4-weak`` for the weak-network comparison;
+``cnn4-ranked`` beside them where the report says so), never on the library's
+default :data:`polyrefine.classify.DEFAULT` (``cnn4-ranked``), so that a
+change of the default leaves every claim's numbers as they are.
+
 Examples
 --------
 >>> from polyrefine import reproduce

@@ -8,6 +8,7 @@ paper, each rendered by its module of :mod:`polyrefine.reproduce.sections`
 
 from __future__ import annotations
 
+from .. import classify
 from .markdown import ReportInput
 from .sections import SECTIONS as _SECTIONS
 
@@ -27,7 +28,9 @@ def _preamble(results: dict) -> list:
         f"studies, adaptive studies from the {'finer' if cfg['adaptive_meshes'] == 'fine' else 'coarse'} initial "
         f"meshes; PolyDG degree {cfg['dg_degree']} (Stokes: {cfg['stokes_degree']}); refinement order "
         f'"{cfg["order"]}"; classifier `cnn4` unless stated. Every number below is in `results.json` '
-        "(timings under its key `timings`, the only machine-dependent part).\n",
+        "(timings under its key `timings`, the only machine-dependent part). "
+        f"The paper's claims use the paper's classifier `cnn4`, while the library's default classifier (what "
+        f"`pr.refine` takes when none is given) is `{classify.DEFAULT}`.\n",
     ]
     if cfg["mode"] == "quick":
         L.append(
