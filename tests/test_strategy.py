@@ -167,17 +167,18 @@ def test_result_mesh_equals_refine_mesh(user_strategies, strategy):
 # ----------------------------------------------------------------------------- classifier resolver
 def test_resolve_none_name_path_object():
     default = classify.resolve(None)
-    assert default is classify.resolve("cnn4") is classify.resolve(classify.DEFAULT)  # one cache
+    assert default is classify.resolve("cnn4-ranked") is classify.resolve(classify.DEFAULT)  # one cache
     assert isinstance(default, classify.CNNClassifier) and default.labels == (3, 4, 5, 6)
+    cnn4 = classify.resolve("cnn4")
     for path in (
         classify.MODELS_DIR / "cnn4.json",
         classify.MODELS_DIR / "cnn4.onnx",
         str(classify.MODELS_DIR / "cnn4.json"),
     ):
         clf = classify.resolve(path)
-        assert isinstance(clf, classify.CNNClassifier) and clf is not default
+        assert isinstance(clf, classify.CNNClassifier) and clf is not cnn4
         sq = [np.array([[0, 0], [1, 0], [1, 1], [0, 1]], float), np.array([[0, 0], [1, 0], [0, 1]], float)]
-        assert clf.predict(sq).tolist() == default.predict(sq).tolist() == [4, 3]
+        assert clf.predict(sq).tolist() == cnn4.predict(sq).tolist() == default.predict(sq).tolist() == [4, 3]
     corner = CornerCount()
     assert classify.resolve(corner) is corner
     assert classify.resolve("corner") is classify.resolve("corner")
@@ -189,8 +190,8 @@ def test_resolve_none_name_path_object():
 
 def test_refine_accepts_a_classifier_name():
     m = voronoi_mesh(10, rng=4)
-    same_mesh(pr.refine(m, "cnn-rp", classifier="cnn4"), pr.refine(m, "cnn-rp", classifier=classify.resolve(None)))
-    same_mesh(pr.refine(m, "cnn-rp"), pr.refine(m, "cnn-rp", classifier="cnn4"))
+    same_mesh(pr.refine(m, "cnn-rp", classifier="cnn4"), pr.refine(m, "cnn-rp", classifier=classify.resolve("cnn4")))
+    same_mesh(pr.refine(m, "cnn-rp"), pr.refine(m, "cnn-rp", classifier="cnn4-ranked"))
 
 
 def test_adapt_with_a_strategy_without_classifier_loads_none(user_strategies, monkeypatch):
