@@ -9,18 +9,19 @@ library's default, ``polyrefine.classify.DEFAULT``). One table, one row per mesh
   ``!`` marks a CNN step that does not lower the error;
 - ``vs MP``: the CNN error after the step over MP's error after its step in the same order (VEM, PolyDG):
   at most 1 (to 1e-3) where the CNN step lowers the error at least as much as MP's step;
-- ``eq-ndofs``: the CNN error at MP's ndofs over MP's error (VEM, PolyDG; geometric mean over MP's refined
-  meshes; the CNN curve interpolated in log error against log ndofs, extrapolated along its end segments);
-  above 1 is worse than MP at equal cost. On meshes with non-convex cells (found by the turning signs of their
-  vertices) the curves run over ``--steps`` uniform steps, elsewhere over one;
+- ``eq-ndofs``: over ``--steps`` uniform steps of each strategy, the CNN error at MP's ndofs over MP's error
+  (VEM, PolyDG): the geometric mean over MP's refined meshes whose ndofs lie within the CNN curve's range, the
+  CNN curve interpolated in log error against log ndofs (``*``: none lies within it, extrapolated along the
+  curve's last segment); above 1 is worse than MP at equal cost;
 - ``s/1k``: wall seconds of a step per 1000 input cells (classification included, input validation excluded;
-  the largest over the steps).
+  the largest over the steps);
+- meshes with non-convex cells (found by the turning signs of their vertices) show how many they have.
 
 A summary below the table states the targets: every CNN step lowers both errors on every mesh; on
 ``fvca5_mesh4_1_1`` at least as much as MP; on the non-convex meshes no CNN strategy worse than MP at equal ndofs;
 every step at most 3 s per 1000 input cells::
 
-    python benchmarks/real_errors.py                       # the default classifier, 2 steps on non-convex meshes
+    python benchmarks/real_errors.py                       # the default classifier, 2 steps
     python benchmarks/real_errors.py --classifier cnn4 --mesh fvca5_mesh4_1_1
 """
 
@@ -82,7 +83,7 @@ def curves(meshes):
 
 
 def at_ndofs(curve, n):
-    """The curve's error at ``n`` dofs: piecewise linear in log-log, extrapolated along the end segments."""
+    """The curve's error at ``n`` dofs: piecewise linear in log-log, extrapolated along its end segments."""
     x, y = np.log(curve[0]), np.log(curve[1])
     t = np.log(n)
     k = np.clip(np.searchsorted(x, t) - 1, 0, len(x) - 2)
@@ -90,19 +91,22 @@ def at_ndofs(curve, n):
 
 
 def equal_ndofs_ratio(cnn, mp):
-    """Geometric mean over MP's refined meshes of the CNN error at MP's ndofs over MP's error."""
-    r = [at_ndofs(cnn, n) / e for n, e in zip(mp[0][1:], mp[1][1:], strict=True)]
-    return float(np.exp(np.mean(np.log(r))))
+    """Geometric mean of the CNN error at MP's ndofs over MP's error, over MP's refined meshes within the CNN
+    curve's ndofs range (all of them, extrapolated, where none is), and whether it was extrapolated."""
+    n, e = mp[0][1:], mp[1][1:]
+    inside = (n >= cnn[0].min()) & (n <= cnn[0].max())
+    pick = inside if inside.any() else np.ones_like(inside)
+    r = [at_ndofs(cnn, k) / v for k, v in zip(n[pick], e[pick], strict=True)]
+    return float(np.exp(np.mean(np.log(r)))), not inside.any()
 
 
 def study(name, mesh, clf, steps):
     """Every strategy x order on ``mesh``: errors, ndofs, costs (and equal-ndofs ratios if it has non-convex cells)."""
     nonconvex = int(nonconvex_cells(mesh).sum())
-    n_steps = steps if nonconvex else 1
     runs = {}
     for order in ORDERS:
         for s in STRATEGIES:
-            seq, cost = refine_steps(mesh, s, order, clf if s != "mp" else None, n_steps)
+            seq, cost = refine_steps(mesh, s, order, clf if s != "mp" else None, steps)
             runs[(s, order)] = {"curves": curves(seq), "cost": max(cost), "n_cells": seq[1].n_cells}
     for order in ORDERS:
         mp = runs[("mp", order)]["curves"]
@@ -133,10 +137,10 @@ def rows(res):
         vs = eq = ""
         if s != "mp":
             vs = "/".join(f"{v:.3f}" for v in r["vs_mp"].values())
-            eq = "/".join(f"{v:.3f}" for v in r["eq_ndofs"].values())
+            eq = "/".join(f"{v:.3f}" + ("*" if x else "") for v, x in r["eq_ndofs"].values())
             if res["name"] == SKEWED and any(v > 1 + RTOL for v in r["vs_mp"].values()):
                 fail["skewed"].append(f"{s} {order}: after one step {vs}, at equal ndofs {eq}")
-            if res["nonconvex"] and any(v > 1 + RTOL for v in r["eq_ndofs"].values()):
+            if res["nonconvex"] and any(v > 1 + RTOL for v, _ in r["eq_ndofs"].values()):
                 fail["eq_ndofs"].append(f"{res['name']} {s} {order}: {eq}")
         if r["cost"] > COST_TARGET:
             fail["cost"].append(f"{res['name']} {s} {order}: {r['cost']:.2f} s")
@@ -161,7 +165,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--dir", type=Path, default=REAL, help="folder of the real meshes (*.npz)")
     ap.add_argument("--classifier", default=None, help=f"for the CNN strategies (default {classify.DEFAULT})")
-    ap.add_argument("--steps", type=int, default=2, help="uniform steps on meshes with non-convex cells")
+    ap.add_argument("--steps", type=int, default=2, help="uniform steps of each strategy (the first is the table's)")
     ap.add_argument("--mesh", nargs="+", default=None, help="only these meshes (file stems)")
     args = ap.parse_args(argv)
     files = sorted(args.dir.glob("*.npz"))
