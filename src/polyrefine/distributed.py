@@ -222,7 +222,7 @@ def refine(
         Number of blocks (default: the number of worker threads).
     marked : None, bool mask or index array
     classifier : None, str or path
-        Resolved inside each worker by :func:`polyrefine.classify.resolve` (None: "cnn4"). A classifier
+        Resolved inside each worker by :func:`polyrefine.classify.resolve` (None: ``classify.DEFAULT``). A classifier
         object is refused: send its name or path instead.
     order : {"simultaneous"}
         The only order that partitions (sequential order couples neighbouring cells in waves).

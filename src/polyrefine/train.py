@@ -334,8 +334,9 @@ def train(
         Recorded in the metadata: how the shipped classifier picks a label
         (:func:`polyrefine.classify.base.decide`); ``"rule"`` sums the probabilities of the labels
         that are one refinement rule for the polygon (labels >= its vertex count, docs/design.md#corners-first);
-        ``"guarded"`` also skips rules that are not a real refinement (docs/design.md#rule-guard). The test accuracy and
-        confusion matrix are measured with it.
+        ``"guarded"`` picks as ``"rule"`` does and records that the refinement engine guards the rule (it takes the
+        next most probable rule of a cell that it does not shrink, docs/design.md#rule-guard). The test accuracy and
+        confusion matrix are measured with the classifier's own pick.
 
     Returns
     -------

@@ -146,7 +146,7 @@ def refine(
         Cells to refine (None: all).
     classifier : None, str, path or object with ``predict(polygons) -> labels``
         Resolved by :func:`polyrefine.classify.resolve` (None: the shipped
-        "cnn4"); not used, and not loaded, when the strategy needs no classifier ("mp").
+        default, ``classify.DEFAULT`` = "cnn4-ranked"); not used, and not loaded, when the strategy needs no classifier ("mp").
         A classifier with ``predict_ranked`` (the CNN models) also gives each cell's next rules, which
         the guard tries.
     order : {"sequential", "simultaneous"}
