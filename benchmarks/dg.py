@@ -143,7 +143,7 @@ def _reyna(python, mesh, degrees, tmp):
 
 
 def compare_library():
-    """Hand-written kernels against the library that exists (issue #10): Legendre basis, non-convex
+    """Hand-written kernels against the library that exists: Legendre basis, non-convex
     sub-triangulation, 3 x 3 inverse. Same process, best of 7; prints the time ratios."""
     import shapely
 

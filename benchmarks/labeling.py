@@ -48,7 +48,7 @@ PROBLEM = get("sine")
 #: Named configurations (arguments of rank_cells); ``key=value`` on the command line adds one.
 CONFIGS = {
     "default": {},
-    "quality-only": {"gamma": 0.0},  # session 2's criterion: beta 0.15, no error term
+    "quality-only": {"gamma": 0.0},  # the first criterion: beta 0.15, no error term
     "gamma=0.2": {"gamma": 0.2},
     "gamma=0.5": {"gamma": 0.5},
     "gamma=1": {"gamma": 1.0},

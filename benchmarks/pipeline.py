@@ -1,4 +1,4 @@
-"""Benchmark: the whole pipeline on 10^4, 10^5 and 10^6 Voronoi cells (issue 14, item 2).
+"""Benchmark: the whole pipeline on 10^4, 10^5 and 10^6 Voronoi cells.
 
 Every phase runs in a fresh Python process, so that its peak memory is the
 process's high-water mark (``resource.getrusage(RUSAGE_SELF).ru_maxrss``,

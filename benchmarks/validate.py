@@ -18,7 +18,7 @@ carries over between runs), the three calls interleaved, best of
 ``--repeat`` rounds, in CPU seconds (``time.process_time``, steadier on a
 shared machine; wall seconds in brackets). Then ``is_valid`` seconds on
 Voronoi meshes of each of ``--sizes`` cells and the scaling exponent (slope
-of log time against log cells; 1 is linear). Issue 11 item 4 asks for the
+of log time against log cells; 1 is linear). The design asks for the
 first ratio at most 0.3 and the second at most 1.3.
 """
 

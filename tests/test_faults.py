@@ -1,4 +1,4 @@
-"""Fault injection (issue #15): signals, kills, concurrent runs, hostile model files, transformed meshes.
+"""Fault injection: signals, kills, concurrent runs, hostile model files, transformed meshes.
 
 The process tests run the real command line in a subprocess of its own
 session (process group), kill it at a chosen moment and check what is left:
@@ -383,7 +383,7 @@ def tiling_errors(old, new):
     Tolerance (proposed statement of the README's "area conservation", relative to the coordinates'
     magnitude): 1e-12 of the parent's area, plus 4 eps X P, where X is the parent's largest absolute
     coordinate and P its perimeter; the second term is what points placed on an edge to floating-point
-    precision (an offset of about eps X across an edge) can change. Measured today: at most 0.21 eps X P
+    precision (an offset of about eps X across an edge) can change. Measured: at most 0.21 eps X P
     (120 random scale/shift/rotation cases, every strategy).
     """
     polys = old.polygons()

@@ -584,7 +584,7 @@ def test_topology_equals_the_stable_sort_construction():
 
 @pytest.mark.parametrize("cells", [[[0, 1.5, 2]], [np.array([0.0, 1.0, 2.2])], [["0", "1", "2"]]])
 def test_non_integer_vertex_indices_are_refused_not_truncated(cells):
-    """Issue #15 item 11: an index of 1.5 used to become 1 silently."""
+    """An index of 1.5 used to become 1 silently."""
     with pytest.raises(MeshError, match="vertex indices must be integers"):
         PolyMesh([[0, 0], [1, 0], [0, 1]], cells)
 

@@ -173,7 +173,7 @@ def test_convex_pieces_bound_and_cover():
         assert len(pieces) <= 2 * reflex + 1
 
 
-# ------------------------------------------------------------------ thin cells (issue 15 item 6)
+# ------------------------------------------------------------------ thin cells
 @settings(max_examples=40, **SETTINGS)
 @given(
     log_h=st.floats(-9, -7),
@@ -203,12 +203,12 @@ def test_thin_cells_never_give_an_invalid_mesh(log_h, apex, shape, strategy, ord
 
 
 def test_issue_sliver_example():
-    """issue 15 item 6: two MP steps of a 1e-9 sliver used to give a T-junction the mesh check rejects."""
+    """Two MP steps of a 1e-9 sliver used to give a T-junction the mesh check rejects."""
     m = pr.PolyMesh([[0, 0], [1, 0], [0.5, 1e-9]], [[0, 1, 2]])
     pr.refine(pr.refine(m, "mp"), "mp").is_valid(raise_=True)
 
 
-# ------------------------------------------------------------------ far from the origin (issue 15 item 4)
+# ------------------------------------------------------------------ far from the origin
 @settings(max_examples=30, **SETTINGS)
 @given(
     angle=st.floats(0, 2 * np.pi),
@@ -233,7 +233,7 @@ def test_rotated_shifted_scaled_meshes(angle, log_shift, log_scale, strategy, or
 
 
 def test_issue_far_triangles_refine_and_conserve_area():
-    """issue 15 item 4: 8 triangles rotated by 0.9 and shifted by 1e7 used to fall back and stay whole."""
+    """8 triangles rotated by 0.9 and shifted by 1e7 used to fall back and stay whole."""
     base = pr.meshes.triangles(2)
     R = np.array([[np.cos(0.9), -np.sin(0.9)], [np.sin(0.9), np.cos(0.9)]])
     mesh = pr.PolyMesh(base.points @ R.T + 1e7, (base.connectivity, base.offsets))
@@ -250,7 +250,7 @@ def test_issue_far_triangles_refine_and_conserve_area():
 
 @pytest.mark.parametrize("n_vertices, label", [(1000, 5), (3000, 6)])
 def test_many_vertex_cells_refine_in_near_linear_work(n_vertices, label):
-    """Issue #15 item 10: one CNN-MP step of a 1000- / 3000-vertex cell (9.5 s / 107 s before the
+    """One CNN-MP step of a 1000- / 3000-vertex cell (9.5 s / 107 s before the
     near-linear Algorithm 2 heuristic and fallback; ~0.1 / 0.4 s now, benchmarks/refine.py fallback)
     gives a valid mesh whose children all shrink."""
 

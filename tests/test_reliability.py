@@ -1,6 +1,6 @@
-"""Issue #15 (reliability): regression tests, in-process and fast. Fault injection with processes: test_faults.py.
+"""Reliability: regression tests, in-process and fast. Fault injection with processes: test_faults.py.
 
-Each test names the item of issue #15 it covers. "work started" sentinels
+Each test names the item of the reliability list it covers. "work started" sentinels
 replace the expensive step (study, refinement, solve) so that a test of
 "checked before the work starts" fails at once, instead of after the work,
 where that check is missing.
@@ -541,7 +541,7 @@ def test_item11_a_fraction_that_marks_no_cell_says_so(tmp_path, capsys, monkeypa
 
 
 def test_item11_argparse_errors_are_one_line(capsys):
-    # fixed on main (issue #10); kept here so every item of #15 has its test
+    # kept here so every item of the reliability list has its test
     assert main(["refine", "--steps", "x"]) == 2
     one_line_error(capsys, "polyrefine refine: error:")
 
@@ -559,7 +559,7 @@ def test_item1_output_folders_of_one_tool_are_not_another_tools(tmp_path):
 
 
 def test_library_refuses_singular_problems_by_name():
-    """Issue #15 item 9 at the library level: Stokes on a disconnected mesh and advection with a NaN field."""
+    """Item 9 at the library level: Stokes on a disconnected mesh and advection with a NaN field."""
     two = pr.PolyMesh([[0, 0], [1, 0], [1, 1], [0, 1], [2, 0], [3, 0], [3, 1], [2, 1]], [[0, 1, 2, 3], [4, 5, 6, 7]])
     st = pr.problems.get("stokes")
     with pytest.raises(pr.InputError, match="2 disconnected parts"):

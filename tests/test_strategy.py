@@ -245,7 +245,7 @@ def test_cell_data_is_carried_and_point_data_dropped(user_strategies):
 
 
 def test_a_zero_one_integer_array_with_repeats_is_refused_as_marked():
-    """Issue #15 item 11: [1, 0, 1] is a mask or the indices {0, 1}: refused, never guessed."""
+    """[1, 0, 1] is a mask or the indices {0, 1}: refused, never guessed."""
     m = pr.meshes.voronoi(5, rng=1)
     with pytest.raises(InputError, match="ambiguous"):
         pr.refine(m, "mp", marked=np.array([1, 0, 1, 0, 0]))
@@ -257,7 +257,7 @@ def test_a_zero_one_integer_array_with_repeats_is_refused_as_marked():
 
 @pytest.mark.parametrize("bad", [["3", "4"], [3.5, 4.0], [1e20, 4], [np.nan, 4]])
 def test_classifier_labels_are_checked_where_they_enter_refinement(bad):
-    """Strings, non-integral, huge and NaN labels are named, not cast (issue #15 item 9)."""
+    """Strings, non-integral, huge and NaN labels are named, not cast."""
 
     class Bad:
         labels = (3, 4, 5, 6)

@@ -107,7 +107,7 @@ def test_cli_train(tmp_path, capsys):
     assert main(["train", "--labels", "2-4", "--out", str(tmp_path)]) == 2
 
 
-# ---------------------------------------------------------------- canonical pose, ranked labels (issue 12)
+# ---------------------------------------------------------------- canonical pose, ranked labels
 def test_canonical_pose_is_one_image_per_orbit():
     import polyrefine as pr
 

@@ -213,7 +213,7 @@ def d4_transforms(xy):
 
 def orientation_invariant(classifier, polygons):
     """Per polygon, whether ``classifier`` gives it one label under all eight symmetries of the square
-    (rotations by multiples of 90 degrees and mirrors; issue 12's orientation measure). A mirrored polygon
+    (rotations by multiples of 90 degrees and mirrors: the orientation measure of the report). A mirrored polygon
     is clockwise; it is passed as it is (classifiers accept either orientation).
 
     Returns
