@@ -8,6 +8,7 @@ Usage::
     python benchmarks/refine.py heuristic [--polygons 500]
     python benchmarks/refine.py real [--model cnn4] [--steps 1] [--dir ../shared/meshes/real] [--mesh NAME ...]
     python benchmarks/refine.py fallback [--sizes 50 100 200 1000 3000]
+    python benchmarks/refine.py fealpy [--cells 100000] [--python /tmp/fealpy-venv/bin/python] [--baseline-src DIR]
 
 ``speed``: uniform MP and CNN-RP on Voronoi meshes of each size, in both
 orders. The refinement time excludes classification (timed separately: one
@@ -28,6 +29,21 @@ validation excluded; the best of ``--repeat``).
 cell (12 teeth, vertices spread along its edges) of each size, and of one
 CNN-MP step of that cell (labels from a fixed classifier).
 
+``fealpy``: one validated simultaneous MP step of ``voronoi(--cells)``
+(``pr.refine(m, "mp", order="simultaneous")``: the input check, the
+topology and the construction of the refined mesh included; a fresh
+``PolyMesh`` from the arrays each time) against fealpy's polygon refinement
+on the very same mesh, timed in a subprocess of ``--python`` (a separate
+virtual environment with fealpy; fealpy is never a dependency): its
+``HalfEdgeMesh2d.refine_poly`` (``fealpy.old.mesh``; PolygonMesh of fealpy
+3.4 has no refinement), which splits every polygon into quadrilaterals at
+its barycentre and edge midpoints, as MP does. fealpy's time is
+``refine_poly`` alone, its half-edge structure built beforehand (printed
+apart). Wall seconds, the best of ``--repeat``; the ratio is fealpy's over
+polyrefine's. ``--baseline-src DIR`` also times the same step with the
+polyrefine of another source tree (a subprocess with ``PYTHONPATH=DIR``),
+so that a change is compared with the code before it in the same run.
+
 ``stress``: ``--runs`` refine() calls on random small meshes (Voronoi,
 Lloyd-smoothed, non-convex chevrons, perturbed quads and triangles, random
 star-shaped polygons), random marked subsets, random strategy, order,
@@ -40,7 +56,12 @@ and how many (halves of) cells had to stay unrefined.
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import subprocess
 import sys
+import tempfile
+import textwrap
 import time
 
 import numpy as np
@@ -410,6 +431,104 @@ def fallback_cost(sizes, repeat=3):
         )
 
 
+FEALPY_SCRIPT = textwrap.dedent(
+    """
+    import json, sys, time, warnings
+    import numpy as np
+    warnings.filterwarnings("ignore")
+    from importlib.metadata import version
+    from fealpy.old.mesh import HalfEdgeMesh2d, PolygonMesh
+    data = np.load(sys.argv[1])
+    best = {"convert": np.inf, "refine": np.inf}
+    for _ in range(int(sys.argv[2])):
+        t0 = time.perf_counter()
+        pm = PolygonMesh(data["points"].copy(), data["connectivity"].copy(), data["offsets"].copy())
+        hm = HalfEdgeMesh2d.from_mesh(pm)
+        t1 = time.perf_counter()
+        hm.refine_poly(options={"disp": False})
+        t2 = time.perf_counter()
+        best = {"convert": min(best["convert"], t1 - t0), "refine": min(best["refine"], t2 - t1)}
+    out = dict(best, version=version("fealpy"), cells=int(hm.number_of_cells()), points=int(hm.number_of_nodes()))
+    print(json.dumps(out))
+    """
+)
+
+POLYREFINE_SCRIPT = textwrap.dedent(
+    """
+    import json, sys, time
+    import numpy as np
+    import polyrefine as pr
+    data = np.load(sys.argv[1])
+    best = np.inf
+    for _ in range(int(sys.argv[2])):
+        mesh = pr.PolyMesh(data["points"], (data["connectivity"], data["offsets"]))
+        t0 = time.perf_counter()
+        new = pr.refine(mesh, "mp", order="simultaneous")
+        best = min(best, time.perf_counter() - t0)
+    print(json.dumps({"refine": best, "cells": new.n_cells, "points": new.n_points, "path": pr.__file__}))
+    """
+)
+
+
+def _subprocess_json(cmd, env=None, timeout=900):
+    try:
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env)
+    except subprocess.TimeoutExpired:
+        return {"error": f"did not finish within {timeout} s"}
+    if proc.returncode != 0:
+        tail = (proc.stderr or proc.stdout).strip().splitlines()[-1:] or ["no output"]
+        return {"error": tail[0]}
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def versus_fealpy(n_cells, python, repeat, baseline_src=None):
+    """One validated simultaneous MP step against fealpy's refine_poly on the same mesh (module docstring)."""
+    mesh = meshes.voronoi(n_cells, rng=0)
+    print(f"# voronoi({n_cells}, rng=0): {mesh.n_cells} cells; wall seconds, best of {repeat}")
+    with tempfile.TemporaryDirectory() as tmp:
+        path = os.path.join(tmp, "mesh.npz")
+        np.savez(path, points=mesh.points, connectivity=mesh.connectivity, offsets=mesh.offsets)
+        best = np.inf
+        for _ in range(repeat):
+            m = pr.PolyMesh(mesh.points, (mesh.connectivity, mesh.offsets))
+            t0 = time.perf_counter()
+            new = pr.refine(m, "mp", order="simultaneous")
+            best = min(best, time.perf_counter() - t0)
+        print(f"polyrefine {pr.__file__}: {best:.3f} s -> {new.n_cells} cells, {new.n_points} points")
+        base = None
+        if baseline_src:
+            script = os.path.join(tmp, "polyrefine_step.py")
+            with open(script, "w") as fh:
+                fh.write(POLYREFINE_SCRIPT)
+            env = dict(os.environ, PYTHONPATH=os.path.abspath(baseline_src))
+            base = _subprocess_json([sys.executable, script, path, str(repeat)], env=env)
+            if "error" in base:
+                print(f"# baseline {baseline_src}: {base['error']}")
+                base = None
+            else:
+                print(f"baseline   {base['path']}: {base['refine']:.3f} s -> {base['cells']} cells")
+                print(f"# baseline / polyrefine: {base['refine'] / best:.2f}x")
+        if python and os.path.exists(python):
+            script = os.path.join(tmp, "fealpy_refine.py")
+            with open(script, "w") as fh:
+                fh.write(FEALPY_SCRIPT)
+            fe = _subprocess_json([python, script, path, str(repeat)])
+            if "error" not in fe:
+                print(
+                    f"fealpy {fe['version']} refine_poly: {fe['refine']:.3f} s -> {fe['cells']} cells, "
+                    f"{fe['points']} points (its half-edge structure: {fe['convert']:.3f} s more)"
+                )
+                print(f"# fealpy / polyrefine: {fe['refine'] / best:.2f}x (target >= 2)")
+                if base:
+                    print(f"# fealpy / baseline: {fe['refine'] / base['refine']:.2f}x")
+                return
+            print(f"# fealpy run failed: {fe['error']}")
+        print(
+            "# fealpy unavailable; the earlier measurement on the 2-core machine: polyrefine 0.94 s, "
+            "fealpy 1.02 s (1.08x)"
+        )
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="cmd", required=True)
@@ -434,7 +553,15 @@ def main(argv=None):
     r.add_argument("--repeat", type=int, default=1)
     fb = sub.add_parser("fallback")
     fb.add_argument("--sizes", type=int, nargs="+", default=[50, 100, 200, 1000, 3000])
+    fe = sub.add_parser("fealpy")
+    fe.add_argument("--cells", type=int, default=100_000)
+    fe.add_argument("--python", default="/tmp/fealpy-venv/bin/python", help="a python with fealpy installed")
+    fe.add_argument("--repeat", type=int, default=3)
+    fe.add_argument("--baseline-src", default=None, help="a src folder of polyrefine to time in the same run")
     a = p.parse_args(argv)
+    if a.cmd == "fealpy":
+        versus_fealpy(a.cells, a.python, a.repeat, a.baseline_src)
+        return 0
     if a.cmd == "real":
         real(a.model, a.steps, a.dir, a.mesh, a.repeat)
         return 0

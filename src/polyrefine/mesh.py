@@ -358,12 +358,27 @@ class PolyMesh:
     @cached_property
     def areas(self) -> np.ndarray:
         """Signed area of each cell (positive for valid cells), shape (n_cells,)."""
-        return readonly(geometry.signed_area(self.xy, self.ragged))
+        return self._area_centroid[0]
 
     @cached_property
     def centroids(self) -> np.ndarray:
         """Area centroid of each cell, shape (n_cells, 2)."""
-        return readonly(geometry.centroid(self.xy, self.ragged))
+        return self._area_centroid[1]
+
+    @cached_property
+    def _area_centroid(self) -> tuple[np.ndarray, np.ndarray]:
+        # one pass of shoelace terms for both, the operations of geometry.signed_area and geometry.centroid
+        xy, rag = self.xy, self.ragged
+        loc, nxt, cross = geometry._cross_terms(xy, rag)
+        a = 0.5 * rag.sum(cross)
+        cx = rag.sum((loc[:, 0] + loc[nxt, 0]) * cross)
+        cy = rag.sum((loc[:, 1] + loc[nxt, 1]) * cross)
+        out = geometry.vertex_mean(xy, rag)
+        ok = np.abs(a) > 0
+        base = xy[rag.starts[ok]]
+        out[ok, 0] = base[:, 0] + cx[ok] / (6.0 * a[ok])
+        out[ok, 1] = base[:, 1] + cy[ok] / (6.0 * a[ok])
+        return readonly(a), readonly(out)
 
     @cached_property
     def diameters(self) -> np.ndarray:

@@ -100,6 +100,7 @@ from ..classify.base import check_cell_labels
 from ..errors import InputError
 from ..mesh import PolyMesh
 from ..ragged import Ragged, offsets_from_sizes
+from .builders import cnn_mp_children, cnn_rp_children, mp_children
 from .children import _centres, _checked
 from .decompose import convex_pieces_batch, diameters
 from .validity import _MESH_SCALE, SHRINK, SHRINK_DIRECT, _polygon_diameters, _real_refinement, _shrinks
@@ -641,7 +642,7 @@ class Engine:
         bad = np.flatnonzero(~ok)
         weak = np.zeros(0, dtype=np.int64)
         if self.guard:
-            g = np.flatnonzero(ok)
+            g = np.flatnonzero(ok & ~self._shrink_proven(strategy, lp, n, ch))
             if len(g):
                 weak = g[~_real_refinement(ch, g, _polygon_diameters(xy[g]))]
                 ok[weak] = False
@@ -649,6 +650,23 @@ class Engine:
         if len(good):
             self._emit_children(cells, ch, good, pkeys, pce, pqa, pqb, new_keys)
         return bad, weak
+
+    def _shrink_proven(self, strategy, lp, n, ch):
+        """Per parent of a batch: a real refinement by construction, so the guard's test is skipped.
+
+        The MP construction ``[c, m_{j-1}, v_j, m_j]`` about the area centroid ``c`` of a convex parent:
+        the centroid divides every chord through it at most 2:1, so ``c`` lies within 2/3 of the
+        diameter of every boundary point, and the other sides of a child are half-edges or half a
+        diagonal; every child is within 2/3 < :data:`~.validity.SHRINK` of the diameter, and there
+        are ``n >= 3`` of them. The CNN builders make the same children for ``L' = n`` (CNN-RP for
+        ``n <= 4``: its triangle rule for ``n = 3`` gives half-size triangles).
+        """
+        mp_like = strategy.children is mp_children or (
+            lp == n and (strategy.children is cnn_mp_children or (strategy.children is cnn_rp_children and n <= 4))
+        )
+        if not mp_like or self.center != "area" or ch.convex is None:
+            return np.zeros(len(ch.valid), dtype=bool)
+        return np.asarray(ch.convex, dtype=bool)
 
     def _emit_children(self, cells, ch, good, pkeys, pce, pqa, pqb, new_keys):
         m, n = pkeys.shape
