@@ -433,22 +433,26 @@ def fallback_cost(sizes, repeat=3):
 
 FEALPY_SCRIPT = textwrap.dedent(
     """
-    import json, sys, time, warnings
+    import importlib, json, sys, time, warnings
     import numpy as np
     warnings.filterwarnings("ignore")
     from importlib.metadata import version
-    from fealpy.old.mesh import HalfEdgeMesh2d, PolygonMesh
+    from fealpy.old.mesh import PolygonMesh
     data = np.load(sys.argv[1])
-    best = {"convert": np.inf, "refine": np.inf}
-    for _ in range(int(sys.argv[2])):
-        t0 = time.perf_counter()
-        pm = PolygonMesh(data["points"].copy(), data["connectivity"].copy(), data["offsets"].copy())
-        hm = HalfEdgeMesh2d.from_mesh(pm)
-        t1 = time.perf_counter()
-        hm.refine_poly(options={"disp": False})
-        t2 = time.perf_counter()
-        best = {"convert": min(best["convert"], t1 - t0), "refine": min(best["refine"], t2 - t1)}
-    out = dict(best, version=version("fealpy"), cells=int(hm.number_of_cells()), points=int(hm.number_of_nodes()))
+    out = {"version": version("fealpy")}
+    for name in ("halfedge_mesh", "half_edge_mesh_2d"):  # the two HalfEdgeMesh2d classes with refine_poly
+        cls = importlib.import_module("fealpy.old.mesh." + name).HalfEdgeMesh2d
+        best = {"convert": np.inf, "cpu": np.inf, "wall": np.inf}
+        for _ in range(int(sys.argv[2])):
+            t0 = time.perf_counter()
+            pm = PolygonMesh(data["points"].copy(), data["connectivity"].copy(), data["offsets"].copy())
+            hm = cls.from_mesh(pm)
+            t1, c1 = time.perf_counter(), time.process_time()
+            hm.refine_poly(options={"disp": False})
+            c2, t2 = time.process_time(), time.perf_counter()
+            best = {"convert": min(best["convert"], t1 - t0), "cpu": min(best["cpu"], c2 - c1),
+                    "wall": min(best["wall"], t2 - t1)}
+        out[name] = dict(best, cells=int(hm.number_of_cells()), points=int(hm.number_of_nodes()))
     print(json.dumps(out))
     """
 )
@@ -459,13 +463,13 @@ POLYREFINE_SCRIPT = textwrap.dedent(
     import numpy as np
     import polyrefine as pr
     data = np.load(sys.argv[1])
-    best = np.inf
+    cpu = wall = np.inf
     for _ in range(int(sys.argv[2])):
         mesh = pr.PolyMesh(data["points"], (data["connectivity"], data["offsets"]))
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         new = pr.refine(mesh, "mp", order="simultaneous")
-        best = min(best, time.perf_counter() - t0)
-    print(json.dumps({"refine": best, "cells": new.n_cells, "points": new.n_points, "path": pr.__file__}))
+        cpu, wall = min(cpu, time.process_time() - c0), min(wall, time.perf_counter() - t0)
+    print(json.dumps({"cpu": cpu, "wall": wall, "cells": new.n_cells, "points": new.n_points, "path": pr.__file__}))
     """
 )
 
@@ -484,49 +488,56 @@ def _subprocess_json(cmd, env=None, timeout=900):
 def versus_fealpy(n_cells, python, repeat, baseline_src=None):
     """One validated simultaneous MP step against fealpy's refine_poly on the same mesh (module docstring)."""
     mesh = meshes.voronoi(n_cells, rng=0)
-    print(f"# voronoi({n_cells}, rng=0): {mesh.n_cells} cells; wall seconds, best of {repeat}")
+    print(f"# voronoi({n_cells}, rng=0): {mesh.n_cells} cells; CPU seconds (wall in brackets), best of {repeat}")
     with tempfile.TemporaryDirectory() as tmp:
         path = os.path.join(tmp, "mesh.npz")
         np.savez(path, points=mesh.points, connectivity=mesh.connectivity, offsets=mesh.offsets)
-        best = np.inf
-        for _ in range(repeat):
-            m = pr.PolyMesh(mesh.points, (mesh.connectivity, mesh.offsets))
-            t0 = time.perf_counter()
-            new = pr.refine(m, "mp", order="simultaneous")
-            best = min(best, time.perf_counter() - t0)
-        print(f"polyrefine {pr.__file__}: {best:.3f} s -> {new.n_cells} cells, {new.n_points} points")
-        base = None
+        script = os.path.join(tmp, "polyrefine_step.py")
+        with open(script, "w") as fh:
+            fh.write(POLYREFINE_SCRIPT)
+        runs = {"polyrefine": os.path.dirname(os.path.dirname(pr.__file__))}
         if baseline_src:
-            script = os.path.join(tmp, "polyrefine_step.py")
-            with open(script, "w") as fh:
-                fh.write(POLYREFINE_SCRIPT)
-            env = dict(os.environ, PYTHONPATH=os.path.abspath(baseline_src))
-            base = _subprocess_json([sys.executable, script, path, str(repeat)], env=env)
-            if "error" in base:
-                print(f"# baseline {baseline_src}: {base['error']}")
-                base = None
-            else:
-                print(f"baseline   {base['path']}: {base['refine']:.3f} s -> {base['cells']} cells")
-                print(f"# baseline / polyrefine: {base['refine'] / best:.2f}x")
+            runs["baseline"] = os.path.abspath(baseline_src)
+        res = {}
+        for label, src in runs.items():
+            env = dict(os.environ, PYTHONPATH=src)
+            r = _subprocess_json([sys.executable, script, path, str(repeat)], env=env)
+            if "error" in r:
+                print(f"# {label} ({src}): {r['error']}")
+                continue
+            res[label] = r
+            print(
+                f"{label:>10} {r['path']}: {r['cpu']:.3f} s ({r['wall']:.3f} s) -> {r['cells']} cells, {r['points']} points"
+            )
+        if "baseline" in res and "polyrefine" in res:
+            print(f"# baseline / polyrefine: {res['baseline']['cpu'] / res['polyrefine']['cpu']:.2f}x")
+        fe = None
         if python and os.path.exists(python):
             script = os.path.join(tmp, "fealpy_refine.py")
             with open(script, "w") as fh:
                 fh.write(FEALPY_SCRIPT)
             fe = _subprocess_json([python, script, path, str(repeat)])
-            if "error" not in fe:
-                print(
-                    f"fealpy {fe['version']} refine_poly: {fe['refine']:.3f} s -> {fe['cells']} cells, "
-                    f"{fe['points']} points (its half-edge structure: {fe['convert']:.3f} s more)"
-                )
-                print(f"# fealpy / polyrefine: {fe['refine'] / best:.2f}x (target >= 2)")
-                if base:
-                    print(f"# fealpy / baseline: {fe['refine'] / base['refine']:.2f}x")
-                return
-            print(f"# fealpy run failed: {fe['error']}")
-        print(
-            "# fealpy unavailable; the earlier measurement on the 2-core machine: polyrefine 0.94 s, "
-            "fealpy 1.02 s (1.08x)"
-        )
+            if "error" in fe:
+                print(f"# fealpy run failed: {fe['error']}")
+                fe = None
+        if fe is None:
+            print(
+                "# fealpy unavailable; the earlier measurement on the 2-core machine: polyrefine 0.94 s, "
+                "fealpy 1.02 s (1.08x)"
+            )
+            return
+        fast = None
+        for name in ("halfedge_mesh", "half_edge_mesh_2d"):
+            f = fe[name]
+            print(
+                f"fealpy {fe['version']} {name}.HalfEdgeMesh2d.refine_poly: {f['cpu']:.3f} s ({f['wall']:.3f} s) -> "
+                f"{f['cells']} cells, {f['points']} points (its half-edge structure: {f['convert']:.3f} s more)"
+            )
+            fast = f if fast is None or f["cpu"] < fast["cpu"] else fast
+        for label, r in res.items():
+            print(
+                f"# fealpy (the faster) / {label}: {fast['cpu'] / r['cpu']:.2f}x CPU, {fast['wall'] / r['wall']:.2f}x wall"
+            )
 
 
 def main(argv=None):
