@@ -101,7 +101,7 @@ from ..errors import InputError
 from ..mesh import PolyMesh
 from ..ragged import Ragged, offsets_from_sizes
 from .builders import cnn_mp_children, cnn_rp_children, mp_children
-from .children import _centres, _checked
+from .children import Children, _centres, _checked
 from .decompose import convex_pieces_batch, diameters
 from .validity import _MESH_SCALE, SHRINK, SHRINK_DIRECT, _polygon_diameters, _real_refinement, _shrinks
 
@@ -546,9 +546,14 @@ class Engine:
         """Build, check and emit the children of the wave's cells ``pos`` (positions in the wave) with the
         effective labels ``lp`` (one per position) and ``strategy``, in batches of equal (vertex count,
         label). Returns the positions whose children are invalid and those whose valid children are not a
-        real refinement (the guard's, when it is on)."""
+        real refinement (the guard's, when it is on).
+
+        The batches are built first and then, up to :data:`GROUP_CHUNK` cells at a time, go through the
+        guard's test together (one vectorized pass instead of one per batch) and are emitted in batch order.
+        """
         wave, cells, sizes, offs, xy, keys, ce, qa, qb, unchanged, new_keys = wv
         invalid, weak = [], []
+        pending, held = [], 0  # built batches whose guard test and emission are to come, in order
         # batches of equal (vertex count, effective label), in chunks that keep temporaries small
         gkey = sizes[pos] * (int(lp.max()) + 1) + lp
         order = np.argsort(gkey, kind="stable")
@@ -564,14 +569,99 @@ class Engine:
                         self.mesh.centroids[cells[sel]] if self.center == "area" else None,
                         self.mesh.areas[cells[sel]],
                     )
-                self._batch = (wave, pass_no, n_v, l)
-                bad, wk = self._refine_group(
-                    cells[sel], xy[idx], keys[idx], ce[idx], qa[idx], qb[idx], l, new_keys, known, strategy
-                )
-                invalid.append(sel[bad])
-                weak.append(sel[wk])
+                pending.append((sel, idx, n_v, l) + self._make_group(xy[idx], l, known, strategy))
+                held += len(sel)
+                if held >= GROUP_CHUNK:
+                    self._settle(wv, pending, pass_no, invalid, weak)
+                    pending, held = [], 0
+        self._settle(wv, pending, pass_no, invalid, weak)
         z = np.zeros(0, dtype=np.int64)
         return (np.concatenate(invalid) if invalid else z), (np.concatenate(weak) if weak else z)
+
+    def _make_group(self, xy, lp, known, strategy):
+        """Children of m polygons P* ``xy`` (m, n, 2) of effective label ``lp`` (``known``: their (centres,
+        areas) or None) with ``strategy``: ``(children, ok, test)``, ``ok`` the rows whose children are
+        valid and ``test`` those of them the guard must test (:meth:`_shrink_proven` skips the others)."""
+        c, parea = known if known is not None else (None, None)
+        m, n, _ = xy.shape
+        if c is None:
+            c = _centres(xy, self.center)
+        if parea is None:
+            parea = geometry.signed_area(xy.reshape(-1, 2), np.arange(0, m * n + 1, n))
+        self.n_built += m
+        ch = _checked(strategy.children(xy, lp, c, parea), strategy, xy, parea)
+        ok = ch.valid.copy()
+        if ch.convex is None:  # a user strategy: docs/design.md#shrink-rule, non-convex children must also shrink
+            cand = np.flatnonzero(ok & ~geometry.is_convex(xy.reshape(-1, 2), np.arange(0, m * n + 1, n)))
+            if len(cand):
+                ok[cand] = _shrinks(xy[cand], ch, cand, SHRINK_DIRECT)
+        test = np.flatnonzero(ok & ~self._shrink_proven(strategy, lp, n, ch)) if self.guard else None
+        return ch, ok, test
+
+    def _settle(self, wv, pending, pass_no, invalid, weak):
+        """The guard's test of the built batches ``pending`` (all at once), then their emission in order;
+        appends the positions of invalid and of rejected cells to ``invalid`` and ``weak``."""
+        if not pending:
+            return
+        wave, cells, _, _, xy, keys, ce, qa, qb, _, new_keys = wv
+        rejected = self._guard_test(xy, pending) if self.guard else [None] * len(pending)
+        for (sel, idx, n_v, l, ch, ok, _), wk in zip(pending, rejected):
+            bad = np.flatnonzero(~ok)
+            if wk is None:
+                wk = np.zeros(0, dtype=np.int64)
+            else:
+                ok[wk] = False
+            good = np.flatnonzero(ok)
+            if len(good):
+                self._batch = (wave, pass_no, n_v, l)
+                self._emit_children(cells[sel], ch, good, keys[idx], ce[idx], qa[idx], qb[idx], new_keys)
+            invalid.append(sel[bad])
+            weak.append(sel[wk])
+
+    def _guard_test(self, xy, pending):
+        """Per built batch of ``pending``: the rows of its ``test`` whose children are not a real refinement
+        (:func:`~.validity._real_refinement`), every batch in one pass (children concatenated, parents'
+        diameters per vertex count)."""
+        parts = [(k, b[6]) for k, b in enumerate(pending) if len(b[6])]
+        out = [b[6][:0] for b in pending]
+        if not parts:
+            return out
+        diam = {}
+        for n_v in {pending[k][2] for k, _ in parts}:
+            ks = [k for k, _ in parts if pending[k][2] == n_v]
+            d = _polygon_diameters(np.concatenate([xy[pending[k][1][t]] for k, t in parts if k in ks]))
+            diam[n_v] = dict(zip(ks, np.split(d, np.cumsum([len(pending[k][6]) for k in ks])[:-1])))
+        cxy, csz, cpar, pd, base = [], [], [], [], 0
+        for k, t in parts:
+            ch = pending[k][4]
+            if len(t) == len(ch.valid):
+                cxy.append(ch.child_xy)
+                csz.append(ch.child_sizes)
+                cpar.append(np.asarray(ch.child_parent) + base)
+            else:
+                pos = np.full(len(ch.valid), -1, dtype=np.int64)
+                pos[t] = np.arange(len(t))
+                sel = np.flatnonzero(pos[ch.child_parent] >= 0)
+                _, index = Ragged(offsets_from_sizes(ch.child_sizes), check=False).take(sel)
+                cxy.append(ch.child_xy[index])
+                csz.append(ch.child_sizes[sel])
+                cpar.append(pos[ch.child_parent[sel]] + base)
+            pd.append(diam[pending[k][2]][k])
+            base += len(t)
+        allch = Children(
+            None,
+            np.concatenate(csz),
+            np.concatenate(cpar),
+            None,
+            valid=np.ones(base, dtype=bool),
+            child_xy=np.concatenate(cxy),
+        )
+        real = _real_refinement(allch, np.arange(base), np.concatenate(pd))
+        start = 0
+        for k, t in parts:
+            out[k] = t[~real[start : start + len(t)]]
+            start += len(t)
+        return out
 
     def _guard(self, wv, weak, lp):
         """The guard (docs/design.md#rule-guard) for the wave's cells ``weak``, whose rule was not a real
@@ -619,37 +709,6 @@ class Engine:
         acc = pos[~np.isin(pos, failed)]
         self.used_labels[cells[acc]] = sizes[acc]
         return failed
-
-    def _refine_group(self, cells, xy, pkeys, pce, pqa, pqb, lp, new_keys, known=None, strategy=None):
-        """Refine m polygons P* with n vertices and effective label lp (``known``: their (centres, areas) or
-        None) with ``strategy`` (default: the engine's); emit the accepted ones. Returns the rows whose
-        children are invalid, and those whose valid children are not a real refinement (with the guard on;
-        they are not emitted either)."""
-        strategy = self.strategy if strategy is None else strategy
-        c, parea = known if known is not None else (None, None)
-        m, n, _ = xy.shape
-        if c is None:
-            c = _centres(xy, self.center)
-        if parea is None:
-            parea = geometry.signed_area(xy.reshape(-1, 2), np.arange(0, m * n + 1, n))
-        self.n_built += m
-        ch = _checked(strategy.children(xy, lp, c, parea), strategy, xy, parea)
-        ok = ch.valid.copy()
-        if ch.convex is None:  # a user strategy: docs/design.md#shrink-rule, non-convex children must also shrink
-            cand = np.flatnonzero(ok & ~geometry.is_convex(xy.reshape(-1, 2), np.arange(0, m * n + 1, n)))
-            if len(cand):
-                ok[cand] = _shrinks(xy[cand], ch, cand, SHRINK_DIRECT)
-        bad = np.flatnonzero(~ok)
-        weak = np.zeros(0, dtype=np.int64)
-        if self.guard:
-            g = np.flatnonzero(ok & ~self._shrink_proven(strategy, lp, n, ch))
-            if len(g):
-                weak = g[~_real_refinement(ch, g, _polygon_diameters(xy[g]))]
-                ok[weak] = False
-        good = np.flatnonzero(ok)
-        if len(good):
-            self._emit_children(cells, ch, good, pkeys, pce, pqa, pqb, new_keys)
-        return bad, weak
 
     def _shrink_proven(self, strategy, lp, n, ch):
         """Per parent of a batch: a real refinement by construction, so the guard's test is skipped.
