@@ -452,6 +452,8 @@ class Engine:
         self._run(marked, labels, order)
         keys, ce, qa, qb, offs, parent = self.assemble()
         n_int = self.n_interior
+        if self._scheduled and n_int:
+            keys = self._creation_order(keys)
         return BlockResult(
             cells=np.arange(self.mesh.n_cells),
             keys=keys,
@@ -484,15 +486,173 @@ class Engine:
         self.fallback_mp = np.zeros(n, dtype=bool)  # fallback parents whose pieces needed MP (second pass)
         self.kept = np.zeros(n, dtype=bool)
         self.guarded = np.zeros(n, dtype=bool)  # cells whose first rule was not a real refinement
-        for w, wave in enumerate(waves):
-            if len(wave):
-                self._refine_wave(wave, labels, w)
+        self._scheduled = self.guard and self.fallback and len(waves) > 1
+        if self._scheduled:
+            self._run_scheduled(marked, labels, waves)
+        else:
+            for w, wave in enumerate(waves):
+                if len(wave):
+                    self._refine_wave(wave, labels, w)
         # unmarked cells: themselves, all edges chain edges
         un = np.flatnonzero(~marked)
         if len(un):
             keys, ce, qa, qb, sizes = self._cell_tokens(un, with_present=False)
             self.blocks.append((un, np.ones(len(un), dtype=np.int64), sizes, keys, ce, qa, qb))
         self.n_waves = len(waves)
+
+    def _run_scheduled(self, marked, labels, waves):
+        """Sequential order with the guard, scheduled by dependencies: exactly the result of
+        :meth:`_refine_wave` wave after wave, with the guard's next rules built in fewer batches.
+
+        A cell is built once every marked neighbour of smaller index is final (its P* is then the one of
+        the sequential order, and no later cell has touched its edges); a cell the guard rejects is final
+        only once a rule is accepted, so its next rule is built in the following step, in the same
+        batches as the first rules of the cells that became ready, and only the cells that wait for it
+        are delayed. The fallback of a wave runs once all of the wave's cells are decided, over the same
+        cells as in wave order. Interior points are renumbered at the end in the creation order of the
+        wave-by-wave run (:meth:`_creation_order`).
+        """
+        mesh = self.mesh
+        n = mesh.n_cells
+        wave_of = np.full(n, -1, dtype=np.int64)
+        for w, wave in enumerate(waves):
+            wave_of[wave] = w
+        ec = mesh.edge_cells
+        a, b = ec[:, 0], ec[:, 1]
+        both = (b >= 0) & (a != b)
+        both[both] = marked[a[both]] & marked[b[both]]
+        pair = np.unique(np.minimum(a[both], b[both]) * n + np.maximum(a[both], b[both]))
+        lo, hi = pair // n, pair % n  # each marked neighbour pair once, lo ascending
+        indeg = np.bincount(hi, minlength=n)
+        dep_start = np.searchsorted(lo, np.arange(n + 1))
+        left = np.bincount(wave_of[marked], minlength=len(waves))  # undecided cells per wave
+        failed = [[] for _ in waves]
+        self._l0 = np.zeros(n, dtype=np.int64)  # first effective label of each cell (creation order)
+        rank = self.ranking
+        ranked = rank is not None and self.strategy.needs_classifier and rank.shape[1] > 0
+        r = rank.shape[1] if ranked else 0
+        cand = np.zeros((n, r), dtype=bool)  # the guard's candidate rules of each cell (new ones only)
+        ptr = np.full(n, -1, dtype=np.int64)
+        cols = np.arange(r)
+        ready = np.flatnonzero(marked & (indeg == 0))
+        retry = np.zeros(0, dtype=np.int64)  # cells to build with their next rule (round rnd[cell])
+        rnd = np.zeros(n, dtype=np.int64)
+        to_mp = np.zeros(0, dtype=np.int64)
+        z = np.zeros(0, dtype=np.int64)
+        while len(ready) or len(retry) or len(to_mp):
+            step = np.concatenate([ready, retry, to_mp])
+            keys, ce, qa, qb, sizes = self._cell_tokens(step)
+            offs = offsets_from_sizes(sizes)
+            xy = self.coords(keys)
+            moff = mesh.offsets
+            unchanged = sizes == moff[step + 1] - moff[step]
+            nf, nr = len(ready), len(retry)
+            lab = sizes[:nf].copy() if not self.strategy.needs_classifier else labels[ready]
+            self.used_labels[ready] = lab
+            lp_first = np.minimum(lab, sizes[:nf])
+            self._l0[ready] = lp_first
+            new_keys = []
+            wv = (wave_of[step], step, sizes, offs, xy, keys, ce, qa, qb, unchanged, new_keys)
+            lp = np.zeros(len(step), dtype=np.int64)
+            lp[:nf] = lp_first
+            if nr:
+                lp[nf : nf + nr] = np.minimum(rank[retry, ptr[retry]], sizes[nf : nf + nr])
+            pass_no = np.zeros(len(step), dtype=np.int64)
+            pass_no[nf : nf + nr] = rnd[retry]
+            inv, wk = z, z
+            if nf + nr:
+                inv, wk = self._build(wv, np.arange(nf + nr), lp[: nf + nr], self.strategy, pass_no)
+            if len(to_mp):
+                pos = np.arange(nf + nr, len(step))
+                inv2, wk2 = self._build(wv, pos, sizes[pos], self.fallback_strategy, _PASS_MP)
+                mp_bad = np.zeros(len(step), dtype=bool)
+                mp_bad[inv2] = mp_bad[wk2] = True
+            rejected = np.zeros(len(step), dtype=bool)
+            rejected[inv] = rejected[wk] = True
+            first_bad = np.zeros(len(step), dtype=bool)
+            first_bad[inv[inv < nf]] = True
+            weak = wk[wk < nf]
+            # decisions: accepted cells are final; weak first rules and rejected next rules move on
+            done = [ready[~rejected[:nf]]]
+            acc = retry[~rejected[nf : nf + nr]]
+            self.used_labels[acc] = rank[acc, ptr[acc]] if nr else z
+            done.append(acc)
+            if len(to_mp):
+                acc_mp = ~mp_bad[nf + nr :]
+                self.used_labels[to_mp[acc_mp]] = sizes[nf + nr :][acc_mp]
+                done.append(to_mp[acc_mp])
+                fail_now = [to_mp[~acc_mp]]
+            else:
+                fail_now = []
+            fail_now.append(ready[first_bad[:nf]])
+            moving = ready[np.sort(weak)]
+            self.guarded[moving] = True
+            if ranked and len(moving):
+                eff = np.where(rank[moving] >= 0, np.minimum(rank[moving], sizes[np.sort(weak)][:, None]), -1)
+                new = (eff >= 0) & (eff != lp_first[np.sort(weak)][:, None])
+                for j in range(1, r):
+                    new[:, j] &= (eff[:, :j] != eff[:, j : j + 1]).all(axis=1)
+                cand[moving] = new
+            moving = np.concatenate([moving, retry[rejected[nf : nf + nr]]])
+            nxt_retry, nxt_mp = z, z
+            if len(moving):
+                avail = cand[moving] & (cols[None, :] > ptr[moving][:, None])
+                has = avail.any(axis=1)
+                if has.any():
+                    nxt_retry = moving[has]
+                    ptr[nxt_retry] = np.argmax(avail[has], axis=1)
+                    rnd[nxt_retry] += 1
+                out = moving[~has]
+                if self.strategy is self.fallback_strategy:
+                    fail_now.append(out)
+                else:
+                    nxt_mp = out
+            fail_now = np.concatenate(fail_now) if fail_now else z
+            for c in fail_now.tolist():
+                failed[wave_of[c]].append(c)
+            decided = np.concatenate(done + [fail_now])
+            np.subtract.at(left, wave_of[decided], 1)
+            final = np.concatenate(done)
+            # waves whose cells are all decided: their fallback (once, over the same cells as in wave order)
+            for w in np.flatnonzero((left == 0) & np.array([len(f) > 0 for f in failed])).tolist():
+                fc = np.sort(np.array(failed[w], dtype=np.int64))
+                failed[w] = []
+                fk, fce, fqa, fqb, fsz = self._cell_tokens(fc)
+                self.fallback_cells[fc] = True
+                self._fallback(fc, offsets_from_sizes(fsz), self.coords(fk), fk, fce, fqa, fqb, new_keys, w)
+                final = np.concatenate([final, fc])
+            if new_keys:
+                nk = np.concatenate(new_keys)
+                nk = nk[(nk >= self.kb) & (nk < self.ki)] - self.kb
+                self.present[nk] = True
+            # cells whose every earlier marked neighbour is now final
+            if len(final):
+                _, ix = Ragged(dep_start, check=False).take(final)
+                deps = hi[ix]
+                np.subtract.at(indeg, deps, 1)
+                deps = np.unique(deps)
+                ready = deps[indeg[deps] == 0]
+            else:
+                ready = z
+            retry, to_mp = np.sort(nxt_retry), np.sort(nxt_mp)
+
+    def _creation_order(self, keys):
+        """Renumber the interior points of a scheduled run in the order of the wave-by-wave run: by
+        creation key (wave, pass, vertex count, label), then the cell's first effective label (the order
+        of the guard's rebuilds), the cell and the order of creation; returns ``keys`` renumbered."""
+        owner = np.concatenate(self.interior_owner)
+        batch = np.concatenate(self.interior_batch)
+        l0 = np.where(batch[:, 1] > _PASS_MP, 0, self._l0[owner])
+        perm = np.lexsort((np.arange(len(owner)), owner, l0, batch[:, 3], batch[:, 2], batch[:, 1], batch[:, 0]))
+        self.interior = [np.concatenate(self.interior)[perm]]
+        self.interior_owner = [owner[perm]]
+        self.interior_batch = [batch[perm]]
+        newpos = np.empty(len(perm), dtype=np.int64)
+        newpos[perm] = np.arange(len(perm))
+        inner = keys >= self.ki
+        keys = keys.copy()
+        keys[inner] = self.ki + newpos[keys[inner] - self.ki]
+        return keys
 
     def _cell_tokens(self, cells, with_present=True):
         """Tokens of the input cells (as P* if ``with_present``): keys and chain data, per cell."""
@@ -612,9 +772,16 @@ class Engine:
             else:
                 ok[wk] = False
             good = np.flatnonzero(ok)
-            if len(good):
+            if len(good) and np.ndim(pass_no) == 0 and np.ndim(wave) == 0:
                 self._batch = (wave, pass_no, n_v, l)
                 self._emit_children(cells[sel], ch, good, keys[idx], ce[idx], qa[idx], qb[idx], new_keys)
+            elif len(good):  # rows of several (wave, pass): each emitted under its own creation key
+                tag = np.broadcast_to(wave, len(cells))[sel[good]] * (_PASS_MP + 3)
+                tag = tag + np.broadcast_to(pass_no, len(cells))[sel[good]]
+                for t in np.unique(tag):
+                    self._batch = (int(t) // (_PASS_MP + 3), int(t) % (_PASS_MP + 3), n_v, l)
+                    sub = good[tag == t]
+                    self._emit_children(cells[sel], ch, sub, keys[idx], ce[idx], qa[idx], qb[idx], new_keys)
             invalid.append(sel[bad])
             weak.append(sel[wk])
 
