@@ -436,7 +436,10 @@ class Engine:
         k = self.ki + self.n_interior + np.arange(len(xy))
         self.interior.append(xy)
         self.interior_owner.append(np.broadcast_to(np.asarray(owners, dtype=np.int64), (len(xy),)))
-        self.interior_batch.append(np.broadcast_to(np.array(self._batch, dtype=np.int64), (len(xy), 4)))
+        batch = np.asarray(self._batch, dtype=np.int64)
+        if batch.ndim == 2:  # one creation key per owner row (:meth:`_settle`), repeated over its points
+            batch = np.repeat(batch, len(xy) // max(len(batch), 1), axis=0)
+        self.interior_batch.append(np.broadcast_to(batch, (len(xy), 4)))
         self.n_interior += len(xy)
         return k
 
@@ -775,13 +778,19 @@ class Engine:
             if len(good) and np.ndim(pass_no) == 0 and np.ndim(wave) == 0:
                 self._batch = (wave, pass_no, n_v, l)
                 self._emit_children(cells[sel], ch, good, keys[idx], ce[idx], qa[idx], qb[idx], new_keys)
-            elif len(good):  # rows of several (wave, pass): each emitted under its own creation key
-                tag = np.broadcast_to(wave, len(cells))[sel[good]] * (_PASS_MP + 3)
-                tag = tag + np.broadcast_to(pass_no, len(cells))[sel[good]]
-                for t in np.unique(tag):
-                    self._batch = (int(t) // (_PASS_MP + 3), int(t) % (_PASS_MP + 3), n_v, l)
-                    sub = good[tag == t]
-                    self._emit_children(cells[sel], ch, sub, keys[idx], ce[idx], qa[idx], qb[idx], new_keys)
+            elif len(good):  # rows of several (wave, pass), a scheduled run: a creation key per row
+                rows = sel[good]
+                self._batch = np.stack(
+                    [
+                        np.broadcast_to(wave, len(cells))[rows],
+                        np.broadcast_to(pass_no, len(cells))[rows],
+                        np.full(len(rows), n_v),
+                        np.full(len(rows), l),
+                    ],
+                    axis=1,
+                )
+                self._emit_children(cells[sel], ch, good, keys[idx], ce[idx], qa[idx], qb[idx], new_keys)
+                self._batch = (0, 0, 0, 0)
             invalid.append(sel[bad])
             weak.append(sel[wk])
 
