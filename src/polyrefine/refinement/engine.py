@@ -130,6 +130,10 @@ GROUP_CHUNK = 32_768
 CENTRES = ("area", "vertex-mean")
 """Accepted values of ``center``."""
 
+SPECULATE = 4096
+"""The guard builds every candidate rule of its cells at once (one build pass) when a wave has at most this many
+rejected cells; above, round by round (fewer builds, more passes). Results do not depend on it."""
+
 _PASS_MP = 1 << 20
 """Creation pass of the guard's fallback-strategy children; the convex pieces' follow (+1, +2). A cell's
 own children are pass 0 and its guard's next rules passes 1, 2, ... (:class:`BlockResult`)."""
@@ -455,7 +459,7 @@ class Engine:
         self._run(marked, labels, order)
         keys, ce, qa, qb, offs, parent = self.assemble()
         n_int = self.n_interior
-        if self._scheduled and n_int:
+        if self._renumber and n_int:
             keys = self._creation_order(keys)
         return BlockResult(
             cells=np.arange(self.mesh.n_cells),
@@ -489,8 +493,9 @@ class Engine:
         self.fallback_mp = np.zeros(n, dtype=bool)  # fallback parents whose pieces needed MP (second pass)
         self.kept = np.zeros(n, dtype=bool)
         self.guarded = np.zeros(n, dtype=bool)  # cells whose first rule was not a real refinement
-        self._scheduled = self.guard and self.fallback and len(waves) > 1
-        if self._scheduled:
+        self._l0 = np.zeros(n, dtype=np.int64)  # first effective label of each cell (creation order)
+        self._renumber = self.guard and self.fallback and len(waves) > 1
+        if self._renumber:
             self._run_scheduled(marked, labels, waves)
         else:
             for w, wave in enumerate(waves):
@@ -530,7 +535,6 @@ class Engine:
         dep_start = np.searchsorted(lo, np.arange(n + 1))
         left = np.bincount(wave_of[marked], minlength=len(waves))  # undecided cells per wave
         failed = [[] for _ in waves]
-        self._l0 = np.zeros(n, dtype=np.int64)  # first effective label of each cell (creation order)
         rank = self.ranking
         ranked = rank is not None and self.strategy.needs_classifier and rank.shape[1] > 0
         r = rank.shape[1] if ranked else 0
@@ -681,6 +685,7 @@ class Engine:
             lab = labels[cells]
         lp = np.minimum(lab, sizes)
         self.used_labels[cells] = lab
+        self._l0[cells] = lp
         # cells whose P* is the input cell itself: its cached area and centroid are P*'s
         moff = self.mesh.offsets
         unchanged = sizes == moff[cells + 1] - moff[cells]
@@ -705,7 +710,7 @@ class Engine:
             nk = nk[(nk >= self.kb) & (nk < self.ki)] - self.kb
             self.present[nk] = True
 
-    def _build(self, wv, pos, lp, strategy, pass_no):
+    def _build(self, wv, pos, lp, strategy, pass_no, defer=False):
         """Build, check and emit the children of the wave's cells ``pos`` (positions in the wave) with the
         effective labels ``lp`` (one per position) and ``strategy``, in batches of equal (vertex count,
         label). Returns the positions whose children are invalid and those whose valid children are not a
@@ -732,11 +737,14 @@ class Engine:
                         self.mesh.centroids[cells[sel]] if self.center == "area" else None,
                         self.mesh.areas[cells[sel]],
                     )
-                pending.append((sel, idx, n_v, l) + self._make_group(xy[idx], l, known, strategy))
+                ix = grp[c0 : c0 + GROUP_CHUNK]
+                pending.append((sel, idx, n_v, l) + self._make_group(xy[idx], l, known, strategy) + (ix,))
                 held += len(sel)
-                if held >= GROUP_CHUNK:
+                if held >= GROUP_CHUNK and not defer:
                     self._settle(wv, pending, pass_no, invalid, weak)
                     pending, held = [], 0
+        if defer:  # built, neither judged nor emitted (:meth:`_guard`'s speculative rounds)
+            return pending
         self._settle(wv, pending, pass_no, invalid, weak)
         z = np.zeros(0, dtype=np.int64)
         return (np.concatenate(invalid) if invalid else z), (np.concatenate(weak) if weak else z)
@@ -761,20 +769,24 @@ class Engine:
         test = np.flatnonzero(ok & ~self._shrink_proven(strategy, lp, n, ch)) if self.guard else None
         return ch, ok, test
 
-    def _settle(self, wv, pending, pass_no, invalid, weak):
-        """The guard's test of the built batches ``pending`` (all at once), then their emission in order;
-        appends the positions of invalid and of rejected cells to ``invalid`` and ``weak``."""
+    def _settle(self, wv, pending, pass_no, invalid, weak, rejected=None, keep=None):
+        """The guard's test of the built batches ``pending`` (all at once; ``rejected``: its result, if
+        known), then their emission in order (``keep``: a mask over the entries of ``pos`` to emit, or
+        all accepted ones); appends the positions of invalid and of rejected cells to ``invalid`` and
+        ``weak``. ``pass_no``: one pass, or one per entry of ``pos``."""
         if not pending:
             return
         wave, cells, _, _, xy, keys, ce, qa, qb, _, new_keys = wv
-        rejected = self._guard_test(xy, pending) if self.guard else [None] * len(pending)
-        for (sel, idx, n_v, l, ch, ok, _), wk in zip(pending, rejected):
+        if rejected is None:
+            rejected = self._guard_test(xy, pending) if self.guard else [None] * len(pending)
+        for (sel, idx, n_v, l, ch, ok, _, ix), wk in zip(pending, rejected):
+            ok = ok.copy()
             bad = np.flatnonzero(~ok)
             if wk is None:
                 wk = np.zeros(0, dtype=np.int64)
             else:
                 ok[wk] = False
-            good = np.flatnonzero(ok)
+            good = np.flatnonzero(ok if keep is None else ok & keep[ix])
             if len(good) and np.ndim(pass_no) == 0 and np.ndim(wave) == 0:
                 self._batch = (wave, pass_no, n_v, l)
                 self._emit_children(cells[sel], ch, good, keys[idx], ce[idx], qa[idx], qb[idx], new_keys)
@@ -783,7 +795,7 @@ class Engine:
                 self._batch = np.stack(
                     [
                         np.broadcast_to(wave, len(cells))[rows],
-                        np.broadcast_to(pass_no, len(cells))[rows],
+                        np.broadcast_to(pass_no, (len(ix),))[good] if np.ndim(pass_no) == 0 else pass_no[ix[good]],
                         np.full(len(rows), n_v),
                         np.full(len(rows), l),
                     ],
@@ -857,6 +869,60 @@ class Engine:
         new = (eff >= 0) & (eff != lp[weak][:, None])
         for j in range(1, eff.shape[1]):
             new[:, j] &= (eff[:, :j] != eff[:, j : j + 1]).all(axis=1)
+        if eff.shape[1] and len(weak) <= SPECULATE:
+            mp_rows = self._speculate(wv, weak, eff, new, ranked)
+        else:
+            mp_rows = self._rounds(wv, weak, eff, new, ranked)
+        if not len(mp_rows) or self.strategy is self.fallback_strategy:
+            return weak[mp_rows]
+        pos = weak[mp_rows]
+        inv, wk = self._build(wv, pos, sizes[pos], self.fallback_strategy, _PASS_MP)
+        failed = np.sort(np.concatenate([inv, wk]))
+        acc = pos[~np.isin(pos, failed)]
+        self.used_labels[cells[acc]] = sizes[acc]
+        return failed
+
+    def _speculate(self, wv, weak, eff, new, ranked):
+        """The guard's rounds of :meth:`_rounds` with every candidate rule built at once (one build pass
+        instead of one per round); a cell takes its first accepted candidate, as round by round, and the
+        interior points are renumbered in the round-by-round order at the end (:meth:`_creation_order`).
+        Returns the rows of ``weak`` that no candidate suits (sorted)."""
+        cells = wv[1]
+        kth = np.cumsum(new, axis=1)  # candidate k (1, 2, ...) of each new column: the round that tries it
+        row, col = np.nonzero(new)
+        if not len(row):
+            return np.arange(len(weak))
+        k = kth[row, col]
+        o = np.lexsort((row, k))  # round by round, rows in order: the order of the round-by-round batches
+        row, col, k = row[o], col[o], k[o]
+        n0 = self.n_built
+        pending = self._build(wv, weak[row], eff[row, col], self.strategy, None, defer=True)
+        rejected = self._guard_test(wv[4], pending)
+        accepted = np.zeros(len(row), dtype=bool)
+        for b, wk in zip(pending, rejected):
+            ok = b[5].copy()
+            ok[wk] = False
+            accepted[b[7][ok]] = True
+        # each row's first accepted candidate (entries are in round order)
+        acc_e = np.flatnonzero(accepted)
+        rows_acc, first = np.unique(row[acc_e], return_index=True)
+        chosen = np.zeros(len(row), dtype=bool)
+        chosen[acc_e[first]] = True
+        self._settle(wv, pending, k, [], [], rejected=rejected, keep=chosen)
+        self.used_labels[cells[weak[row[chosen]]]] = ranked[row[chosen], col[chosen]]
+        self._renumber = True
+        # count what the round-by-round builds would have: the candidates up to the accepted one
+        tried = np.bincount(row, minlength=len(weak))
+        tried[row[chosen]] = k[chosen]
+        self.n_built = n0 + int(tried.sum())
+        rest = np.ones(len(weak), dtype=bool)
+        rest[rows_acc] = False
+        return np.flatnonzero(rest)
+
+    def _rounds(self, wv, weak, eff, new, ranked):
+        """The guard's rounds: each row of ``weak`` tries its next candidate rule (columns of ``new``) until
+        one is accepted; returns the rows that no candidate suits (sorted)."""
+        cells = wv[1]
         todo = np.arange(len(weak))  # rows of weak still looking for a rule
         ptr = np.full(len(weak), -1)
         to_mp = []
@@ -876,15 +942,7 @@ class Engine:
             self.used_labels[cells[weak[acc]]] = ranked[acc, ptr[acc]]
             todo = todo[rejected]
         to_mp.append(todo)
-        mp_rows = np.sort(np.concatenate(to_mp))
-        if not len(mp_rows) or self.strategy is self.fallback_strategy:
-            return weak[mp_rows]
-        pos = weak[mp_rows]
-        inv, wk = self._build(wv, pos, sizes[pos], self.fallback_strategy, _PASS_MP)
-        failed = np.sort(np.concatenate([inv, wk]))
-        acc = pos[~np.isin(pos, failed)]
-        self.used_labels[cells[acc]] = sizes[acc]
-        return failed
+        return np.sort(np.concatenate(to_mp))
 
     def _shrink_proven(self, strategy, lp, n, ch):
         """Per parent of a batch: a real refinement by construction, so the guard's test is skipped.
