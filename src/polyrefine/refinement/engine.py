@@ -29,6 +29,11 @@ marked neighbours with a smaller index, so the cells are processed in
 marked neighbours. Cells of one wave are never adjacent, so a wave is refined
 as one vectorized batch and the result is exactly the one-at-a-time result.
 Simultaneous order is a single wave in which every cell sees the input mesh.
+With the guard on, the sequential order is run by dependencies rather than wave
+by wave (:meth:`Engine._run_scheduled`): a cell is built once its earlier
+marked neighbours are final, so a rejected cell's next rule rides in the next
+batches and delays only the cells that wait for it; the result, the numbering
+of the points included, is the wave-by-wave one.
 
 Validity and fallback (docs/design.md#strategies-validity, docs/design.md#shrink-rule)
 ---------------------
@@ -55,9 +60,12 @@ their next rules from the classifier's ranking (``predict_ranked``: rules from
 the most probable down, a label repeating a tried rule skipped), then with the
 fallback strategy (MP), then through the convex-decomposition fallback. A
 classifier with ``predict`` only (a constant label included) goes from its
-label to MP. The rebuilt children are emitted inside the cell's wave, before
-a later wave sees its edges, so the sequential order stays exact. A cell
-whose first rule's children are invalid goes to the fallback directly.
+label to MP. The rebuilt children are emitted before any later neighbour of
+the cell is built, so the sequential order stays exact. A cell whose first
+rule's children are invalid goes to the fallback directly. The test runs once
+per build pass over all its batches, and skips the convex cells cut by the MP
+construction about their area centroid (a real refinement by construction,
+:meth:`Engine._shrink_proven`).
 
 Strategies
 ----------
