@@ -138,6 +138,10 @@ GROUP_CHUNK = 32_768
 CENTRES = ("area", "vertex-mean")
 """Accepted values of ``center``."""
 
+SCHEDULED = True
+"""Run the sequential order with the guard by dependencies (:meth:`Engine._run_scheduled`); False: wave by
+wave. Results do not depend on it."""
+
 SPECULATE = 4096
 """The guard builds every candidate rule of its cells at once (one build pass) when a wave has at most this many
 rejected cells; above, round by round (fewer builds, more passes). Results do not depend on it."""
@@ -502,7 +506,7 @@ class Engine:
         self.kept = np.zeros(n, dtype=bool)
         self.guarded = np.zeros(n, dtype=bool)  # cells whose first rule was not a real refinement
         self._l0 = np.zeros(n, dtype=np.int64)  # first effective label of each cell (creation order)
-        self._renumber = self.guard and self.fallback and len(waves) > 1
+        self._renumber = SCHEDULED and self.guard and self.fallback and len(waves) > 1
         if self._renumber:
             self._run_scheduled(marked, labels, waves)
         else:
