@@ -353,7 +353,7 @@ class PolyMesh:
     @cached_property
     def xy(self) -> np.ndarray:
         """Coordinates of each ragged entry, shape (n_idx, 2)."""
-        return readonly(self.points[self.connectivity])
+        return readonly(np.take(self.points, self.connectivity, axis=0))  # np.take: faster than fancy indexing
 
     @cached_property
     def areas(self) -> np.ndarray:
@@ -366,6 +366,17 @@ class PolyMesh:
         return self._area_centroid[1]
 
     @cached_property
+    def _used_points(self) -> np.ndarray:
+        """Sorted indices of the points the cells use (the input check and the refinement's tolerances)."""
+        return readonly(geometry.unique_sorted(self.connectivity))
+
+    @cached_property
+    def _point_scale(self) -> tuple[float, float]:
+        """(:func:`geometry.length_scale`, :func:`geometry.coordinate_resolution`) of the points the cells use."""
+        used = np.take(self.points, self._used_points, axis=0)
+        return geometry.length_scale(used), geometry.coordinate_resolution(used)
+
+    @cached_property
     def _area_centroid(self) -> tuple[np.ndarray, np.ndarray]:
         # one pass of shoelace terms for both, the operations of geometry.signed_area and geometry.centroid
         xy, rag = self.xy, self.ragged
@@ -373,9 +384,11 @@ class PolyMesh:
         a = 0.5 * rag.sum(cross)
         cx = rag.sum((loc[:, 0] + loc[nxt, 0]) * cross)
         cy = rag.sum((loc[:, 1] + loc[nxt, 1]) * cross)
-        out = geometry.vertex_mean(xy, rag)
         ok = np.abs(a) > 0
-        base = xy[rag.starts[ok]]
+        out = np.empty((rag.n, 2))
+        if not ok.all():  # degenerate cells: their vertex mean (per cell, as geometry.centroid)
+            out[~ok] = geometry.vertex_mean(xy, rag)[~ok]
+        base = np.take(xy, rag.starts[ok], axis=0)
         out[ok, 0] = base[:, 0] + cx[ok] / (6.0 * a[ok])
         out[ok, 1] = base[:, 1] + cy[ok] / (6.0 * a[ok])
         return readonly(a), readonly(out)

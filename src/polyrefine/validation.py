@@ -244,12 +244,11 @@ class _State:
 
 def _tolerances(s):
     if not hasattr(s, "scale"):
-        pts = s.mesh.points
-        s.used = geometry.unique_sorted(s.mesh.connectivity)
         # tolerances relative to the mesh extent (not to the coordinates: a small
         # mesh far from the origin is fine), but never below coordinate rounding
-        s.scale = geometry.length_scale(pts[s.used])
-        s.res = geometry.coordinate_resolution(pts[s.used])
+        # (cached on the mesh: the refinement's tolerances are the same)
+        s.used = s.mesh._used_points
+        s.scale, s.res = s.mesh._point_scale
     return s
 
 
@@ -310,7 +309,7 @@ def _duplicates(s):
     used = s.used
     if len(used) <= 1:
         return []
-    pairs = geometry.close_pairs(pts[used], max(1e-12 * s.scale, s.res))
+    pairs = geometry.close_pairs(np.take(pts, used, axis=0), max(1e-12 * s.scale, s.res))
     out = []
     for i, j in s.first(used[pairs]):  # close_pairs sorts (i, j) with i < j, and used is sorted
         cs = s.cells_using(i, j)

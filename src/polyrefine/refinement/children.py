@@ -176,4 +176,4 @@ def _token_xy(xy, special, tok, sizes, cpar, ext=None):
     # one table per parent: extended boundary then special points
     table = np.concatenate([ext, special], axis=1).reshape(-1, 2)
     idx = np.where(tok >= 0, tok, n2 - 1 - tok)
-    return table[row * (n2 + ns) + idx]
+    return np.take(table, row * (n2 + ns) + idx, axis=0)  # np.take: several times faster than fancy indexing of rows

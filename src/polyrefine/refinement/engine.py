@@ -276,7 +276,7 @@ def key_coords(
     kb = mesh.n_points
     ki = kb + 4 * mesh.n_edges
     if len(keys) and int(keys.max()) < kb:  # input points only (e.g. simultaneous order)
-        return pts[keys]
+        return np.take(pts, keys, axis=0)  # np.take: several times faster than fancy indexing of rows
     out = np.empty((len(keys), 2))
     if is_sorted:  # input, boundary and interior keys are three consecutive runs
         i1, i2 = np.searchsorted(keys, [kb, ki])
@@ -287,19 +287,19 @@ def key_coords(
         b = (keys >= kb) & (keys < ki)
         c = keys >= ki
         any_b, any_c = b.any(), c.any()
-    out[a] = pts[keys[a]]
+    out[a] = np.take(pts, keys[a], axis=0)
     if any_b:
         r = keys[b] - kb
         e, q = r >> 2, r & 3
-        ed = mesh.edges[e]
+        ed = np.take(mesh.edges, e, axis=0)
         t = (q / 4.0)[:, None]
-        out[b] = (1 - t) * pts[ed[:, 0]] + t * pts[ed[:, 1]]
+        out[b] = (1 - t) * np.take(pts, ed[:, 0], axis=0) + t * np.take(pts, ed[:, 1], axis=0)
     if any_c:
         if isinstance(interior, np.ndarray):
             allint = interior
         else:
             allint = np.concatenate(interior) if len(interior) else np.zeros((0, 2))
-        out[c] = allint[keys[c] - ki]
+        out[c] = np.take(allint, keys[c] - ki, axis=0)
     return out
 
 
@@ -750,7 +750,9 @@ class Engine:
                         self.mesh.areas[cells[sel]],
                     )
                 ix = grp[c0 : c0 + GROUP_CHUNK]
-                pending.append((sel, idx, n_v, l) + self._make_group(xy[idx], l, known, strategy) + (ix,))
+                pending.append(
+                    (sel, idx, n_v, l) + self._make_group(np.take(xy, idx, axis=0), l, known, strategy) + (ix,)
+                )
                 held += len(sel)
                 if held >= GROUP_CHUNK and not defer:
                     self._settle(wv, pending, pass_no, invalid, weak)
@@ -1279,8 +1281,9 @@ def classify_cells(mesh: PolyMesh, mask: np.ndarray, strategy, classifier, ranke
 def mesh_scale(mesh: PolyMesh) -> tuple[float, float]:
     """(extent, coordinate resolution) of the points the cells of ``mesh`` use: what the clearance
     tolerances of :mod:`.validity` follow."""
-    used = mesh.points[geometry.unique_sorted(mesh.connectivity)] if mesh.n_cells else mesh.points
-    return geometry.length_scale(used), geometry.coordinate_resolution(used)
+    if mesh.n_cells:
+        return mesh._point_scale  # cached: the input check computed it
+    return geometry.length_scale(mesh.points), geometry.coordinate_resolution(mesh.points)
 
 
 def run_engine(
