@@ -380,7 +380,11 @@ class PolyMesh:
     def _area_centroid(self) -> tuple[np.ndarray, np.ndarray]:
         # one pass of shoelace terms for both, the operations of geometry.signed_area and geometry.centroid
         xy, rag = self.xy, self.ragged
-        loc, nxt, cross = geometry._cross_terms(xy, rag)
+        # geometry._cross_terms, with the row gather through np.take (several times faster)
+        loc = xy - np.take(xy, rag.starts[rag.owner], axis=0)
+        nxt = rag.next
+        x0, y0 = loc[:, 0], loc[:, 1]
+        cross = x0 * loc[nxt, 1] - loc[nxt, 0] * y0
         a = 0.5 * rag.sum(cross)
         cx = rag.sum((loc[:, 0] + loc[nxt, 0]) * cross)
         cy = rag.sum((loc[:, 1] + loc[nxt, 1]) * cross)
@@ -435,7 +439,7 @@ class PolyMesh:
         second = np.flatnonzero(~is_first)
         # for edges used exactly twice the second use fills column 1
         edge_cells[cell_edges[second], 1] = self.cell_index[second]
-        sign = np.where(a == edges[cell_edges, 0], 1, -1).astype(np.int64)
+        sign = np.where(a == np.take(edges[:, 0], cell_edges), 1, -1).astype(np.int64)
         return tuple(readonly(x) for x in (edges, edge_cells, cell_edges, sign, counts))
 
     @property

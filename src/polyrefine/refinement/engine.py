@@ -336,8 +336,14 @@ def complete_keys(keys, ce, qa, qb, offsets, present, kb, complete_mask=None, ke
     edge_has = present.reshape(-1, 4)[:, 1:].any(axis=1)
     if complete_mask is not None:
         edge_has = edge_has & np.r_[complete_mask, False][: len(edge_has)]
-    ci = np.flatnonzero(ce >= 0)
-    ci = ci[edge_has[ce[ci]] & (np.abs(qa[ci] - qb[ci]) >= 2)]
+    if not (present[1::4].any() or present[3::4].any()):
+        # midpoints only (simultaneous order): only a chain edge over a whole input edge can take one
+        ci = np.flatnonzero(np.abs(qa - qb) == 4)
+        ci = ci[ce[ci] >= 0]
+        ci = ci[edge_has[ce[ci]]]
+    else:
+        ci = np.flatnonzero(ce >= 0)
+        ci = ci[edge_has[ce[ci]] & (np.abs(qa[ci] - qb[ci]) >= 2)]
     cq_a, cq_b, cce = qa[ci], qb[ci], ce[ci]
     lo, hi = np.minimum(cq_a, cq_b), np.maximum(cq_a, cq_b)
     base = 4 * cce
@@ -977,8 +983,7 @@ class Engine:
 
     def _emit_children(self, cells, ch, good, pkeys, pce, pqa, pqb, new_keys):
         m, n = pkeys.shape
-        crow = np.repeat(np.arange(len(ch.child_sizes)), ch.child_sizes)
-        tpar = ch.child_parent[crow]  # local parent of each token
+        tpar = np.repeat(ch.child_parent, ch.child_sizes)  # local parent of each token
         if len(good) == m:
             csizes, cpar, tok, chain, nxt = ch.child_sizes, ch.child_parent, ch.tokens, ch.chain, ch.next_tokens
             gpos_t = tpar
