@@ -837,7 +837,7 @@ class Engine:
         diam = {}
         for n_v in {pending[k][2] for k, _ in parts}:
             ks = [k for k, _ in parts if pending[k][2] == n_v]
-            d = _polygon_diameters(np.concatenate([xy[pending[k][1][t]] for k, t in parts if k in ks]))
+            d = _polygon_diameters(np.concatenate([np.take(xy, pending[k][1][t], axis=0) for k, t in parts if k in ks]))
             diam[n_v] = dict(zip(ks, np.split(d, np.cumsum([len(pending[k][6]) for k in ks])[:-1])))
         cxy, csz, cpar, pd, base = [], [], [], [], 0
         for k, t in parts:
@@ -851,7 +851,7 @@ class Engine:
                 pos[t] = np.arange(len(t))
                 sel = np.flatnonzero(pos[ch.child_parent] >= 0)
                 _, index = Ragged(offsets_from_sizes(ch.child_sizes), check=False).take(sel)
-                cxy.append(ch.child_xy[index])
+                cxy.append(np.take(ch.child_xy, index, axis=0))
                 csz.append(ch.child_sizes[sel])
                 cpar.append(pos[ch.child_parent[sel]] + base)
             pd.append(diam[pending[k][2]][k])
