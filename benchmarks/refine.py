@@ -8,6 +8,7 @@ Usage::
     python benchmarks/refine.py heuristic [--polygons 500]
     python benchmarks/refine.py real [--model cnn4] [--steps 1] [--dir ../shared/meshes/real] [--mesh NAME ...]
     python benchmarks/refine.py fallback [--sizes 50 100 200 1000 3000]
+    python benchmarks/refine.py fealpy [--cells 100000] [--python /tmp/fealpy-venv/bin/python] [--baseline-src DIR]
 
 ``speed``: uniform MP and CNN-RP on Voronoi meshes of each size, in both
 orders. The refinement time excludes classification (timed separately: one
@@ -28,6 +29,21 @@ validation excluded; the best of ``--repeat``).
 cell (12 teeth, vertices spread along its edges) of each size, and of one
 CNN-MP step of that cell (labels from a fixed classifier).
 
+``fealpy``: one validated simultaneous MP step of ``voronoi(--cells)``
+(``pr.refine(m, "mp", order="simultaneous")``: the input check, the
+topology and the construction of the refined mesh included; a fresh
+``PolyMesh`` from the arrays each time) against fealpy's polygon refinement
+on the very same mesh, timed in a subprocess of ``--python`` (a separate
+virtual environment with fealpy; fealpy is never a dependency): its
+``HalfEdgeMesh2d.refine_poly`` (``fealpy.old.mesh``; PolygonMesh of fealpy
+3.4 has no refinement), which splits every polygon into quadrilaterals at
+its barycentre and edge midpoints, as MP does. fealpy's time is
+``refine_poly`` alone, its half-edge structure built beforehand (printed
+apart). Wall seconds, the best of ``--repeat``; the ratio is fealpy's over
+polyrefine's. ``--baseline-src DIR`` also times the same step with the
+polyrefine of another source tree (a subprocess with ``PYTHONPATH=DIR``),
+so that a change is compared with the code before it in the same run.
+
 ``stress``: ``--runs`` refine() calls on random small meshes (Voronoi,
 Lloyd-smoothed, non-convex chevrons, perturbed quads and triangles, random
 star-shaped polygons), random marked subsets, random strategy, order,
@@ -40,7 +56,12 @@ and how many (halves of) cells had to stay unrefined.
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import subprocess
 import sys
+import tempfile
+import textwrap
 import time
 
 import numpy as np
@@ -410,6 +431,115 @@ def fallback_cost(sizes, repeat=3):
         )
 
 
+FEALPY_SCRIPT = textwrap.dedent(
+    """
+    import importlib, json, sys, time, warnings
+    import numpy as np
+    warnings.filterwarnings("ignore")
+    from importlib.metadata import version
+    from fealpy.old.mesh import PolygonMesh
+    data = np.load(sys.argv[1])
+    out = {"version": version("fealpy")}
+    for name in ("halfedge_mesh", "half_edge_mesh_2d"):  # the two HalfEdgeMesh2d classes with refine_poly
+        cls = importlib.import_module("fealpy.old.mesh." + name).HalfEdgeMesh2d
+        best = {"convert": np.inf, "cpu": np.inf, "wall": np.inf}
+        for _ in range(int(sys.argv[2])):
+            t0 = time.perf_counter()
+            pm = PolygonMesh(data["points"].copy(), data["connectivity"].copy(), data["offsets"].copy())
+            hm = cls.from_mesh(pm)
+            t1, c1 = time.perf_counter(), time.process_time()
+            hm.refine_poly(options={"disp": False})
+            c2, t2 = time.process_time(), time.perf_counter()
+            best = {"convert": min(best["convert"], t1 - t0), "cpu": min(best["cpu"], c2 - c1),
+                    "wall": min(best["wall"], t2 - t1)}
+        out[name] = dict(best, cells=int(hm.number_of_cells()), points=int(hm.number_of_nodes()))
+    print(json.dumps(out))
+    """
+)
+
+POLYREFINE_SCRIPT = textwrap.dedent(
+    """
+    import json, sys, time
+    import numpy as np
+    import polyrefine as pr
+    data = np.load(sys.argv[1])
+    cpu = wall = np.inf
+    for _ in range(int(sys.argv[2])):
+        mesh = pr.PolyMesh(data["points"], (data["connectivity"], data["offsets"]))
+        t0, c0 = time.perf_counter(), time.process_time()
+        new = pr.refine(mesh, "mp", order="simultaneous")
+        cpu, wall = min(cpu, time.process_time() - c0), min(wall, time.perf_counter() - t0)
+    print(json.dumps({"cpu": cpu, "wall": wall, "cells": new.n_cells, "points": new.n_points, "path": pr.__file__}))
+    """
+)
+
+
+def _subprocess_json(cmd, env=None, timeout=900):
+    try:
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env)
+    except subprocess.TimeoutExpired:
+        return {"error": f"did not finish within {timeout} s"}
+    if proc.returncode != 0:
+        tail = (proc.stderr or proc.stdout).strip().splitlines()[-1:] or ["no output"]
+        return {"error": tail[0]}
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def versus_fealpy(n_cells, python, repeat, baseline_src=None):
+    """One validated simultaneous MP step against fealpy's refine_poly on the same mesh (module docstring)."""
+    mesh = meshes.voronoi(n_cells, rng=0)
+    print(f"# voronoi({n_cells}, rng=0): {mesh.n_cells} cells; CPU seconds (wall in brackets), best of {repeat}")
+    with tempfile.TemporaryDirectory() as tmp:
+        path = os.path.join(tmp, "mesh.npz")
+        np.savez(path, points=mesh.points, connectivity=mesh.connectivity, offsets=mesh.offsets)
+        script = os.path.join(tmp, "polyrefine_step.py")
+        with open(script, "w") as fh:
+            fh.write(POLYREFINE_SCRIPT)
+        runs = {"polyrefine": os.path.dirname(os.path.dirname(pr.__file__))}
+        if baseline_src:
+            runs["baseline"] = os.path.abspath(baseline_src)
+        res = {}
+        for label, src in runs.items():
+            env = dict(os.environ, PYTHONPATH=src)
+            r = _subprocess_json([sys.executable, script, path, str(repeat)], env=env)
+            if "error" in r:
+                print(f"# {label} ({src}): {r['error']}")
+                continue
+            res[label] = r
+            print(
+                f"{label:>10} {r['path']}: {r['cpu']:.3f} s ({r['wall']:.3f} s) -> {r['cells']} cells, {r['points']} points"
+            )
+        if "baseline" in res and "polyrefine" in res:
+            print(f"# baseline / polyrefine: {res['baseline']['cpu'] / res['polyrefine']['cpu']:.2f}x")
+        fe = None
+        if python and os.path.exists(python):
+            script = os.path.join(tmp, "fealpy_refine.py")
+            with open(script, "w") as fh:
+                fh.write(FEALPY_SCRIPT)
+            fe = _subprocess_json([python, script, path, str(repeat)])
+            if "error" in fe:
+                print(f"# fealpy run failed: {fe['error']}")
+                fe = None
+        if fe is None:
+            print(
+                "# fealpy unavailable; the earlier measurement on the 2-core machine: polyrefine 0.94 s, "
+                "fealpy 1.02 s (1.08x)"
+            )
+            return
+        fast = None
+        for name in ("halfedge_mesh", "half_edge_mesh_2d"):
+            f = fe[name]
+            print(
+                f"fealpy {fe['version']} {name}.HalfEdgeMesh2d.refine_poly: {f['cpu']:.3f} s ({f['wall']:.3f} s) -> "
+                f"{f['cells']} cells, {f['points']} points (its half-edge structure: {f['convert']:.3f} s more)"
+            )
+            fast = f if fast is None or f["cpu"] < fast["cpu"] else fast
+        for label, r in res.items():
+            print(
+                f"# fealpy (the faster) / {label}: {fast['cpu'] / r['cpu']:.2f}x CPU, {fast['wall'] / r['wall']:.2f}x wall"
+            )
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="cmd", required=True)
@@ -434,7 +564,15 @@ def main(argv=None):
     r.add_argument("--repeat", type=int, default=1)
     fb = sub.add_parser("fallback")
     fb.add_argument("--sizes", type=int, nargs="+", default=[50, 100, 200, 1000, 3000])
+    fe = sub.add_parser("fealpy")
+    fe.add_argument("--cells", type=int, default=100_000)
+    fe.add_argument("--python", default="/tmp/fealpy-venv/bin/python", help="a python with fealpy installed")
+    fe.add_argument("--repeat", type=int, default=3)
+    fe.add_argument("--baseline-src", default=None, help="a src folder of polyrefine to time in the same run")
     a = p.parse_args(argv)
+    if a.cmd == "fealpy":
+        versus_fealpy(a.cells, a.python, a.repeat, a.baseline_src)
+        return 0
     if a.cmd == "real":
         real(a.model, a.steps, a.dir, a.mesh, a.repeat)
         return 0

@@ -353,17 +353,49 @@ class PolyMesh:
     @cached_property
     def xy(self) -> np.ndarray:
         """Coordinates of each ragged entry, shape (n_idx, 2)."""
-        return readonly(self.points[self.connectivity])
+        return readonly(np.take(self.points, self.connectivity, axis=0))  # np.take: faster than fancy indexing
 
     @cached_property
     def areas(self) -> np.ndarray:
         """Signed area of each cell (positive for valid cells), shape (n_cells,)."""
-        return readonly(geometry.signed_area(self.xy, self.ragged))
+        return self._area_centroid[0]
 
     @cached_property
     def centroids(self) -> np.ndarray:
         """Area centroid of each cell, shape (n_cells, 2)."""
-        return readonly(geometry.centroid(self.xy, self.ragged))
+        return self._area_centroid[1]
+
+    @cached_property
+    def _used_points(self) -> np.ndarray:
+        """Sorted indices of the points the cells use (the input check and the refinement's tolerances)."""
+        return readonly(geometry.unique_sorted(self.connectivity))
+
+    @cached_property
+    def _point_scale(self) -> tuple[float, float]:
+        """(:func:`geometry.length_scale`, :func:`geometry.coordinate_resolution`) of the points the cells use."""
+        used = np.take(self.points, self._used_points, axis=0)
+        return geometry.length_scale(used), geometry.coordinate_resolution(used)
+
+    @cached_property
+    def _area_centroid(self) -> tuple[np.ndarray, np.ndarray]:
+        # one pass of shoelace terms for both, the operations of geometry.signed_area and geometry.centroid
+        xy, rag = self.xy, self.ragged
+        # geometry._cross_terms, with the row gather through np.take (several times faster)
+        loc = xy - np.take(xy, rag.starts[rag.owner], axis=0)
+        nxt = rag.next
+        x0, y0 = loc[:, 0], loc[:, 1]
+        cross = x0 * loc[nxt, 1] - loc[nxt, 0] * y0
+        a = 0.5 * rag.sum(cross)
+        cx = rag.sum((loc[:, 0] + loc[nxt, 0]) * cross)
+        cy = rag.sum((loc[:, 1] + loc[nxt, 1]) * cross)
+        ok = np.abs(a) > 0
+        out = np.empty((rag.n, 2))
+        if not ok.all():  # degenerate cells: their vertex mean (per cell, as geometry.centroid)
+            out[~ok] = geometry.vertex_mean(xy, rag)[~ok]
+        base = np.take(xy, rag.starts[ok], axis=0)
+        out[ok, 0] = base[:, 0] + cx[ok] / (6.0 * a[ok])
+        out[ok, 1] = base[:, 1] + cy[ok] / (6.0 * a[ok])
+        return readonly(a), readonly(out)
 
     @cached_property
     def diameters(self) -> np.ndarray:
@@ -407,7 +439,7 @@ class PolyMesh:
         second = np.flatnonzero(~is_first)
         # for edges used exactly twice the second use fills column 1
         edge_cells[cell_edges[second], 1] = self.cell_index[second]
-        sign = np.where(a == edges[cell_edges, 0], 1, -1).astype(np.int64)
+        sign = np.where(a == np.take(edges[:, 0], cell_edges), 1, -1).astype(np.int64)
         return tuple(readonly(x) for x in (edges, edge_cells, cell_edges, sign, counts))
 
     @property

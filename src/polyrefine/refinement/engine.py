@@ -29,6 +29,11 @@ marked neighbours with a smaller index, so the cells are processed in
 marked neighbours. Cells of one wave are never adjacent, so a wave is refined
 as one vectorized batch and the result is exactly the one-at-a-time result.
 Simultaneous order is a single wave in which every cell sees the input mesh.
+With the guard on, the sequential order is run by dependencies rather than wave
+by wave (:meth:`Engine._run_scheduled`): a cell is built once its earlier
+marked neighbours are final, so a rejected cell's next rule rides in the next
+batches and delays only the cells that wait for it; the result, the numbering
+of the points included, is the wave-by-wave one.
 
 Validity and fallback (docs/design.md#strategies-validity, docs/design.md#shrink-rule)
 ---------------------
@@ -55,9 +60,12 @@ their next rules from the classifier's ranking (``predict_ranked``: rules from
 the most probable down, a label repeating a tried rule skipped), then with the
 fallback strategy (MP), then through the convex-decomposition fallback. A
 classifier with ``predict`` only (a constant label included) goes from its
-label to MP. The rebuilt children are emitted inside the cell's wave, before
-a later wave sees its edges, so the sequential order stays exact. A cell
-whose first rule's children are invalid goes to the fallback directly.
+label to MP. The rebuilt children are emitted before any later neighbour of
+the cell is built, so the sequential order stays exact. A cell whose first
+rule's children are invalid goes to the fallback directly. The test runs once
+per build pass over all its batches, and skips the convex cells cut by the MP
+construction about their area centroid (a real refinement by construction,
+:meth:`Engine._shrink_proven`).
 
 Strategies
 ----------
@@ -100,7 +108,8 @@ from ..classify.base import check_cell_labels
 from ..errors import InputError
 from ..mesh import PolyMesh
 from ..ragged import Ragged, offsets_from_sizes
-from .children import _centres, _checked
+from .builders import cnn_mp_children, cnn_rp_children, mp_children
+from .children import Children, _centres, _checked
 from .decompose import convex_pieces_batch, diameters
 from .validity import _MESH_SCALE, SHRINK, SHRINK_DIRECT, _polygon_diameters, _real_refinement, _shrinks
 
@@ -128,6 +137,14 @@ GROUP_CHUNK = 32_768
 
 CENTRES = ("area", "vertex-mean")
 """Accepted values of ``center``."""
+
+SCHEDULED = True
+"""Run the sequential order with the guard by dependencies (:meth:`Engine._run_scheduled`); False: wave by
+wave. Results do not depend on it."""
+
+SPECULATE = 4096
+"""The guard builds every candidate rule of its cells at once (one build pass) when a wave has at most this many
+rejected cells; above, round by round (fewer builds, more passes). Results do not depend on it."""
 
 _PASS_MP = 1 << 20
 """Creation pass of the guard's fallback-strategy children; the convex pieces' follow (+1, +2). A cell's
@@ -259,7 +276,7 @@ def key_coords(
     kb = mesh.n_points
     ki = kb + 4 * mesh.n_edges
     if len(keys) and int(keys.max()) < kb:  # input points only (e.g. simultaneous order)
-        return pts[keys]
+        return np.take(pts, keys, axis=0)  # np.take: several times faster than fancy indexing of rows
     out = np.empty((len(keys), 2))
     if is_sorted:  # input, boundary and interior keys are three consecutive runs
         i1, i2 = np.searchsorted(keys, [kb, ki])
@@ -270,19 +287,19 @@ def key_coords(
         b = (keys >= kb) & (keys < ki)
         c = keys >= ki
         any_b, any_c = b.any(), c.any()
-    out[a] = pts[keys[a]]
+    out[a] = np.take(pts, keys[a], axis=0)
     if any_b:
         r = keys[b] - kb
         e, q = r >> 2, r & 3
-        ed = mesh.edges[e]
+        ed = np.take(mesh.edges, e, axis=0)
         t = (q / 4.0)[:, None]
-        out[b] = (1 - t) * pts[ed[:, 0]] + t * pts[ed[:, 1]]
+        out[b] = (1 - t) * np.take(pts, ed[:, 0], axis=0) + t * np.take(pts, ed[:, 1], axis=0)
     if any_c:
         if isinstance(interior, np.ndarray):
             allint = interior
         else:
             allint = np.concatenate(interior) if len(interior) else np.zeros((0, 2))
-        out[c] = allint[keys[c] - ki]
+        out[c] = np.take(allint, keys[c] - ki, axis=0)
     return out
 
 
@@ -319,8 +336,14 @@ def complete_keys(keys, ce, qa, qb, offsets, present, kb, complete_mask=None, ke
     edge_has = present.reshape(-1, 4)[:, 1:].any(axis=1)
     if complete_mask is not None:
         edge_has = edge_has & np.r_[complete_mask, False][: len(edge_has)]
-    ci = np.flatnonzero(ce >= 0)
-    ci = ci[edge_has[ce[ci]] & (np.abs(qa[ci] - qb[ci]) >= 2)]
+    if not (present[1::4].any() or present[3::4].any()):
+        # midpoints only (simultaneous order): only a chain edge over a whole input edge can take one
+        ci = np.flatnonzero(np.abs(qa - qb) == 4)
+        ci = ci[ce[ci] >= 0]
+        ci = ci[edge_has[ce[ci]]]
+    else:
+        ci = np.flatnonzero(ce >= 0)
+        ci = ci[edge_has[ce[ci]] & (np.abs(qa[ci] - qb[ci]) >= 2)]
     cq_a, cq_b, cce = qa[ci], qb[ci], ce[ci]
     lo, hi = np.minimum(cq_a, cq_b), np.maximum(cq_a, cq_b)
     base = 4 * cce
@@ -435,7 +458,10 @@ class Engine:
         k = self.ki + self.n_interior + np.arange(len(xy))
         self.interior.append(xy)
         self.interior_owner.append(np.broadcast_to(np.asarray(owners, dtype=np.int64), (len(xy),)))
-        self.interior_batch.append(np.broadcast_to(np.array(self._batch, dtype=np.int64), (len(xy), 4)))
+        batch = np.asarray(self._batch, dtype=np.int64)
+        if batch.ndim == 2:  # one creation key per owner row (:meth:`_settle`), repeated over its points
+            batch = np.repeat(batch, len(xy) // max(len(batch), 1), axis=0)
+        self.interior_batch.append(np.broadcast_to(batch, (len(xy), 4)))
         self.n_interior += len(xy)
         return k
 
@@ -451,6 +477,8 @@ class Engine:
         self._run(marked, labels, order)
         keys, ce, qa, qb, offs, parent = self.assemble()
         n_int = self.n_interior
+        if self._renumber and n_int:
+            keys = self._creation_order(keys)
         return BlockResult(
             cells=np.arange(self.mesh.n_cells),
             keys=keys,
@@ -483,15 +511,173 @@ class Engine:
         self.fallback_mp = np.zeros(n, dtype=bool)  # fallback parents whose pieces needed MP (second pass)
         self.kept = np.zeros(n, dtype=bool)
         self.guarded = np.zeros(n, dtype=bool)  # cells whose first rule was not a real refinement
-        for w, wave in enumerate(waves):
-            if len(wave):
-                self._refine_wave(wave, labels, w)
+        self._l0 = np.zeros(n, dtype=np.int64)  # first effective label of each cell (creation order)
+        self._renumber = SCHEDULED and self.guard and self.fallback and len(waves) > 1
+        if self._renumber:
+            self._run_scheduled(marked, labels, waves)
+        else:
+            for w, wave in enumerate(waves):
+                if len(wave):
+                    self._refine_wave(wave, labels, w)
         # unmarked cells: themselves, all edges chain edges
         un = np.flatnonzero(~marked)
         if len(un):
             keys, ce, qa, qb, sizes = self._cell_tokens(un, with_present=False)
             self.blocks.append((un, np.ones(len(un), dtype=np.int64), sizes, keys, ce, qa, qb))
         self.n_waves = len(waves)
+
+    def _run_scheduled(self, marked, labels, waves):
+        """Sequential order with the guard, scheduled by dependencies: exactly the result of
+        :meth:`_refine_wave` wave after wave, with the guard's next rules built in fewer batches.
+
+        A cell is built once every marked neighbour of smaller index is final (its P* is then the one of
+        the sequential order, and no later cell has touched its edges); a cell the guard rejects is final
+        only once a rule is accepted, so its next rule is built in the following step, in the same
+        batches as the first rules of the cells that became ready, and only the cells that wait for it
+        are delayed. The fallback of a wave runs once all of the wave's cells are decided, over the same
+        cells as in wave order. Interior points are renumbered at the end in the creation order of the
+        wave-by-wave run (:meth:`_creation_order`).
+        """
+        mesh = self.mesh
+        n = mesh.n_cells
+        wave_of = np.full(n, -1, dtype=np.int64)
+        for w, wave in enumerate(waves):
+            wave_of[wave] = w
+        ec = mesh.edge_cells
+        a, b = ec[:, 0], ec[:, 1]
+        both = (b >= 0) & (a != b)
+        both[both] = marked[a[both]] & marked[b[both]]
+        pair = np.unique(np.minimum(a[both], b[both]) * n + np.maximum(a[both], b[both]))
+        lo, hi = pair // n, pair % n  # each marked neighbour pair once, lo ascending
+        indeg = np.bincount(hi, minlength=n)
+        dep_start = np.searchsorted(lo, np.arange(n + 1))
+        left = np.bincount(wave_of[marked], minlength=len(waves))  # undecided cells per wave
+        failed = [[] for _ in waves]
+        rank = self.ranking
+        ranked = rank is not None and self.strategy.needs_classifier and rank.shape[1] > 0
+        r = rank.shape[1] if ranked else 0
+        cand = np.zeros((n, r), dtype=bool)  # the guard's candidate rules of each cell (new ones only)
+        ptr = np.full(n, -1, dtype=np.int64)
+        cols = np.arange(r)
+        ready = np.flatnonzero(marked & (indeg == 0))
+        retry = np.zeros(0, dtype=np.int64)  # cells to build with their next rule (round rnd[cell])
+        rnd = np.zeros(n, dtype=np.int64)
+        to_mp = np.zeros(0, dtype=np.int64)
+        z = np.zeros(0, dtype=np.int64)
+        while len(ready) or len(retry) or len(to_mp):
+            step = np.concatenate([ready, retry, to_mp])
+            keys, ce, qa, qb, sizes = self._cell_tokens(step)
+            offs = offsets_from_sizes(sizes)
+            xy = self.coords(keys)
+            moff = mesh.offsets
+            unchanged = sizes == moff[step + 1] - moff[step]
+            nf, nr = len(ready), len(retry)
+            lab = sizes[:nf].copy() if not self.strategy.needs_classifier else labels[ready]
+            self.used_labels[ready] = lab
+            lp_first = np.minimum(lab, sizes[:nf])
+            self._l0[ready] = lp_first
+            new_keys = []
+            wv = (wave_of[step], step, sizes, offs, xy, keys, ce, qa, qb, unchanged, new_keys)
+            lp = np.zeros(len(step), dtype=np.int64)
+            lp[:nf] = lp_first
+            if nr:
+                lp[nf : nf + nr] = np.minimum(rank[retry, ptr[retry]], sizes[nf : nf + nr])
+            pass_no = np.zeros(len(step), dtype=np.int64)
+            pass_no[nf : nf + nr] = rnd[retry]
+            inv, wk = z, z
+            if nf + nr:
+                inv, wk = self._build(wv, np.arange(nf + nr), lp[: nf + nr], self.strategy, pass_no)
+            if len(to_mp):
+                pos = np.arange(nf + nr, len(step))
+                inv2, wk2 = self._build(wv, pos, sizes[pos], self.fallback_strategy, _PASS_MP)
+                mp_bad = np.zeros(len(step), dtype=bool)
+                mp_bad[inv2] = mp_bad[wk2] = True
+            rejected = np.zeros(len(step), dtype=bool)
+            rejected[inv] = rejected[wk] = True
+            first_bad = np.zeros(len(step), dtype=bool)
+            first_bad[inv[inv < nf]] = True
+            weak = wk[wk < nf]
+            # decisions: accepted cells are final; weak first rules and rejected next rules move on
+            done = [ready[~rejected[:nf]]]
+            acc = retry[~rejected[nf : nf + nr]]
+            self.used_labels[acc] = rank[acc, ptr[acc]] if nr else z
+            done.append(acc)
+            if len(to_mp):
+                acc_mp = ~mp_bad[nf + nr :]
+                self.used_labels[to_mp[acc_mp]] = sizes[nf + nr :][acc_mp]
+                done.append(to_mp[acc_mp])
+                fail_now = [to_mp[~acc_mp]]
+            else:
+                fail_now = []
+            fail_now.append(ready[first_bad[:nf]])
+            moving = ready[np.sort(weak)]
+            self.guarded[moving] = True
+            if ranked and len(moving):
+                eff = np.where(rank[moving] >= 0, np.minimum(rank[moving], sizes[np.sort(weak)][:, None]), -1)
+                new = (eff >= 0) & (eff != lp_first[np.sort(weak)][:, None])
+                for j in range(1, r):
+                    new[:, j] &= (eff[:, :j] != eff[:, j : j + 1]).all(axis=1)
+                cand[moving] = new
+            moving = np.concatenate([moving, retry[rejected[nf : nf + nr]]])
+            nxt_retry, nxt_mp = z, z
+            if len(moving):
+                avail = cand[moving] & (cols[None, :] > ptr[moving][:, None])
+                has = avail.any(axis=1)
+                if has.any():
+                    nxt_retry = moving[has]
+                    ptr[nxt_retry] = np.argmax(avail[has], axis=1)
+                    rnd[nxt_retry] += 1
+                out = moving[~has]
+                if self.strategy is self.fallback_strategy:
+                    fail_now.append(out)
+                else:
+                    nxt_mp = out
+            fail_now = np.concatenate(fail_now) if fail_now else z
+            for c in fail_now.tolist():
+                failed[wave_of[c]].append(c)
+            decided = np.concatenate(done + [fail_now])
+            np.subtract.at(left, wave_of[decided], 1)
+            final = np.concatenate(done)
+            # waves whose cells are all decided: their fallback (once, over the same cells as in wave order)
+            for w in np.flatnonzero((left == 0) & np.array([len(f) > 0 for f in failed])).tolist():
+                fc = np.sort(np.array(failed[w], dtype=np.int64))
+                failed[w] = []
+                fk, fce, fqa, fqb, fsz = self._cell_tokens(fc)
+                self.fallback_cells[fc] = True
+                self._fallback(fc, offsets_from_sizes(fsz), self.coords(fk), fk, fce, fqa, fqb, new_keys, w)
+                final = np.concatenate([final, fc])
+            if new_keys:
+                nk = np.concatenate(new_keys)
+                nk = nk[(nk >= self.kb) & (nk < self.ki)] - self.kb
+                self.present[nk] = True
+            # cells whose every earlier marked neighbour is now final
+            if len(final):
+                _, ix = Ragged(dep_start, check=False).take(final)
+                deps = hi[ix]
+                np.subtract.at(indeg, deps, 1)
+                deps = np.unique(deps)
+                ready = deps[indeg[deps] == 0]
+            else:
+                ready = z
+            retry, to_mp = np.sort(nxt_retry), np.sort(nxt_mp)
+
+    def _creation_order(self, keys):
+        """Renumber the interior points of a scheduled run in the order of the wave-by-wave run: by
+        creation key (wave, pass, vertex count, label), then the cell's first effective label (the order
+        of the guard's rebuilds), the cell and the order of creation; returns ``keys`` renumbered."""
+        owner = np.concatenate(self.interior_owner)
+        batch = np.concatenate(self.interior_batch)
+        l0 = np.where(batch[:, 1] > _PASS_MP, 0, self._l0[owner])
+        perm = np.lexsort((np.arange(len(owner)), owner, l0, batch[:, 3], batch[:, 2], batch[:, 1], batch[:, 0]))
+        self.interior = [np.concatenate(self.interior)[perm]]
+        self.interior_owner = [owner[perm]]
+        self.interior_batch = [batch[perm]]
+        newpos = np.empty(len(perm), dtype=np.int64)
+        newpos[perm] = np.arange(len(perm))
+        inner = keys >= self.ki
+        keys = keys.copy()
+        keys[inner] = self.ki + newpos[keys[inner] - self.ki]
+        return keys
 
     def _cell_tokens(self, cells, with_present=True):
         """Tokens of the input cells (as P* if ``with_present``): keys and chain data, per cell."""
@@ -517,6 +703,7 @@ class Engine:
             lab = labels[cells]
         lp = np.minimum(lab, sizes)
         self.used_labels[cells] = lab
+        self._l0[cells] = lp
         # cells whose P* is the input cell itself: its cached area and centroid are P*'s
         moff = self.mesh.offsets
         unchanged = sizes == moff[cells + 1] - moff[cells]
@@ -541,13 +728,18 @@ class Engine:
             nk = nk[(nk >= self.kb) & (nk < self.ki)] - self.kb
             self.present[nk] = True
 
-    def _build(self, wv, pos, lp, strategy, pass_no):
+    def _build(self, wv, pos, lp, strategy, pass_no, defer=False):
         """Build, check and emit the children of the wave's cells ``pos`` (positions in the wave) with the
         effective labels ``lp`` (one per position) and ``strategy``, in batches of equal (vertex count,
         label). Returns the positions whose children are invalid and those whose valid children are not a
-        real refinement (the guard's, when it is on)."""
+        real refinement (the guard's, when it is on).
+
+        The batches are built first and then, up to :data:`GROUP_CHUNK` cells at a time, go through the
+        guard's test together (one vectorized pass instead of one per batch) and are emitted in batch order.
+        """
         wave, cells, sizes, offs, xy, keys, ce, qa, qb, unchanged, new_keys = wv
         invalid, weak = [], []
+        pending, held = [], 0  # built batches whose guard test and emission are to come, in order
         # batches of equal (vertex count, effective label), in chunks that keep temporaries small
         gkey = sizes[pos] * (int(lp.max()) + 1) + lp
         order = np.argsort(gkey, kind="stable")
@@ -563,14 +755,121 @@ class Engine:
                         self.mesh.centroids[cells[sel]] if self.center == "area" else None,
                         self.mesh.areas[cells[sel]],
                     )
-                self._batch = (wave, pass_no, n_v, l)
-                bad, wk = self._refine_group(
-                    cells[sel], xy[idx], keys[idx], ce[idx], qa[idx], qb[idx], l, new_keys, known, strategy
+                ix = grp[c0 : c0 + GROUP_CHUNK]
+                pending.append(
+                    (sel, idx, n_v, l) + self._make_group(np.take(xy, idx, axis=0), l, known, strategy) + (ix,)
                 )
-                invalid.append(sel[bad])
-                weak.append(sel[wk])
+                held += len(sel)
+                if held >= GROUP_CHUNK and not defer:
+                    self._settle(wv, pending, pass_no, invalid, weak)
+                    pending, held = [], 0
+        if defer:  # built, neither judged nor emitted (:meth:`_guard`'s speculative rounds)
+            return pending
+        self._settle(wv, pending, pass_no, invalid, weak)
         z = np.zeros(0, dtype=np.int64)
         return (np.concatenate(invalid) if invalid else z), (np.concatenate(weak) if weak else z)
+
+    def _make_group(self, xy, lp, known, strategy):
+        """Children of m polygons P* ``xy`` (m, n, 2) of effective label ``lp`` (``known``: their (centres,
+        areas) or None) with ``strategy``: ``(children, ok, test)``, ``ok`` the rows whose children are
+        valid and ``test`` those of them the guard must test (:meth:`_shrink_proven` skips the others)."""
+        c, parea = known if known is not None else (None, None)
+        m, n, _ = xy.shape
+        if c is None:
+            c = _centres(xy, self.center)
+        if parea is None:
+            parea = geometry.signed_area(xy.reshape(-1, 2), np.arange(0, m * n + 1, n))
+        self.n_built += m
+        ch = _checked(strategy.children(xy, lp, c, parea), strategy, xy, parea)
+        ok = ch.valid.copy()
+        if ch.convex is None:  # a user strategy: docs/design.md#shrink-rule, non-convex children must also shrink
+            cand = np.flatnonzero(ok & ~geometry.is_convex(xy.reshape(-1, 2), np.arange(0, m * n + 1, n)))
+            if len(cand):
+                ok[cand] = _shrinks(xy[cand], ch, cand, SHRINK_DIRECT)
+        test = np.flatnonzero(ok & ~self._shrink_proven(strategy, lp, n, ch)) if self.guard else None
+        return ch, ok, test
+
+    def _settle(self, wv, pending, pass_no, invalid, weak, rejected=None, keep=None):
+        """The guard's test of the built batches ``pending`` (all at once; ``rejected``: its result, if
+        known), then their emission in order (``keep``: a mask over the entries of ``pos`` to emit, or
+        all accepted ones); appends the positions of invalid and of rejected cells to ``invalid`` and
+        ``weak``. ``pass_no``: one pass, or one per entry of ``pos``."""
+        if not pending:
+            return
+        wave, cells, _, _, xy, keys, ce, qa, qb, _, new_keys = wv
+        if rejected is None:
+            rejected = self._guard_test(xy, pending) if self.guard else [None] * len(pending)
+        for (sel, idx, n_v, l, ch, ok, _, ix), wk in zip(pending, rejected):
+            ok = ok.copy()
+            bad = np.flatnonzero(~ok)
+            if wk is None:
+                wk = np.zeros(0, dtype=np.int64)
+            else:
+                ok[wk] = False
+            good = np.flatnonzero(ok if keep is None else ok & keep[ix])
+            if len(good) and np.ndim(pass_no) == 0 and np.ndim(wave) == 0:
+                self._batch = (wave, pass_no, n_v, l)
+                self._emit_children(cells[sel], ch, good, keys[idx], ce[idx], qa[idx], qb[idx], new_keys)
+            elif len(good):  # rows of several (wave, pass), a scheduled run: a creation key per row
+                rows = sel[good]
+                self._batch = np.stack(
+                    [
+                        np.broadcast_to(wave, len(cells))[rows],
+                        np.broadcast_to(pass_no, (len(ix),))[good] if np.ndim(pass_no) == 0 else pass_no[ix[good]],
+                        np.full(len(rows), n_v),
+                        np.full(len(rows), l),
+                    ],
+                    axis=1,
+                )
+                self._emit_children(cells[sel], ch, good, keys[idx], ce[idx], qa[idx], qb[idx], new_keys)
+                self._batch = (0, 0, 0, 0)
+            invalid.append(sel[bad])
+            weak.append(sel[wk])
+
+    def _guard_test(self, xy, pending):
+        """Per built batch of ``pending``: the rows of its ``test`` whose children are not a real refinement
+        (:func:`~.validity._real_refinement`), every batch in one pass (children concatenated, parents'
+        diameters per vertex count)."""
+        parts = [(k, b[6]) for k, b in enumerate(pending) if len(b[6])]
+        out = [b[6][:0] for b in pending]
+        if not parts:
+            return out
+        diam = {}
+        for n_v in {pending[k][2] for k, _ in parts}:
+            ks = [k for k, _ in parts if pending[k][2] == n_v]
+            d = _polygon_diameters(np.concatenate([np.take(xy, pending[k][1][t], axis=0) for k, t in parts if k in ks]))
+            diam[n_v] = dict(zip(ks, np.split(d, np.cumsum([len(pending[k][6]) for k in ks])[:-1])))
+        cxy, csz, cpar, pd, base = [], [], [], [], 0
+        for k, t in parts:
+            ch = pending[k][4]
+            if len(t) == len(ch.valid):
+                cxy.append(ch.child_xy)
+                csz.append(ch.child_sizes)
+                cpar.append(np.asarray(ch.child_parent) + base)
+            else:
+                pos = np.full(len(ch.valid), -1, dtype=np.int64)
+                pos[t] = np.arange(len(t))
+                sel = np.flatnonzero(pos[ch.child_parent] >= 0)
+                _, index = Ragged(offsets_from_sizes(ch.child_sizes), check=False).take(sel)
+                cxy.append(np.take(ch.child_xy, index, axis=0))
+                csz.append(ch.child_sizes[sel])
+                cpar.append(pos[ch.child_parent[sel]] + base)
+            pd.append(diam[pending[k][2]][k])
+            base += len(t)
+        allch = Children(
+            None,
+            np.concatenate(csz),
+            np.concatenate(cpar),
+            None,
+            valid=np.ones(base, dtype=bool),
+            child_xy=np.concatenate(cxy),
+        )
+        real = _real_refinement(allch, np.arange(base), np.concatenate(pd))
+        start = 0
+        for k, t in parts:
+            out[k] = t[~real[start : start + len(t)]]
+            start += len(t)
+        return out
 
     def _guard(self, wv, weak, lp):
         """The guard (docs/design.md#rule-guard) for the wave's cells ``weak``, whose rule was not a real
@@ -590,6 +889,60 @@ class Engine:
         new = (eff >= 0) & (eff != lp[weak][:, None])
         for j in range(1, eff.shape[1]):
             new[:, j] &= (eff[:, :j] != eff[:, j : j + 1]).all(axis=1)
+        if eff.shape[1] and len(weak) <= SPECULATE:
+            mp_rows = self._speculate(wv, weak, eff, new, ranked)
+        else:
+            mp_rows = self._rounds(wv, weak, eff, new, ranked)
+        if not len(mp_rows) or self.strategy is self.fallback_strategy:
+            return weak[mp_rows]
+        pos = weak[mp_rows]
+        inv, wk = self._build(wv, pos, sizes[pos], self.fallback_strategy, _PASS_MP)
+        failed = np.sort(np.concatenate([inv, wk]))
+        acc = pos[~np.isin(pos, failed)]
+        self.used_labels[cells[acc]] = sizes[acc]
+        return failed
+
+    def _speculate(self, wv, weak, eff, new, ranked):
+        """The guard's rounds of :meth:`_rounds` with every candidate rule built at once (one build pass
+        instead of one per round); a cell takes its first accepted candidate, as round by round, and the
+        interior points are renumbered in the round-by-round order at the end (:meth:`_creation_order`).
+        Returns the rows of ``weak`` that no candidate suits (sorted)."""
+        cells = wv[1]
+        kth = np.cumsum(new, axis=1)  # candidate k (1, 2, ...) of each new column: the round that tries it
+        row, col = np.nonzero(new)
+        if not len(row):
+            return np.arange(len(weak))
+        k = kth[row, col]
+        o = np.lexsort((row, k))  # round by round, rows in order: the order of the round-by-round batches
+        row, col, k = row[o], col[o], k[o]
+        n0 = self.n_built
+        pending = self._build(wv, weak[row], eff[row, col], self.strategy, None, defer=True)
+        rejected = self._guard_test(wv[4], pending)
+        accepted = np.zeros(len(row), dtype=bool)
+        for b, wk in zip(pending, rejected):
+            ok = b[5].copy()
+            ok[wk] = False
+            accepted[b[7][ok]] = True
+        # each row's first accepted candidate (entries are in round order)
+        acc_e = np.flatnonzero(accepted)
+        rows_acc, first = np.unique(row[acc_e], return_index=True)
+        chosen = np.zeros(len(row), dtype=bool)
+        chosen[acc_e[first]] = True
+        self._settle(wv, pending, k, [], [], rejected=rejected, keep=chosen)
+        self.used_labels[cells[weak[row[chosen]]]] = ranked[row[chosen], col[chosen]]
+        self._renumber = True
+        # count what the round-by-round builds would have: the candidates up to the accepted one
+        tried = np.bincount(row, minlength=len(weak))
+        tried[row[chosen]] = k[chosen]
+        self.n_built = n0 + int(tried.sum())
+        rest = np.ones(len(weak), dtype=bool)
+        rest[rows_acc] = False
+        return np.flatnonzero(rest)
+
+    def _rounds(self, wv, weak, eff, new, ranked):
+        """The guard's rounds: each row of ``weak`` tries its next candidate rule (columns of ``new``) until
+        one is accepted; returns the rows that no candidate suits (sorted)."""
+        cells = wv[1]
         todo = np.arange(len(weak))  # rows of weak still looking for a rule
         ptr = np.full(len(weak), -1)
         to_mp = []
@@ -609,51 +962,28 @@ class Engine:
             self.used_labels[cells[weak[acc]]] = ranked[acc, ptr[acc]]
             todo = todo[rejected]
         to_mp.append(todo)
-        mp_rows = np.sort(np.concatenate(to_mp))
-        if not len(mp_rows) or self.strategy is self.fallback_strategy:
-            return weak[mp_rows]
-        pos = weak[mp_rows]
-        inv, wk = self._build(wv, pos, sizes[pos], self.fallback_strategy, _PASS_MP)
-        failed = np.sort(np.concatenate([inv, wk]))
-        acc = pos[~np.isin(pos, failed)]
-        self.used_labels[cells[acc]] = sizes[acc]
-        return failed
+        return np.sort(np.concatenate(to_mp))
 
-    def _refine_group(self, cells, xy, pkeys, pce, pqa, pqb, lp, new_keys, known=None, strategy=None):
-        """Refine m polygons P* with n vertices and effective label lp (``known``: their (centres, areas) or
-        None) with ``strategy`` (default: the engine's); emit the accepted ones. Returns the rows whose
-        children are invalid, and those whose valid children are not a real refinement (with the guard on;
-        they are not emitted either)."""
-        strategy = self.strategy if strategy is None else strategy
-        c, parea = known if known is not None else (None, None)
-        m, n, _ = xy.shape
-        if c is None:
-            c = _centres(xy, self.center)
-        if parea is None:
-            parea = geometry.signed_area(xy.reshape(-1, 2), np.arange(0, m * n + 1, n))
-        self.n_built += m
-        ch = _checked(strategy.children(xy, lp, c, parea), strategy, xy, parea)
-        ok = ch.valid.copy()
-        if ch.convex is None:  # a user strategy: docs/design.md#shrink-rule, non-convex children must also shrink
-            cand = np.flatnonzero(ok & ~geometry.is_convex(xy.reshape(-1, 2), np.arange(0, m * n + 1, n)))
-            if len(cand):
-                ok[cand] = _shrinks(xy[cand], ch, cand, SHRINK_DIRECT)
-        bad = np.flatnonzero(~ok)
-        weak = np.zeros(0, dtype=np.int64)
-        if self.guard:
-            g = np.flatnonzero(ok)
-            if len(g):
-                weak = g[~_real_refinement(ch, g, _polygon_diameters(xy[g]))]
-                ok[weak] = False
-        good = np.flatnonzero(ok)
-        if len(good):
-            self._emit_children(cells, ch, good, pkeys, pce, pqa, pqb, new_keys)
-        return bad, weak
+    def _shrink_proven(self, strategy, lp, n, ch):
+        """Per parent of a batch: a real refinement by construction, so the guard's test is skipped.
+
+        The MP construction ``[c, m_{j-1}, v_j, m_j]`` about the area centroid ``c`` of a convex parent:
+        the centroid divides every chord through it at most 2:1, so ``c`` lies within 2/3 of the
+        diameter of every boundary point, and the other sides of a child are half-edges or half a
+        diagonal; every child is within 2/3 < :data:`~.validity.SHRINK` of the diameter, and there
+        are ``n >= 3`` of them. The CNN builders make the same children for ``L' = n`` (CNN-RP for
+        ``n <= 4``: its triangle rule for ``n = 3`` gives half-size triangles).
+        """
+        mp_like = strategy.children is mp_children or (
+            lp == n and (strategy.children is cnn_mp_children or (strategy.children is cnn_rp_children and n <= 4))
+        )
+        if not mp_like or self.center != "area" or ch.convex is None:
+            return np.zeros(len(ch.valid), dtype=bool)
+        return np.asarray(ch.convex, dtype=bool)
 
     def _emit_children(self, cells, ch, good, pkeys, pce, pqa, pqb, new_keys):
         m, n = pkeys.shape
-        crow = np.repeat(np.arange(len(ch.child_sizes)), ch.child_sizes)
-        tpar = ch.child_parent[crow]  # local parent of each token
+        tpar = np.repeat(ch.child_parent, ch.child_sizes)  # local parent of each token
         if len(good) == m:
             csizes, cpar, tok, chain, nxt = ch.child_sizes, ch.child_parent, ch.tokens, ch.chain, ch.next_tokens
             gpos_t = tpar
@@ -956,8 +1286,9 @@ def classify_cells(mesh: PolyMesh, mask: np.ndarray, strategy, classifier, ranke
 def mesh_scale(mesh: PolyMesh) -> tuple[float, float]:
     """(extent, coordinate resolution) of the points the cells of ``mesh`` use: what the clearance
     tolerances of :mod:`.validity` follow."""
-    used = mesh.points[geometry.unique_sorted(mesh.connectivity)] if mesh.n_cells else mesh.points
-    return geometry.length_scale(used), geometry.coordinate_resolution(used)
+    if mesh.n_cells:
+        return mesh._point_scale  # cached: the input check computed it
+    return geometry.length_scale(mesh.points), geometry.coordinate_resolution(mesh.points)
 
 
 def run_engine(
