@@ -14,6 +14,7 @@ import numpy as np
 from .. import geometry
 from ..ragged import offsets_from_sizes
 from .children import Children, _extended, _merge_children, _token_xy
+from .decompose import mirror_first, mirrored
 from .points import approximating_polygon, refinement_points
 from .validity import SHRINK_DIRECT, _shrinks, _spokes_ok, _valid
 
@@ -86,7 +87,48 @@ def cnn_rp_children(xy, label, centres, areas):
 
 
 def _builtin_children(xy, lp, c, parea, reference):
-    """The built-in rules; ``reference``: CNN-RP's triangle (L' = 3) and inner-polygon (L' >= 5) rules."""
+    """The built-in rules; ``reference``: CNN-RP's triangle (L' = 3) and inner-polygon (L' >= 5) rules.
+
+    Each polygon is built in its canonical direction (:func:`.decompose.mirror_first`): where that is
+    its mirror image, the children of the image are mirrored back. The ties of the construction are
+    broken by the vertex order, so the children of a similar cell are the similar children, the
+    cell's mirror image (whose order a mirror reverses) included.
+    """
+    flip = mirror_first(xy)
+    if not flip.any():
+        return _children_in_order(xy, lp, c, parea, reference)
+    xc = xy.copy()
+    xc[flip] = mirrored(xy[flip])
+    cc = np.array(c, dtype=np.float64)
+    cc[flip, 0] *= -1.0
+    return _unmirror(_children_in_order(xc, lp, cc, parea, reference), flip, xy.shape[1])
+
+
+def _unmirror(ch, flip, n):
+    """Children ``ch`` built on the mirror images (:func:`.decompose.mirrored`) of the parents ``flip``
+    (m,), as children of the parents themselves: boundary position ``p`` -> ``-p mod 2 n``, special
+    points and coordinates mirrored back, every such child's cycle reversed (counter-clockwise)."""
+    tok, sizes, cpar = ch.tokens, ch.child_sizes, ch.child_parent
+    offs = offsets_from_sizes(sizes)
+    crow = np.repeat(np.arange(len(sizes)), sizes)
+    fl = flip[cpar][crow]  # per token
+    j = np.arange(len(tok)) - offs[crow]
+    k = sizes[crow]
+    src = np.where(fl, offs[crow] + (k - 1 - j), np.arange(len(tok)))  # new position <- old position
+    edge_src = np.where(fl, offs[crow] + (k - 2 - j) % k, np.arange(len(tok)))  # old edge of each new edge
+    n2 = 2 * n
+    new_tok = tok[src]
+    new_tok = np.where(fl & (new_tok >= 0), (-new_tok) % n2, new_tok)
+    nxt_pos = np.where(j + 1 < k, np.arange(len(tok)) + 1, offs[crow])
+    special = np.array(ch.special_xy, dtype=np.float64)
+    special[flip, :, 0] *= -1.0
+    cxy = ch.child_xy[src].copy()
+    cxy[fl, 0] *= -1.0
+    return Children(new_tok, sizes, cpar, special, ch.chain[edge_src], new_tok[nxt_pos], ch.valid, cxy, ch.convex)
+
+
+def _children_in_order(xy, lp, c, parea, reference):
+    """:func:`_builtin_children` of polygons taken in their own vertex order."""
     m, n, _ = xy.shape
     n2 = 2 * n
     ext = None

@@ -22,15 +22,117 @@ cores; ``benchmarks/refine.py fallback``).
 
 from __future__ import annotations
 
+import heapq
+
 import numpy as np
 
-__all__ = ["convex_pieces", "convex_pieces_batch", "triangulate_indices", "diameters", "hull_vertices"]
+__all__ = [
+    "convex_pieces",
+    "convex_pieces_batch",
+    "triangulate_indices",
+    "diameters",
+    "hull_vertices",
+    "mirror_first",
+    "mirrored",
+    "tie_length",
+    "first_best",
+]
 
 HULL_MIN = 48
 """Polygons with more vertices than this get their diameter from their convex hull's vertices."""
 
 CONVEX_TOL = 1e-12
 """A merged corner counts as reflex only if ``cross < -CONVEX_TOL |e| |f|`` (as ``geometry.is_convex``)."""
+
+
+TIE_RTOL = 1e-9
+"""Relative tolerance under which two lengths of a cell count as equal (a tie), of its size
+(:func:`tie_length`)."""
+
+TIE_ULPS = 64.0
+"""Ulps of the coordinates' magnitude added to the tie length (:func:`tie_length`): far from the origin
+rounding, not the cell, limits what can be told apart."""
+
+_SIGNATURE_ROWS = 3  # vertices whose distances to all others name a cell's direction
+
+
+def tie_length(xy):
+    """Length under which two lengths of each polygon (m, n, 2) count as equal, shape (m,):
+    ``TIE_RTOL`` x its size (the largest distance from its first vertex, which a similarity moves
+    with the cell) plus ``TIE_ULPS`` ulps of its largest coordinate."""
+    xy = np.asarray(xy, dtype=np.float64)
+    if xy.shape[0] == 0 or xy.shape[1] == 0:
+        return np.zeros(xy.shape[0])
+    d = xy - xy[:, :1]
+    size = np.sqrt((d * d).sum(-1).max(axis=1))
+    mag = np.abs(xy).max(axis=(1, 2))
+    return TIE_RTOL * size + TIE_ULPS * np.finfo(np.float64).eps * mag
+
+
+def first_best(values, tol, largest=True):
+    """Per row of ``values`` (m, k): the first column within ``tol`` (m,) of the row's best (largest if
+    ``largest``, else smallest) value; a tie goes to the first column in the cell's own order."""
+    values = np.asarray(values, dtype=np.float64)
+    if largest:
+        best = values.max(axis=1)
+        near = values >= (best - tol)[:, None]
+    else:
+        best = values.min(axis=1)
+        near = values <= (best + tol)[:, None]
+    return near.argmax(axis=1)
+
+
+def mirror_first(xy):
+    """Which polygons are refined as their mirror image (:func:`mirrored`), shape (m,), bool.
+
+    A mirror of the mesh reverses each cell's vertex order (keeping its first vertex), so a choice
+    broken by the cell's own order (first subset, first candidate) would follow the other direction.
+    Each cell is therefore handled in a *canonical direction*: the squared distances from vertices
+    0, 1, 2 to every vertex, read forward, against those from vertices 0, -1, -2 read backward (the
+    same numbers for the mirror image read forward), compared lexicographically up to ties
+    (:func:`tie_length`); the polygon is mirrored when the backward reading is the smaller. Similar
+    cells get the same answer, a mirrored cell the opposite one, and a cell equal to its own mirror
+    image is left as it is.
+
+    Parameters
+    ----------
+    xy : ndarray of shape (m, n, 2)
+
+    Returns
+    -------
+    ndarray of shape (m,), bool
+    """
+    xy = np.asarray(xy, dtype=np.float64)
+    m, n, _ = xy.shape
+    if m == 0 or n < 3:
+        return np.zeros(m, dtype=bool)
+    r = np.arange(min(_SIGNATURE_ROWS, n))
+    j = np.arange(n)
+    rel = xy - xy[:, :1]
+
+    def sig(rows):
+        d = rel[:, rows[:, None], :] - rel[:, None, :, :]  # (m, R, n, 2)
+        return (d * d).sum(-1)
+
+    fwd = sig(r).reshape(m, -1)
+    bwd = sig((-r) % n)[:, :, (-j) % n].reshape(m, -1)
+    size2 = np.maximum(fwd.max(axis=1), bwd.max(axis=1))
+    tol = 4.0 * np.sqrt(size2) * tie_length(xy)  # |d1^2 - d2^2| = |d1 - d2| (d1 + d2)
+    diff = fwd - bwd
+    big = np.abs(diff) > tol[:, None]
+    first = big.argmax(axis=1)
+    return big.any(axis=1) & (diff[np.arange(m), first] > 0)
+
+
+def mirrored(xy):
+    """The mirror images ``(-x, y)`` of polygons (m, n, 2), counter-clockwise with the same first vertex:
+    vertex ``j`` is the image of vertex ``-j mod n`` (extended-boundary position ``p`` of the image is
+    position ``-p mod 2 n`` of the polygon)."""
+    xy = np.asarray(xy, dtype=np.float64)
+    n = xy.shape[1]
+    out = xy[:, (-np.arange(n)) % n].copy()
+    out[..., 0] *= -1.0
+    return out
 
 
 def _bits(a):
@@ -108,11 +210,80 @@ def _turn_ok(xy, a, b, c):
     return not (cross < 0 and cross * cross > CONVEX_TOL * CONVEX_TOL * (ex * ex + ey * ey) * (fx * fx + fy * fy))
 
 
+def _incircle(xy, u, v, a, b):
+    """In-circle determinants of point ``b`` against triangles ``(u, v, a)`` (index arrays), and the
+    largest distance from ``b`` to the triangle's corners (its scale)."""
+    P = [xy[i] - xy[b] for i in (u, v, a)]
+    l2 = [(p * p).sum(-1) for p in P]
+    det = (
+        P[0][..., 0] * (P[1][..., 1] * l2[2] - l2[1] * P[2][..., 1])
+        - P[0][..., 1] * (P[1][..., 0] * l2[2] - l2[1] * P[2][..., 0])
+        + l2[0] * (P[1][..., 0] * P[2][..., 1] - P[1][..., 1] * P[2][..., 0])
+    )
+    return det, np.sqrt(np.maximum(np.maximum(l2[0], l2[1]), l2[2]))
+
+
+def _canonical_cocircular(xy, tris, tie):
+    """The triangulation ``tris`` (t, 3) of a polygon with every co-circular quadrilateral (in-circle
+    test within the tie length ``tie``) split by the diagonal through its smallest vertex index.
+
+    Four co-circular points admit both diagonals in a Delaunay triangulation, and which one GEOS
+    returns depends on the coordinates' round-off; a rule by the cell's own vertex order (which moves
+    with the cell) makes the result a function of the geometry. Each flip lowers the sum of the
+    diagonals' smallest indices, so the loop ends.
+    """
+    t = len(tris)
+    if t < 2:
+        return tris
+    tri = tris.tolist()
+    where = {}
+    for k, (a, b, c) in enumerate(tri):
+        where[(a, b)], where[(b, c)], where[(c, a)] = (k, c), (k, a), (k, b)
+    diag = [(u, v) for (u, v) in where if u < v and (v, u) in where]
+    if not diag:
+        return tris
+    d = np.array(diag)
+    opp_a = np.array([where[e][1] for e in diag])
+    opp_b = np.array([where[(v, u)][1] for (u, v) in diag])
+    det, scale = _incircle(xy, d[:, 0], d[:, 1], opp_a, opp_b)
+    if not np.any(np.abs(det) <= 8.0 * scale**3 * tie):
+        return tris
+
+    def cross(o, p, q):
+        return (xy[p, 0] - xy[o, 0]) * (xy[q, 1] - xy[o, 1]) - (xy[p, 1] - xy[o, 1]) * (xy[q, 0] - xy[o, 0])
+
+    heap = sorted(diag)
+    for _ in range(10 * t + 10):
+        if not heap:
+            break
+        u, v = heapq.heappop(heap)
+        if (u, v) not in where or (v, u) not in where:
+            continue
+        (k1, a), (k2, b) = where[(u, v)], where[(v, u)]
+        if min(a, b) > min(u, v):
+            continue
+        dt, sc = _incircle(xy, u, v, a, b)
+        if abs(dt) > 8.0 * sc**3 * tie or cross(a, u, b) <= 0 or cross(b, v, a) <= 0:
+            continue
+        for e in ((u, v), (v, a), (a, u), (v, u), (u, b), (b, v)):
+            del where[e]
+        tri[k1], tri[k2] = [a, u, b], [b, v, a]
+        for k in (k1, k2):
+            x, y, z = tri[k]
+            where[(x, y)], where[(y, z)], where[(z, x)] = (k, z), (k, x), (k, y)
+        for p, q in ((u, b), (b, v), (v, a), (a, u)):
+            if (q, p) in where:
+                heapq.heappush(heap, (min(p, q), max(p, q)))
+    return np.array(tri, dtype=np.int64)
+
+
 def hertel_mehlhorn(xy, tris):
     """Merge triangles (t, 3) of a polygon into convex pieces; returns a list of vertex-index lists (CCW).
 
-    Diagonals are visited in the order of the triangles and their edges; a
-    diagonal is removed when the merged piece stays convex at both its ends.
+    Diagonals are visited in increasing order of their (smaller, larger) vertex index, the cell's own
+    order: the result depends on the triangulation and the vertex numbering, not on the order in
+    which the triangulation lists its triangles. A diagonal is removed when the merged piece stays
+    convex at both its ends.
     """
     pieces = {}
     where = {}  # directed edge -> id of the piece holding it
@@ -120,29 +291,25 @@ def hertel_mehlhorn(xy, tris):
         pieces[p] = t
         for k in range(3):
             where[(t[k], t[(k + 1) % 3])] = p
-    for t in tris.tolist():
-        for k in range(3):
-            u, v = t[k], t[(k + 1) % 3]
-            if u > v or (v, u) not in where:
-                continue  # boundary edge, or this diagonal's other visit
-            P, Q = where[(u, v)], where[(v, u)]
-            if P == Q:
-                continue
-            lp, lq = pieces[P], pieces[Q]
-            iv = lp.index(v)
-            prot = lp[iv:] + lp[:iv]  # v ... u
-            iu = lq.index(u)
-            qrot = lq[iu:] + lq[:iu]  # u ... v
-            # corners at u (prev in P, next in Q) and at v (prev in Q, next in P)
-            if not (_turn_ok(xy, prot[-2], u, qrot[1]) and _turn_ok(xy, qrot[-2], v, prot[1])):
-                continue
-            merged = prot + qrot[1:-1]
-            keep, drop = (P, Q) if len(lp) >= len(lq) else (Q, P)
-            ld = pieces.pop(drop)
-            pieces[keep] = merged
-            for a, b in zip(ld, ld[1:] + ld[:1]):  # relabel only the smaller piece's edges
-                where[(a, b)] = keep
-            del where[(u, v)], where[(v, u)]
+    for u, v in sorted((u, v) for (u, v) in where if u < v and (v, u) in where):
+        P, Q = where[(u, v)], where[(v, u)]
+        if P == Q:
+            continue
+        lp, lq = pieces[P], pieces[Q]
+        iv = lp.index(v)
+        prot = lp[iv:] + lp[:iv]  # v ... u
+        iu = lq.index(u)
+        qrot = lq[iu:] + lq[:iu]  # u ... v
+        # corners at u (prev in P, next in Q) and at v (prev in Q, next in P)
+        if not (_turn_ok(xy, prot[-2], u, qrot[1]) and _turn_ok(xy, qrot[-2], v, prot[1])):
+            continue
+        merged = prot + qrot[1:-1]
+        keep, drop = (P, Q) if len(lp) >= len(lq) else (Q, P)
+        ld = pieces.pop(drop)
+        pieces[keep] = merged
+        for a, b in zip(ld, ld[1:] + ld[:1]):  # relabel only the smaller piece's edges
+            where[(a, b)] = keep
+        del where[(u, v)], where[(v, u)]
     return [pieces[k] for k in sorted(pieces)]
 
 
@@ -161,13 +328,45 @@ def convex_pieces(xy):
 
 
 def convex_pieces_batch(polys):
-    """:func:`convex_pieces` of many polygons (one GEOS call for all triangulations)."""
+    """:func:`convex_pieces` of many polygons (one GEOS call for all triangulations).
+
+    The pieces are a function of each polygon's geometry and its own vertex order: it is triangulated
+    relative to its first vertex, in its canonical direction (:func:`mirror_first`), co-circular
+    quadrilaterals split by the rule of the vertex order (:func:`_canonical_cocircular`), diagonals
+    merged in that order; each piece starts at its smallest vertex in the canonical direction, and the
+    pieces are listed by their sorted vertices. So a similar polygon (a mirrored one included, whose
+    vertex order is reversed) gets the similar pieces.
+    """
+    polys = [np.asarray(p, dtype=np.float64) for p in polys]
+    m = len(polys)
+    sizes = np.array([len(p) for p in polys], dtype=np.int64)
+    flip = np.zeros(m, dtype=bool)
+    tie = np.zeros(m)
+    for k in np.unique(sizes):  # a few distinct vertex counts
+        ids = np.flatnonzero(sizes == k)
+        X = np.stack([polys[i] for i in ids])
+        flip[ids] = mirror_first(X)
+        tie[ids] = tie_length(X)
+    work = []
+    for i, p in enumerate(polys):
+        q = p - p[0] if len(p) else p
+        work.append(mirrored(q[None])[0] if flip[i] else q)
     out = []
-    for xy, tris in zip(polys, triangulate_indices(polys)):
+    for i, (xy, tris) in enumerate(zip(work, triangulate_indices(work))):
+        n = len(xy)
         if tris is None:
-            out.append([np.arange(len(xy))])
+            out.append([np.arange(n)])
             continue
-        out.append([np.asarray(p, dtype=np.int64) for p in hertel_mehlhorn(xy, tris)])
+        tris = _canonical_cocircular(xy, tris, tie[i])
+        res = []
+        for pc in sorted(hertel_mehlhorn(xy, tris), key=sorted):
+            pc = np.asarray(pc, dtype=np.int64)
+            pc = np.roll(pc, -int(np.argmin(pc)))
+            if flip[i]:  # back to the polygon's own numbering, counter-clockwise, same first vertex
+                pc = (-pc) % n
+                pc = np.concatenate([pc[:1], pc[1:][::-1]])
+            res.append(pc)
+        out.append(res)
     return out
 
 

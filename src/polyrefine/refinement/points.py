@@ -31,6 +31,7 @@ from math import comb
 import numpy as np
 
 from ..errors import InputError
+from .decompose import first_best, tie_length
 
 __all__ = [
     "EXACT_LIMIT",
@@ -191,7 +192,9 @@ def _exact(xy, lp):
     for s in range(0, m, chunk):
         D = _pair_distances(xy[s : s + chunk], ia, ib)  # (c, n (n - 1) / 2)
         score = D[:, pairs].sum(-1)  # (c, C)
-        out[s : s + chunk] = subsets[np.argmax(score, axis=1)]
+        # ties (a symmetric cell, round-off of a similar one) go to the first subset in the cell's order
+        tol = pairs.shape[1] * tie_length(xy[s : s + chunk])
+        out[s : s + chunk] = subsets[first_best(score, tol)]
     return out
 
 
@@ -206,10 +209,11 @@ def _heuristic(xy, lp, starts=32):
     Cost O(R n lp) memory and O(R n lp) time per swap round (R = starts + 1
     problems per polygon): only the distances from the ``lp`` chosen vertices
     to all ``n`` are formed, never the (n, n) matrix per problem (the diameter
-    seed uses one (n, n) pass per polygon, chunked). The result is the one of
-    the former full-matrix search (same candidates in the same order, same
-    arithmetic, same tie-breaking: smallest chosen vertex, then smallest new
-    vertex); a 3000-vertex polygon with lp = 8 went from 85 s to under 0.2 s.
+    seed uses one (n, n) pass per polygon, chunked); a 3000-vertex polygon with
+    lp = 8 takes under 0.2 s. Values within the tie length
+    (:func:`.decompose.tie_length`, times the number of distances summed)
+    count as equal: a tie goes to the smallest chosen vertex, then the
+    smallest new vertex, and a swap must gain more than that.
     """
     m, n, _ = xy.shape
     x, y = xy[..., 0], xy[..., 1]
@@ -220,6 +224,7 @@ def _heuristic(xy, lp, starts=32):
     M = m * R
     rows = np.arange(M)
     poly = rows // R
+    tie = tie_length(xy)[poly]  # ties within this go to the first vertex in the cell's order
     seed = np.empty((m, R), dtype=np.int64)
     seed[:, 0] = _diameter_end(xy)
     seed[:, 1:] = first
@@ -238,7 +243,7 @@ def _heuristic(xy, lp, starts=32):
     Dsel[:, 0] = dist_from(seed)
     S = Dsel[:, 0].copy()
     for j in range(1, lp):
-        v = np.where(chosen, -np.inf, S).argmax(axis=1)
+        v = first_best(np.where(chosen, -np.inf, S), j * tie)
         chosen[rows, v] = True
         sel[:, j] = v
         Dsel[:, j] = dist_from(v)
@@ -250,9 +255,9 @@ def _heuristic(xy, lp, starts=32):
         Dx = np.take_along_axis(Dsel, order[:, :, None], axis=1)  # (M, lp, n)
         gain = S[:, None, :] - Dx - np.take_along_axis(S, xs, axis=1)[:, :, None]
         gain[np.broadcast_to(chosen[:, None, :], gain.shape)] = -np.inf
-        best = gain.reshape(M, -1).argmax(axis=1)
+        tol = 4 * lp * tie  # a gain must exceed the round-off of the sums it compares
+        best = first_best(gain.reshape(M, -1), tol)
         g = gain.reshape(M, -1)[rows, best]
-        tol = 1e-12 * np.maximum(1.0, S.max(axis=1))
         act = np.flatnonzero(g > tol)
         if len(act) == 0:
             break
@@ -266,7 +271,7 @@ def _heuristic(xy, lp, starts=32):
         sel[act, slot] = v
         Dsel[act, slot] = Dv
     score = np.where(chosen, S, 0.0).sum(axis=1).reshape(m, R)
-    pick = np.arange(m) * R + score.argmax(axis=1)
+    pick = np.arange(m) * R + first_best(score, lp * (lp - 1) * tie_length(xy))
     return np.sort(np.nonzero(chosen[pick])[1].reshape(m, lp), axis=1)
 
 
@@ -287,7 +292,7 @@ def _diameter_end(xy):
             p = xy[i, h]
             dx = p[:, None, 0] - p[None, :, 0]
             dy = p[:, None, 1] - p[None, :, 1]
-            out[i] = h[np.sqrt(dx * dx + dy * dy).max(axis=1).argmax()]
+            out[i] = h[first_best(np.sqrt(dx * dx + dy * dy).max(axis=1)[None], tie_length(xy[i : i + 1]))[0]]
         return out
     x, y = xy[..., 0], xy[..., 1]
     rowmax = np.empty((m, n))
@@ -296,7 +301,7 @@ def _diameter_end(xy):
         dx = x[:, r0 : r0 + rb, None] - x[:, None, :]
         dy = y[:, r0 : r0 + rb, None] - y[:, None, :]
         rowmax[:, r0 : r0 + rb] = np.sqrt(dx * dx + dy * dy).max(axis=2)
-    return rowmax.argmax(axis=1)
+    return first_best(rowmax, 2 * tie_length(xy))
 
 
 def refinement_points(xy, approx, center):
@@ -376,6 +381,8 @@ def _refinement_points(xy, approx, center):
     tgt = target[rows, ext_owner]  # (m, 2n, 2)
     dist = np.hypot(*(ext - tgt).transpose(2, 0, 1))
     dist[~cand] = np.inf
-    # per chain argmin: mask (m, lp, 2n)
+    # per chain argmin: mask (m, lp, 2n); candidates equally near (to the tie length) go to the first
+    # position in the cell's order
     full = np.where(np.repeat(own, 2, axis=2), dist[:, None, :], np.inf)
-    return full.argmin(axis=2)
+    tol = np.repeat(4 * tie_length(xy), lp)
+    return first_best(full.reshape(m * lp, 2 * n), tol, largest=False).reshape(m, lp)
