@@ -9,7 +9,9 @@ and every cell is the same cycle of matched points. It prints the share per clas
     python benchmarks/equivariance.py                      # the default classifier and cnn4-ranked
     python benchmarks/equivariance.py --classifiers cnn4 --orders sequential simultaneous
 
-``--strategies mp`` adds MP (which must be equivariant under every T).
+``--strategies mp`` adds MP (which must be equivariant under every T), and
+``--strategies mp --transforms rot0.3 rot1`` turns by arbitrary angles (MP only: a classifier's labels need
+not be invariant under them).
 """
 
 from __future__ import annotations
@@ -40,6 +42,12 @@ TRANSFORMS = {
     "scale1e3+shift1e4": (np.eye(2), 1e3, 1e4),
     "scale1e-3": (np.eye(2), 1e-3, 0.0),
 }
+ANGLES = {"rot0.3": 0.3, "rot1": 1.0}
+"""Turns by arbitrary angles (radians): only MP is asked to commute with them (``--transforms rot0.3 rot1
+--strategies mp``); a classifier's labels need not be invariant under them."""
+for _name, _a in ANGLES.items():
+    TRANSFORMS[_name] = (np.array([[np.cos(_a), -np.sin(_a)], [np.sin(_a), np.cos(_a)]]), 1.0, 0.0)
+DEFAULT_TRANSFORMS = [t for t in TRANSFORMS if t not in ANGLES]
 
 
 def transform(mesh, matrix, scale, shift):
@@ -112,7 +120,7 @@ def main(argv=None):
     )
     ap.add_argument("--strategies", nargs="+", default=["cnn-mp", "cnn-rp"])
     ap.add_argument("--orders", nargs="+", default=["sequential"])
-    ap.add_argument("--transforms", nargs="+", default=list(TRANSFORMS), choices=list(TRANSFORMS))
+    ap.add_argument("--transforms", nargs="+", default=DEFAULT_TRANSFORMS, choices=list(TRANSFORMS))
     args = ap.parse_args(argv)
     grids = cases()
     t0 = time.perf_counter()

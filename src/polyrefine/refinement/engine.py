@@ -102,7 +102,7 @@ from ..mesh import PolyMesh
 from ..ragged import Ragged, offsets_from_sizes
 from .children import _centres, _checked
 from .decompose import convex_pieces_batch, diameters
-from .validity import _MESH_SCALE, SHRINK, SHRINK_DIRECT, _polygon_diameters, _real_refinement, _shrinks
+from .validity import _MESH_SCALE, SHRINK, SHRINK_DIRECT, SHRINK_RTOL, _polygon_diameters, _real_refinement, _shrinks
 
 log = logging.getLogger(__name__)
 
@@ -745,7 +745,8 @@ class Engine:
             # docs/design.md#shrink-rule: every child at most SHRINK x the parent's diameter, no piece left whole
             cd = diameters(sub.coords(lkeys), loffs)
             pd = diameters(lxy, lstart)
-            fail = np.bincount(cown, weights=(cd > SHRINK * pd[cown]).astype(float), minlength=len(todo)) > 0
+            over = cd > SHRINK * (1.0 + SHRINK_RTOL) * pd[cown]
+            fail = np.bincount(cown, weights=over.astype(float), minlength=len(todo)) > 0
             fail |= kept_par
             if fail.any():
                 keep_child = ~fail[cown]

@@ -15,7 +15,9 @@ Two steps:
    ``b``: the vertices strictly inside the chain and the midpoints of its
    edges. The chosen candidate is the one nearest to the point where the ray
    from the centre through the midpoint of ``(a, b)`` first meets the chain
-   (nearest to the midpoint itself if the ray misses the chain).
+   (nearest to the midpoint itself if the ray misses the chain, or if the
+   midpoint is the centre). Ties (:func:`.decompose.tie_length`) go to the
+   first position in the polygon's order.
 
 Points on the boundary are named by their position on the *extended
 boundary*: ``2 n`` positions, ``2 k`` being vertex ``k`` and ``2 k + 1`` the
@@ -361,6 +363,10 @@ def _refinement_points(xy, approx, center):
         s_ray = (w[..., 0] * e[..., 1] - w[..., 1] * e[..., 0]) / den
         u = (w[..., 0] * dk[..., 1] - w[..., 1] * dk[..., 0]) / den
     hit = (den != 0) & (u >= 0) & (u <= 1) & (s_ray > 0) & np.isfinite(s_ray)
+    # a midpoint at the centre (within the tie length: the diagonal of a rectangle) gives no ray: its
+    # direction would be round-off
+    tie = tie_length(xy)
+    hit &= np.hypot(dk[..., 0], dk[..., 1]) > 4 * tie[:, None]
     s_ray = np.where(hit, s_ray, np.inf)
     # first hit along each chain's ray
     own = owner[:, None, :] == np.arange(lp)[None, :, None]  # (m, lp, n)
@@ -384,5 +390,5 @@ def _refinement_points(xy, approx, center):
     # per chain argmin: mask (m, lp, 2n); candidates equally near (to the tie length) go to the first
     # position in the cell's order
     full = np.where(np.repeat(own, 2, axis=2), dist[:, None, :], np.inf)
-    tol = np.repeat(4 * tie_length(xy), lp)
+    tol = np.repeat(4 * tie, lp)
     return first_best(full.reshape(m * lp, 2 * n), tol, largest=False).reshape(m, lp)

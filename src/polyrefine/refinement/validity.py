@@ -37,6 +37,7 @@ __all__ = [
     "THIN",
     "SHRINK",
     "SHRINK_DIRECT",
+    "SHRINK_RTOL",
     "area_tolerance",
 ]
 
@@ -231,6 +232,10 @@ SHRINK_DIRECT = 0.75**0.5
 """A non-convex parent keeps its strategy's own children only if each has at most this fraction of
 its diameter (docs/design.md#shrink-rule): sqrt(0.75), so that two such steps shrink to 0.75."""
 
+SHRINK_RTOL = 1e-9
+"""Relative round-off allowed in every shrink comparison (a child of exactly 0.75 of its parent, as the
+quarter points of a rectangle give, passes however the mesh is scaled or turned)."""
+
 
 def _shrinks(xy, ch, rows, factor):
     """Per parent ``rows`` of ``ch`` (polygons ``xy`` (len(rows), n, 2)): every child at most ``factor`` x its diameter."""
@@ -243,7 +248,8 @@ def _shrinks(xy, ch, rows, factor):
     cd = diameters(ch.child_xy[index], sub.offsets)
     pd = diameters(xy.reshape(-1, 2), np.arange(0, m * n + 1, n))
     par = pos[ch.child_parent[sel]]
-    return np.bincount(par, weights=(cd > factor * pd[par]).astype(float), minlength=m) == 0
+    over = cd > factor * (1.0 + SHRINK_RTOL) * pd[par]
+    return np.bincount(par, weights=over.astype(float), minlength=m) == 0
 
 
 def _polygon_diameters(xy):
@@ -278,7 +284,7 @@ def _real_refinement(ch, rows, diameter):
         par = pos[ch.child_parent[sel]]
     start = coffs[:-1]
     ext = np.maximum.reduceat(cxy, start, axis=0) - np.minimum.reduceat(cxy, start, axis=0)
-    bound = SHRINK * diameter[par]
+    bound = SHRINK * (1.0 + SHRINK_RTOL) * diameter[par]
     over = ext[:, 0] ** 2 + ext[:, 1] ** 2 > bound * bound
     unsure = np.flatnonzero(over)
     if len(unsure):

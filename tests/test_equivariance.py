@@ -1,0 +1,189 @@
+"""Refinement is a function of the geometry: ``refine(T(m)) == T(refine(m))`` cell for cell, numbering aside.
+
+T runs over the square's eight symmetries composed with similarities (scale 1e-6..1e6, shifts up to 1e7
+times the mesh size) for every generator, every strategy and both orders, with classifiers whose labels
+are themselves invariant under T (``cnn4-ranked``, and a user classifier that labels by vertex count);
+MP, which needs no classifier, also under turns by arbitrary angles. A mirror reverses each cell's
+vertex order keeping its first vertex (the cell's own order moves with it), so the engine's
+tie-breaks are tested too. Meshes are compared to round-off: every used point of one lies within the
+coordinates' rounding of a point of the other, and every cell is the same cycle of matched points.
+Derandomized hypothesis examples (no database), so CI cannot flake.
+"""
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from scipy.spatial import cKDTree
+
+import polyrefine as pr
+from polyrefine import io
+
+REAL = Path(
+    os.environ.get("POLYREFINE_REAL_MESHES", Path(__file__).resolve().parents[2] / "shared" / "meshes" / "real")
+)
+REAL_FILES = sorted(REAL.glob("*.npz")) if REAL.is_dir() else []
+needs_real = pytest.mark.skipif(not REAL_FILES, reason=f"real-mesh folder {REAL} absent (it lives in ../shared)")
+
+ROT90 = np.array([[0.0, -1.0], [1.0, 0.0]])
+MIRROR = np.array([[-1.0, 0.0], [0.0, 1.0]])
+D4 = [np.linalg.matrix_power(ROT90, k) @ f for f in (np.eye(2), MIRROR) for k in range(4)]
+STRATEGIES = ["mp", "cnn-mp", "cnn-rp"]
+ORDERS = ["sequential", "simultaneous"]
+GENERATORS = sorted({id(f): name for name, f in pr.meshes.GENERATORS.items()}.values())  # aliases once
+
+
+class VertexCountLabels:
+    """A user classifier invariant under every similarity: a label from the vertex count alone."""
+
+    def predict(self, polygons):
+        n = np.array([len(p) for p in polygons])
+        return np.minimum(n, 3 + n % 4)
+
+
+def transform(mesh, matrix, scale=1.0, shift=(0.0, 0.0)):
+    """``x -> scale * matrix @ x + shift``; a reflection reverses every cell, keeping its first vertex."""
+    pts = scale * (mesh.points @ np.asarray(matrix).T) + np.asarray(shift)
+    conn, offs = mesh.connectivity, mesh.offsets
+    if np.linalg.det(matrix) < 0:
+        sizes = np.diff(offs)
+        cell = np.repeat(np.arange(len(sizes)), sizes)
+        j = np.arange(len(conn)) - offs[cell]
+        conn = conn[offs[cell] + (sizes[cell] - j) % sizes[cell]]
+    return pr.PolyMesh(pts, (conn, offs))
+
+
+def _cycles(conn, offs):
+    out = []
+    for c in range(len(offs) - 1):
+        cyc = conn[offs[c] : offs[c + 1]]
+        out.append(tuple(np.roll(cyc, -int(np.argmin(cyc))).tolist()))
+    return sorted(out)
+
+
+def assert_same_cells(a, b, rtol=1e-9, ulps=256):
+    """Meshes ``a`` and ``b`` have the same cells up to numbering, points matched to round-off (``rtol`` of
+    the mesh size plus ``ulps`` of the largest coordinate)."""
+    assert a.n_cells == b.n_cells, f"{a.n_cells} != {b.n_cells} cells"
+    ua, ub = np.unique(a.connectivity), np.unique(b.connectivity)
+    assert len(ua) == len(ub), f"{len(ua)} != {len(ub)} points"
+    size = np.ptp(b.points[ub], axis=0).max()
+    tol = rtol * size + ulps * np.finfo(float).eps * np.abs(b.points[ub]).max()
+    dist, idx = cKDTree(b.points[ub]).query(a.points[ua])
+    assert dist.max() <= tol, f"{int((dist > tol).sum())} points unmatched (worst {dist.max() / size:.1e} of the size)"
+    amap = np.full(a.n_points, -1, dtype=np.int64)
+    amap[ua] = ub[idx]
+    ca, cb = _cycles(amap[a.connectivity], a.offsets), _cycles(b.connectivity, b.offsets)
+    assert ca == cb, f"{len(set(ca) ^ set(cb)) // 2} cells differ"
+
+
+def check_equivariant(mesh, strategy, order, classifier, matrix, scale=1.0, shift=(0.0, 0.0)):
+    ref = pr.refine(mesh, strategy, classifier=classifier, order=order)
+    moved = transform(mesh, matrix, scale, shift)
+    got = pr.refine(moved, strategy, classifier=classifier, order=order)
+    assert got.is_valid()
+    assert_same_cells(got, transform(ref, matrix, scale, shift))
+
+
+def _generated(name, n, seed):
+    if name == "triangles":
+        return pr.meshes.generate(name, n=max(2, n // 8), rng=seed)
+    if name == "nonconvex":
+        return pr.meshes.generate(name, n=max(2, n // 10), rng=seed)
+    return pr.meshes.generate(name, n=n, rng=seed)
+
+
+def test_the_test_sees_a_difference():
+    """The comparison fails on meshes that differ by one moved point or by one other cell."""
+    m = pr.meshes.voronoi(20, rng=1)
+    r = pr.refine(m, "mp")
+    moved = pr.PolyMesh(r.points + np.where(np.arange(r.n_points)[:, None] == 5, 1e-6, 0.0), r.cells())
+    with pytest.raises(AssertionError, match="unmatched"):
+        assert_same_cells(moved, r)
+    with pytest.raises(AssertionError):
+        assert_same_cells(pr.refine(m, "cnn-mp", classifier=VertexCountLabels()), r)
+    # a plain rotation of the input cell order would not be caught without reversing mirrored cells
+    assert_same_cells(transform(r, D4[5]), transform(r, D4[5]))
+
+
+def test_symmetric_cells_ties():
+    """A rectangle with hanging nodes (a tie between its triangles and at its centre) under all eight
+    symmetries, scaled and shifted: the same children wherever it sits."""
+    xy = np.array([[0, 0], [4, 0], [4, 1], [3, 1], [2, 1], [1.5, 1], [1, 1], [0.5, 1], [0, 1]], float) / 32
+    m = pr.PolyMesh(xy, [np.arange(len(xy))])
+    for strategy in STRATEGIES:
+        for matrix in D4:
+            for scale, shift in ((1.0, 0.0), (1e-3, 0.0), (1e3, 1e4), (1e-6, 1e7 * 1e-6 * 0.125)):
+                check_equivariant(m, strategy, "sequential", VertexCountLabels(), matrix, scale, (shift, -shift))
+
+
+def test_nonconvex_fallback_pieces():
+    """The paper's chevron grid goes through the convex-decomposition fallback (co-circular triangles,
+    symmetric pieces): equivariant under the square's symmetries and similarities."""
+    m = pr.meshes.paper_meshes()["nonconvex"]
+    for strategy in ("cnn-mp", "cnn-rp"):
+        for matrix in (D4[4], D4[5], D4[1]):
+            check_equivariant(m, strategy, "sequential", "cnn4-ranked", matrix)
+        check_equivariant(m, strategy, "sequential", "cnn4-ranked", np.eye(2), 1e-3)
+        check_equivariant(m, strategy, "simultaneous", "cnn4-ranked", np.eye(2), 1e3, (1e4, 1e4))
+
+
+@settings(max_examples=30, deadline=None, derandomize=True, database=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    name=st.sampled_from(GENERATORS),
+    n=st.integers(8, 30),
+    seed=st.integers(0, 1000),
+    strategy=st.sampled_from(STRATEGIES),
+    order=st.sampled_from(ORDERS),
+    sym=st.integers(0, 7),
+    log_scale=st.floats(-6, 6),
+    shift=st.tuples(st.floats(-1e7, 1e7), st.floats(-1e7, 1e7)),
+    ranked=st.booleans(),
+)
+def test_generators_similarity(name, n, seed, strategy, order, sym, log_scale, shift, ranked):
+    m = _generated(name, n, seed)
+    scale = 10.0**log_scale
+    size = np.ptp(m.points, axis=0).max()
+    clf = "cnn4-ranked" if ranked else VertexCountLabels()
+    check_equivariant(m, strategy, order, clf, D4[sym], scale, np.asarray(shift) * scale * size)
+
+
+@settings(max_examples=12, deadline=None, derandomize=True, database=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    name=st.sampled_from(GENERATORS),
+    seed=st.integers(0, 1000),
+    order=st.sampled_from(ORDERS),
+    angle=st.floats(0.0, 2 * np.pi),
+    log_scale=st.floats(-3, 3),
+)
+def test_mp_any_angle(name, seed, order, angle, log_scale):
+    m = _generated(name, 20, seed)
+    c, s = np.cos(angle), np.sin(angle)
+    check_equivariant(m, "mp", order, None, np.array([[c, -s], [s, c]]), 10.0**log_scale, (0.3, -0.7))
+
+
+@needs_real
+@pytest.mark.parametrize("path", REAL_FILES, ids=[f.stem for f in REAL_FILES])
+def test_real_meshes_mirror(path):
+    """Every shared mesh, CNN-RP with cnn4-ranked, sequential order, under the transpose (a mirror)."""
+    check_equivariant(io.read(path), "cnn-rp", "sequential", "cnn4-ranked", D4[5])
+
+
+@pytest.mark.slow
+@needs_real
+@pytest.mark.parametrize("path", REAL_FILES, ids=[f.stem for f in REAL_FILES])
+@pytest.mark.parametrize("strategy", STRATEGIES)
+@pytest.mark.parametrize("order", ORDERS)
+def test_real_meshes_all(path, strategy, order):
+    """Every shared mesh, strategy and order under a mirror, a turn with a scale and a far shift."""
+    m = io.read(path)
+    size = np.ptp(m.points, axis=0).max()
+    clf = "cnn4-ranked"
+    check_equivariant(m, strategy, order, clf, D4[4])
+    check_equivariant(m, strategy, order, clf, D4[1], 1e-3, (1e4 * 1e-3 * size, 0.0))
+    check_equivariant(m, strategy, order, VertexCountLabels(), D4[7], 1e6, (1e7 * 1e6 * size, -3e6 * 1e6 * size))
+    if strategy == "mp":
+        check_equivariant(m, strategy, order, None, np.array([[np.cos(0.3), -np.sin(0.3)], [np.sin(0.3), np.cos(0.3)]]))
