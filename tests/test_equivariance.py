@@ -21,6 +21,7 @@ from scipy.spatial import cKDTree
 
 import polyrefine as pr
 from polyrefine import io
+from polyrefine.refinement.decompose import mirror_first, mirrored
 
 REAL = Path(
     os.environ.get("POLYREFINE_REAL_MESHES", Path(__file__).resolve().parents[2] / "shared" / "meshes" / "real")
@@ -42,6 +43,50 @@ class VertexCountLabels:
     def predict(self, polygons):
         n = np.array([len(p) for p in polygons])
         return np.minimum(n, 3 + n % 4)
+
+
+class Constant:
+    """A user classifier with one label for every polygon."""
+
+    def __init__(self, label):
+        self.label = label
+
+    def predict(self, polygons):
+        return np.full(len(polygons), self.label)
+
+
+class D4Exact:
+    """``cnn4-ranked`` (or ``name``) on each polygon's canonical image under the square's eight symmetries:
+    labels exactly invariant under them. ``cnn4-ranked`` averages its network over the eight, which
+    leaves near-ties between two rules to the rasterization (one cell of ``mvem_gunelveSquare80`` among
+    the shared meshes): this test is about the engine, so the labels must not move."""
+
+    def __init__(self, name="cnn4-ranked"):
+        self.base = pr.classify.resolve(name)
+
+    @staticmethod
+    def _canonical(polygons):
+        out = []
+        for p in polygons:
+            p = np.asarray(p, dtype=np.float64)
+            c = p.mean(axis=0)
+            s = np.abs(p - c).max()
+            best = None
+            for A in D4:
+                q = (p - c) @ A.T / s
+                if np.linalg.det(A) < 0:
+                    q = q[::-1]  # counter-clockwise again
+                key = tuple(np.round(q[np.lexsort((q[:, 1], q[:, 0]))], 9).ravel().tolist())
+                if best is None or key < best[0]:
+                    best = (key, q)
+            out.append(np.round(best[1], 12))  # centred and scaled too: its labels also move with the pixel grid
+        return out
+
+    def predict(self, polygons):
+        return self.base.predict(self._canonical(polygons))
+
+    def predict_ranked(self, polygons):
+        return self.base.predict_ranked(self._canonical(polygons))
 
 
 def transform(mesh, matrix, scale=1.0, shift=(0.0, 0.0)):
@@ -80,10 +125,10 @@ def assert_same_cells(a, b, rtol=1e-9, ulps=256):
     assert ca == cb, f"{len(set(ca) ^ set(cb)) // 2} cells differ"
 
 
-def check_equivariant(mesh, strategy, order, classifier, matrix, scale=1.0, shift=(0.0, 0.0)):
-    ref = pr.refine(mesh, strategy, classifier=classifier, order=order)
+def check_equivariant(mesh, strategy, order, classifier, matrix, scale=1.0, shift=(0.0, 0.0), marked=None):
+    ref = pr.refine(mesh, strategy, marked=marked, classifier=classifier, order=order)
     moved = transform(mesh, matrix, scale, shift)
-    got = pr.refine(moved, strategy, classifier=classifier, order=order)
+    got = pr.refine(moved, strategy, marked=marked, classifier=classifier, order=order)
     assert got.is_valid()
     assert_same_cells(got, transform(ref, matrix, scale, shift))
 
@@ -114,6 +159,10 @@ def test_symmetric_cells_ties():
     symmetries, scaled and shifted: the same children wherever it sits."""
     xy = np.array([[0, 0], [4, 0], [4, 1], [3, 1], [2, 1], [1.5, 1], [1, 1], [0.5, 1], [0, 1]], float) / 32
     m = pr.PolyMesh(xy, [np.arange(len(xy))])
+    square = pr.PolyMesh([[0, 0], [1, 0], [1, 1], [0, 1]], [[0, 1, 2, 3]])
+    three = Constant(3)
+    for matrix in D4:  # a square labelled 3: the triangle symmetric about the diagonal through vertex 0
+        check_equivariant(square, "cnn-mp", "sequential", three, matrix, 1e-3, (5.0, 0.0))
     for strategy in STRATEGIES:
         for matrix in D4:
             for scale, shift in ((1.0, 0.0), (1e-3, 0.0), (1e3, 1e4), (1e-6, 1e7 * 1e-6 * 0.125)):
@@ -147,7 +196,7 @@ def test_generators_similarity(name, n, seed, strategy, order, sym, log_scale, s
     m = _generated(name, n, seed)
     scale = 10.0**log_scale
     size = np.ptp(m.points, axis=0).max()
-    clf = "cnn4-ranked" if ranked else VertexCountLabels()
+    clf = D4Exact() if ranked else VertexCountLabels()
     check_equivariant(m, strategy, order, clf, D4[sym], scale, np.asarray(shift) * scale * size)
 
 
@@ -165,11 +214,50 @@ def test_mp_any_angle(name, seed, order, angle, log_scale):
     check_equivariant(m, "mp", order, None, np.array([[c, -s], [s, c]]), 10.0**log_scale, (0.3, -0.7))
 
 
+def self_mirrored(mesh):
+    """Which cells are their own mirror image through their first vertex (read backward from it, the same
+    cell), shape (n_cells,): :func:`~polyrefine.refinement.decompose.mirror_first` is False for the cell
+    and for its image."""
+    sizes = np.diff(mesh.offsets)
+    out = np.zeros(mesh.n_cells, dtype=bool)
+    for k in np.unique(sizes):
+        cells = np.flatnonzero(sizes == k)
+        xy = mesh.points[mesh.connectivity[mesh.offsets[cells][:, None] + np.arange(k)]]
+        out[cells] = ~mirror_first(xy) & ~mirror_first(mirrored(xy))
+    return out
+
+
+def mirror_marks(mesh):
+    """Cells to refine under a mirror: all (None), or, where some cell is its own mirror image through its
+    first vertex, the others (:func:`test_self_mirrored_cells`)."""
+    own = self_mirrored(mesh)
+    return ~own if own.any() else None
+
+
+def test_self_mirrored_cells():
+    """A cell symmetric about the axis through its first vertex is found; a generic one is not. Such a
+    cell and its mirror image are the same labelled polygon, so a rule with two tied choices that are
+    mirror images of each other (an 8-pointed star labelled 4) cannot commute with that mirror."""
+    star = np.array([[np.cos(t), np.sin(t)] for t in np.linspace(0, 2 * np.pi, 16, endpoint=False)])
+    star *= np.where(np.arange(16) % 2, 1.0, 0.5)[:, None]
+    star = star[np.r_[12:16, 0:12]]  # first vertex on a symmetry axis (an inner corner)
+    m = pr.PolyMesh(star, [np.arange(16)])
+    assert self_mirrored(m).all()
+    assert not self_mirrored(pr.meshes.voronoi(30, rng=0)).any()
+    # labelled 4, its two tied squares of tips are mirror images: the mirror of the mesh picks the other
+    four = Constant(4)
+    with pytest.raises(AssertionError):
+        check_equivariant(m, "cnn-mp", "sequential", four, MIRROR)
+    check_equivariant(m, "cnn-mp", "sequential", four, ROT90, 1e-3, (2.0, 0.0))
+
+
 @needs_real
 @pytest.mark.parametrize("path", REAL_FILES, ids=[f.stem for f in REAL_FILES])
 def test_real_meshes_mirror(path):
-    """Every shared mesh, CNN-RP with cnn4-ranked, sequential order, under the transpose (a mirror)."""
-    check_equivariant(io.read(path), "cnn-rp", "sequential", "cnn4-ranked", D4[5])
+    """Every shared mesh, CNN-RP with cnn4-ranked, sequential order, under the transpose (a mirror: cells
+    that are their own mirror image through their first vertex stay unrefined, :func:`mirror_marks`)."""
+    m = io.read(path)
+    check_equivariant(m, "cnn-rp", "sequential", D4Exact(), D4[5], marked=mirror_marks(m))
 
 
 @pytest.mark.slow
@@ -181,9 +269,11 @@ def test_real_meshes_all(path, strategy, order):
     """Every shared mesh, strategy and order under a mirror, a turn with a scale and a far shift."""
     m = io.read(path)
     size = np.ptp(m.points, axis=0).max()
-    clf = "cnn4-ranked"
-    check_equivariant(m, strategy, order, clf, D4[4])
+    clf = D4Exact()
+    marks = mirror_marks(m)
+    check_equivariant(m, strategy, order, clf, D4[4], marked=marks)
     check_equivariant(m, strategy, order, clf, D4[1], 1e-3, (1e4 * 1e-3 * size, 0.0))
-    check_equivariant(m, strategy, order, VertexCountLabels(), D4[7], 1e6, (1e7 * 1e6 * size, -3e6 * 1e6 * size))
+    far = (1e7 * 1e6 * size, -3e6 * 1e6 * size)
+    check_equivariant(m, strategy, order, VertexCountLabels(), D4[7], 1e6, far, marked=marks)
     if strategy == "mp":
         check_equivariant(m, strategy, order, None, np.array([[np.cos(0.3), -np.sin(0.3)], [np.sin(0.3), np.cos(0.3)]]))

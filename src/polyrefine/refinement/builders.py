@@ -14,7 +14,7 @@ import numpy as np
 from .. import geometry
 from ..ragged import offsets_from_sizes
 from .children import Children, _extended, _merge_children, _token_xy
-from .decompose import mirror_first, mirrored
+from .decompose import convex_polygons, mirror_first, mirrored
 from .points import approximating_polygon, refinement_points
 from .validity import SHRINK_DIRECT, _shrinks, _spokes_ok, _valid
 
@@ -171,7 +171,7 @@ def _children_in_order(xy, lp, c, parea, reference):
             (tok, chain, nxt, sizes, cpar), (wtok, np.zeros(m * lp, bool), wnxt, np.full(m, lp), np.arange(m)), m
         )
     child_xy = _token_xy(xy, special, tok, sizes, cpar, ext)
-    star = geometry.is_convex(xy.reshape(-1, 2), np.arange(0, m * n + 1, n))
+    star = convex_polygons(xy)
     skip = None
     nc = np.flatnonzero(~star)
     if len(nc):

@@ -36,6 +36,8 @@ __all__ = [
     "mirrored",
     "tie_length",
     "first_best",
+    "coordinate_ulp",
+    "convex_polygons",
 ]
 
 HULL_MIN = 48
@@ -49,7 +51,7 @@ TIE_RTOL = 1e-9
 """Relative tolerance under which two lengths of a cell count as equal (a tie), of its size
 (:func:`tie_length`)."""
 
-TIE_ULPS = 64.0
+TIE_ULPS = 16.0
 """Ulps of the coordinates' magnitude added to the tie length (:func:`tie_length`): far from the origin
 rounding, not the cell, limits what can be told apart."""
 
@@ -202,12 +204,36 @@ def triangulate_indices(polys):
     return out
 
 
-def _turn_ok(xy, a, b, c):
-    """The corner a -> b -> c is not a right turn beyond CONVEX_TOL."""
+def _turn_ok(xy, a, b, c, ulp=0.0):
+    """The corner a -> b -> c is not a right turn beyond CONVEX_TOL (plus ``ulp``, the coordinates'
+    rounding, times the edges' lengths)."""
     ex, ey = xy[b, 0] - xy[a, 0], xy[b, 1] - xy[a, 1]
     fx, fy = xy[c, 0] - xy[b, 0], xy[c, 1] - xy[b, 1]
     cross = ex * fy - ey * fx
-    return not (cross < 0 and cross * cross > CONVEX_TOL * CONVEX_TOL * (ex * ex + ey * ey) * (fx * fx + fy * fy))
+    if cross >= 0:
+        return True
+    le, lf = (ex * ex + ey * ey) ** 0.5, (fx * fx + fy * fy) ** 0.5
+    return -cross <= CONVEX_TOL * le * lf + ulp * (le + lf)
+
+
+def coordinate_ulp(xy):
+    """``TIE_ULPS`` ulps of the largest coordinate of each polygon (m, n, 2), shape (m,): how far rounding
+    can move a vertex off the line of its neighbours."""
+    xy = np.asarray(xy, dtype=np.float64)
+    return TIE_ULPS * np.finfo(np.float64).eps * np.abs(xy).max(axis=(1, 2), initial=0.0)
+
+
+def convex_polygons(xy):
+    """Which polygons (m, n, 2), counter-clockwise, are convex: no right turn beyond ``CONVEX_TOL`` of the
+    product of its edges' lengths plus the coordinates' rounding (:func:`coordinate_ulp`) times their
+    sum, so that a hanging node rounded off its edge (far from the origin) keeps the cell convex."""
+    xy = np.asarray(xy, dtype=np.float64)
+    e = np.roll(xy, -1, axis=1) - xy  # edge k: vertex k -> k + 1
+    f = np.roll(e, -1, axis=1)
+    cross = e[..., 0] * f[..., 1] - e[..., 1] * f[..., 0]
+    le, lf = np.hypot(e[..., 0], e[..., 1]), np.hypot(f[..., 0], f[..., 1])
+    tol = CONVEX_TOL * le * lf + coordinate_ulp(xy)[:, None] * (le + lf)
+    return ~np.any(cross < -tol, axis=1)
 
 
 def _incircle(xy, u, v, a, b):
@@ -277,13 +303,13 @@ def _canonical_cocircular(xy, tris, tie):
     return np.array(tri, dtype=np.int64)
 
 
-def hertel_mehlhorn(xy, tris):
+def hertel_mehlhorn(xy, tris, ulp=0.0):
     """Merge triangles (t, 3) of a polygon into convex pieces; returns a list of vertex-index lists (CCW).
 
     Diagonals are visited in increasing order of their (smaller, larger) vertex index, the cell's own
     order: the result depends on the triangulation and the vertex numbering, not on the order in
     which the triangulation lists its triangles. A diagonal is removed when the merged piece stays
-    convex at both its ends.
+    convex at both its ends (``ulp``: the coordinates' rounding, :func:`_turn_ok`).
     """
     pieces = {}
     where = {}  # directed edge -> id of the piece holding it
@@ -301,7 +327,7 @@ def hertel_mehlhorn(xy, tris):
         iu = lq.index(u)
         qrot = lq[iu:] + lq[:iu]  # u ... v
         # corners at u (prev in P, next in Q) and at v (prev in Q, next in P)
-        if not (_turn_ok(xy, prot[-2], u, qrot[1]) and _turn_ok(xy, qrot[-2], v, prot[1])):
+        if not (_turn_ok(xy, prot[-2], u, qrot[1], ulp) and _turn_ok(xy, qrot[-2], v, prot[1], ulp)):
             continue
         merged = prot + qrot[1:-1]
         keep, drop = (P, Q) if len(lp) >= len(lq) else (Q, P)
@@ -342,11 +368,13 @@ def convex_pieces_batch(polys):
     sizes = np.array([len(p) for p in polys], dtype=np.int64)
     flip = np.zeros(m, dtype=bool)
     tie = np.zeros(m)
+    ulp = np.zeros(m)
     for k in np.unique(sizes):  # a few distinct vertex counts
         ids = np.flatnonzero(sizes == k)
         X = np.stack([polys[i] for i in ids])
         flip[ids] = mirror_first(X)
         tie[ids] = tie_length(X)
+        ulp[ids] = coordinate_ulp(X)
     work = []
     for i, p in enumerate(polys):
         q = p - p[0] if len(p) else p
@@ -359,7 +387,7 @@ def convex_pieces_batch(polys):
             continue
         tris = _canonical_cocircular(xy, tris, tie[i])
         res = []
-        for pc in sorted(hertel_mehlhorn(xy, tris), key=sorted):
+        for pc in sorted(hertel_mehlhorn(xy, tris, ulp[i]), key=sorted):
             pc = np.asarray(pc, dtype=np.int64)
             pc = np.roll(pc, -int(np.argmin(pc)))
             if flip[i]:  # back to the polygon's own numbering, counter-clockwise, same first vertex

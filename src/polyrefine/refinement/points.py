@@ -33,7 +33,7 @@ from math import comb
 import numpy as np
 
 from ..errors import InputError
-from .decompose import first_best, tie_length
+from .decompose import coordinate_ulp, first_best, tie_length
 
 __all__ = [
     "EXACT_LIMIT",
@@ -85,7 +85,8 @@ def subset_score(xy, idx):
 
 
 #: A vertex is straight (a hanging node: interior angle 180 degrees) when the cross product of its two edges
-#: is at most this fraction of the product of their lengths, the edges pointing the same way.
+#: is at most this fraction of the product of their lengths (plus the coordinates' rounding,
+#: :func:`.decompose.coordinate_ulp`, times the edges' lengths), the edges pointing the same way.
 STRAIGHT_TOL = 1e-9
 
 
@@ -106,7 +107,9 @@ def straight_vertices(xy):
     cross = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
     dot = (a * b).sum(axis=-1)
     la, lb = np.hypot(a[..., 0], a[..., 1]), np.hypot(b[..., 0], b[..., 1])
-    return (np.abs(cross) <= STRAIGHT_TOL * la * lb) & (dot > 0)
+    # plus the rounding of the coordinates: a hanging node off its edge by a few ulps is straight
+    ulp = coordinate_ulp(xy)
+    return (np.abs(cross) <= STRAIGHT_TOL * la * lb + ulp[:, None] * (la + lb)) & (dot > 0)
 
 
 def approximating_polygon(xy, L, method="auto", corners=True):
@@ -157,19 +160,26 @@ def approximating_polygon(xy, L, method="auto", corners=True):
             out = np.empty((m, lp), dtype=np.int64)
             rest = np.flatnonzero(~reduce)
             if len(rest):
-                out[rest] = approximating_polygon(xy[rest], lp, method, corners=False)
+                out[rest] = _search(xy[rest], lp, method)
             # the corners of each polygon, in cyclic order (a stable sort puts them first)
             order = np.argsort(straight, axis=1, kind="stable")
             for kk in np.unique(k[reduce]):  # a few distinct corner counts per batch
                 rows = np.flatnonzero(reduce & (k == kk))
                 idx = order[rows, :kk]
-                sub = approximating_polygon(
-                    np.take_along_axis(xy[rows], idx[:, :, None], axis=1), lp, method, corners=False
-                )
+                sub = _search(np.take_along_axis(xy[rows], idx[:, :, None], axis=1), lp, method, idx, n)
                 out[rows] = np.take_along_axis(idx, sub, axis=1)
             return out
+    return _search(xy, lp, method)
+
+
+def _search(xy, lp, method, pos=None, n_full=None):
+    """The subset search on polygons ``xy`` (m, n, 2), whose vertex ``j`` is vertex ``pos[:, j]`` of a
+    polygon of ``n_full`` vertices (default: the polygons themselves)."""
+    m, n, _ = xy.shape
+    if lp == n:
+        return np.broadcast_to(np.arange(lp), (m, lp)).copy()
     if method == "exact" or (method == "auto" and comb(n, lp) <= EXACT_LIMIT):
-        return _exact(xy, lp)
+        return _exact(xy, lp, pos, n_full)
     return _heuristic(xy, lp)
 
 
@@ -185,18 +195,33 @@ def _subsets(n, lp):
     return subsets, rank
 
 
-def _exact(xy, lp):
+def _exact(xy, lp, pos=None, n_full=None):
+    """Exhaustive search. Subsets within the tie length of the best (a symmetric cell, or round-off of a
+    similar one) are tied: the first of them in the cell's order that is its own mirror image through
+    the first vertex (positions ``p -> -p mod n_full``) wins, else the first of them. A cell equal to its
+    own mirror image through its first vertex thus gets a symmetric choice wherever there is one, which a
+    mirror of the mesh (reversing the cell's order) leaves the same."""
     m, n, _ = xy.shape
     subsets, pairs = _subsets(n, lp)
+    n_full = n if n_full is None else n_full
     ia, ib = np.triu_indices(n, 1)
     out = np.empty((m, lp), dtype=np.int64)
     chunk = max(1, _CHUNK // max(1, pairs.size))
     for s in range(0, m, chunk):
         D = _pair_distances(xy[s : s + chunk], ia, ib)  # (c, n (n - 1) / 2)
         score = D[:, pairs].sum(-1)  # (c, C)
-        # ties (a symmetric cell, round-off of a similar one) go to the first subset in the cell's order
         tol = pairs.shape[1] * tie_length(xy[s : s + chunk])
-        out[s : s + chunk] = subsets[first_best(score, tol)]
+        near = score >= (score.max(axis=1) - tol)[:, None]
+        pick = near.argmax(axis=1)
+        tied = np.flatnonzero(near.sum(axis=1) > 1)
+        rb = max(1, _CHUNK // max(1, subsets.size))
+        for t0 in range(0, len(tied), rb):
+            r = tied[t0 : t0 + rb]
+            P = np.broadcast_to(np.arange(n), (len(r), n)) if pos is None else pos[s + r]
+            S = np.take_along_axis(P[:, None, :], subsets[None], axis=2)  # (r, C, lp) positions, increasing
+            own = (np.sort((-S) % n_full, axis=2) == S).all(axis=2) & near[r]
+            pick[r] = np.where(own.any(axis=1), own.argmax(axis=1), pick[r])
+        out[s : s + chunk] = subsets[pick]
     return out
 
 
