@@ -57,9 +57,11 @@ class Constant:
 
 class D4Exact:
     """``cnn4-ranked`` (or ``name``) on each polygon's canonical image under the square's eight symmetries:
-    labels exactly invariant under them. ``cnn4-ranked`` averages its network over the eight, which
-    leaves near-ties between two rules to the rasterization (one cell of ``mvem_gunelveSquare80`` among
-    the shared meshes): this test is about the engine, so the labels must not move."""
+    labels exactly invariant under them and under similarities. ``cnn4-ranked`` averages its network over
+    the eight, but its pixels follow the polygon's position: an edge on a pixel boundary moved by round-off
+    (a scaled and shifted trapezoid of ``vq_ulike2``) or a near-tie between two rules (a cell of
+    ``mvem_gunelveSquare80``) changes its label. This test is about the engine, so the labels must not
+    move: the canonical image is centred, scaled to unit size and rounded to 1e-9."""
 
     def __init__(self, name="cnn4-ranked"):
         self.base = pr.classify.resolve(name)
@@ -79,7 +81,7 @@ class D4Exact:
                 key = tuple(np.round(q[np.lexsort((q[:, 1], q[:, 0]))], 9).ravel().tolist())
                 if best is None or key < best[0]:
                     best = (key, q)
-            out.append(np.round(best[1], 12))  # centred and scaled too: its labels also move with the pixel grid
+            out.append(np.round(best[1], 9))  # centred, scaled and rounded: its labels move with the pixel grid
         return out
 
     def predict(self, polygons):

@@ -12,6 +12,14 @@ tolerance of :func:`polyrefine.geometry.is_convex`). Hertel-Mehlhorn gives at
 most four times the minimum number of convex pieces, and at most two pieces
 per reflex vertex plus one.
 
+The pieces are a function of the polygon's geometry and its own vertex order
+(docs/design.md#shrink-rule): each polygon is handled in its canonical
+direction (:func:`mirror_first`), co-circular quadrilaterals of the
+triangulation are split by a rule of the vertex order, diagonals are merged in
+that order, and aligned vertices are judged with the coordinates' rounding
+(:func:`coordinate_ulp`). The same helpers serve the builders: ties between
+lengths are judged by :func:`tie_length` and broken by :func:`first_best`.
+
 :func:`convex_pieces_batch` does the triangulation of many polygons in one
 GEOS call and maps the triangle corners back to vertex indices in one
 vectorized pass; only the Hertel-Mehlhorn merge runs per polygon (a loop
