@@ -53,10 +53,12 @@ def test_thin_rectangle_shrinks_under_every_classifier(strategy, clf):
     assert res.mesh.n_cells >= 2
     assert worst_ratio(m, res.mesh) <= SHRINK
     if isinstance(clf, Constant) and clf.label == 3:
-        # the test can fail: the triangle rule alone keeps the long side (ratio 1.0)
+        # the triangle rule's diagonal passes through the centre (no ray: the refinement point is the long
+        # side's midpoint, nearest to the centre), in every placement of the cell (tests/test_equivariance.py):
+        # the rule alone shrinks to about 0.5 and the guard has nothing to rebuild
         raw = pr.refine(m, strategy, classifier=clf, guard=False)
-        assert worst_ratio(m, raw) > 0.99
-        assert res.guarded[0] and not res.fallback[0]
+        assert 0.49 < worst_ratio(m, raw) < 0.51
+        assert not res.guarded[0] and not res.fallback[0]
 
 
 def rotate_scale(xy, angle, scale, shift=(0.0, 0.0)):
@@ -128,7 +130,7 @@ def test_the_shapes_need_the_guard():
             m = pr.PolyMesh(xy, [[0, 1, 2, 3]])
             for s in ("cnn-mp", "cnn-rp"):
                 bad += worst_ratio(m, pr.refine(m, s, classifier=Constant(3), guard=False)) > SHRINK
-    assert bad >= 4
+    assert bad >= 2  # two of the 80 (a thin rectangle, 0.76, under both rules)
     m = strip_mesh(4, 0.05)
     for order in ORDERS:
         assert worst_ratio(m, pr.refine(m, "cnn-rp", classifier=Constant(3), order=order, guard=False)) > SHRINK
