@@ -311,13 +311,28 @@ def _canonical_cocircular(xy, tris, tie):
     return np.array(tri, dtype=np.int64)
 
 
-def hertel_mehlhorn(xy, tris, ulp=0.0):
+def _diagonal_order(xy, diag, tie):
+    """Diagonals ``(u, v)`` (u < v) longest first, lengths within ``tie`` of each other (chained) in
+    increasing vertex order: the cuts left are short ones, and the order is a function of the geometry
+    and the polygon's own vertex order."""
+    if not diag:
+        return []
+    d = np.array(diag, dtype=np.int64)
+    e = xy[d[:, 0]] - xy[d[:, 1]]
+    length = np.sqrt((e * e).sum(axis=1))
+    order = np.argsort(-length, kind="stable")
+    cluster = np.concatenate([[0], np.cumsum(-np.diff(length[order]) > tie)])
+    final = order[np.lexsort((d[order, 1], d[order, 0], cluster))]
+    return [diag[i] for i in final.tolist()]
+
+
+def hertel_mehlhorn(xy, tris, ulp=0.0, tie=0.0):
     """Merge triangles (t, 3) of a polygon into convex pieces; returns a list of vertex-index lists (CCW).
 
-    Diagonals are visited in increasing order of their (smaller, larger) vertex index, the cell's own
-    order: the result depends on the triangulation and the vertex numbering, not on the order in
-    which the triangulation lists its triangles. A diagonal is removed when the merged piece stays
-    convex at both its ends (``ulp``: the coordinates' rounding, :func:`_turn_ok`).
+    Diagonals are visited longest first (:func:`_diagonal_order`, lengths within ``tie`` in the cell's
+    own vertex order): the result depends on the triangulation and the vertex numbering, not on the
+    order in which the triangulation lists its triangles. A diagonal is removed when the merged piece
+    stays convex at both its ends (``ulp``: the coordinates' rounding, :func:`_turn_ok`).
     """
     pieces = {}
     where = {}  # directed edge -> id of the piece holding it
@@ -325,7 +340,7 @@ def hertel_mehlhorn(xy, tris, ulp=0.0):
         pieces[p] = t
         for k in range(3):
             where[(t[k], t[(k + 1) % 3])] = p
-    for u, v in sorted((u, v) for (u, v) in where if u < v and (v, u) in where):
+    for u, v in _diagonal_order(xy, [(u, v) for (u, v) in where if u < v and (v, u) in where], tie):
         P, Q = where[(u, v)], where[(v, u)]
         if P == Q:
             continue
@@ -395,7 +410,7 @@ def convex_pieces_batch(polys):
             continue
         tris = _canonical_cocircular(xy, tris, tie[i])
         res = []
-        for pc in sorted(hertel_mehlhorn(xy, tris, ulp[i]), key=sorted):
+        for pc in sorted(hertel_mehlhorn(xy, tris, ulp[i], tie[i]), key=sorted):
             pc = np.asarray(pc, dtype=np.int64)
             pc = np.roll(pc, -int(np.argmin(pc)))
             if flip[i]:  # back to the polygon's own numbering, counter-clockwise, same first vertex
