@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 from scipy.spatial import cKDTree
 
@@ -279,3 +279,41 @@ def test_real_meshes_all(path, strategy, order):
     check_equivariant(m, strategy, order, VertexCountLabels(), D4[7], 1e6, far, marked=marks)
     if strategy == "mp":
         check_equivariant(m, strategy, order, None, np.array([[np.cos(0.3), -np.sin(0.3)], [np.sin(0.3), np.cos(0.3)]]))
+
+
+def _pieces_as_sets(pieces, n, flip):
+    """Pieces as frozensets of vertex indices of the untransformed polygon (``flip``: its mirror image)."""
+    return sorted(sorted(((-np.asarray(p)) % n if flip else np.asarray(p)).tolist()) for p in pieces)
+
+
+POLYGONS = {
+    "u": [[0, 0], [3, 0], [3, 2], [2, 2], [2, 1], [1, 1], [1, 2], [0, 2]],
+    "comb": [[0, 0], [5, 0], [5, 2], [4, 2], [4, 1], [3, 1], [3, 2], [2, 2], [2, 1], [1, 1], [1, 2], [0, 2]],
+    "chevron": [[0, 0], [1, 0.5], [2, 0], [2, 1], [1, 1.5], [0, 1]],
+    "cross": [[1, 0], [2, 0], [2, 1], [3, 1], [3, 2], [2, 2], [2, 3], [1, 3], [1, 2], [0, 2], [0, 1], [1, 1]],
+}
+
+
+@settings(max_examples=40, deadline=None, derandomize=True, database=None)
+@given(
+    name=st.sampled_from(sorted(POLYGONS)),
+    start=st.integers(0, 11),
+    angle=st.floats(0.0, 2 * np.pi),
+    log_scale=st.floats(-6, 6),
+    shift=st.floats(-1e7, 1e7),
+    mirror=st.booleans(),
+)
+def test_convex_pieces_follow_the_polygon(name, start, angle, log_scale, shift, mirror):
+    """The fallback's convex pieces (co-circular triangles, symmetric pieces) of a turned, scaled, shifted
+    or mirrored polygon are the moved pieces, whatever its first vertex (under a mirror: unless the polygon
+    is its own mirror image through that vertex, the case of :func:`test_self_mirrored_cells`)."""
+    from polyrefine.refinement.decompose import convex_pieces
+
+    xy = np.roll(np.array(POLYGONS[name], float), -start % len(POLYGONS[name]), axis=0)
+    n = len(xy)
+    assume(not (mirror and self_mirrored(pr.PolyMesh(xy, [np.arange(n)]))[0]))
+    c, s = np.cos(angle), np.sin(angle)
+    moved = 10.0**log_scale * (xy @ np.array([[c, -s], [s, c]]).T) + shift * 10.0**log_scale
+    if mirror:
+        moved = mirrored(moved[None])[0]
+    assert _pieces_as_sets(convex_pieces(moved), n, mirror) == _pieces_as_sets(convex_pieces(xy), n, False)
