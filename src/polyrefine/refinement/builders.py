@@ -94,6 +94,8 @@ def _builtin_children(xy, lp, c, parea, reference):
     broken by the vertex order, so the children of a similar cell are the similar children, the
     cell's mirror image (whose order a mirror reverses) included.
     """
+    if lp >= xy.shape[1]:  # every vertex kept, no choice to break: the construction commutes with a mirror
+        return _children_in_order(xy, lp, c, parea, reference)
     flip = mirror_first(xy)
     if not flip.any():
         return _children_in_order(xy, lp, c, parea, reference)
@@ -111,19 +113,23 @@ def _unmirror(ch, flip, n):
     tok, sizes, cpar = ch.tokens, ch.child_sizes, ch.child_parent
     offs = offsets_from_sizes(sizes)
     crow = np.repeat(np.arange(len(sizes)), sizes)
-    fl = flip[cpar][crow]  # per token
-    j = np.arange(len(tok)) - offs[crow]
-    k = sizes[crow]
-    src = np.where(fl, offs[crow] + (k - 1 - j), np.arange(len(tok)))  # new position <- old position
-    edge_src = np.where(fl, offs[crow] + (k - 2 - j) % k, np.arange(len(tok)))  # old edge of each new edge
-    n2 = 2 * n
+    t = np.flatnonzero(flip[cpar[crow]])  # the tokens of the children to turn back
+    start = offs[crow[t]]
+    k = sizes[crow[t]]
+    j = t - start
+    src = np.arange(len(tok))  # new position <- old position
+    src[t] = start + (k - 1 - j)
+    edge_src = np.arange(len(tok))  # the old edge of each new edge
+    edge_src[t] = start + (k - 2 - j) % k
     new_tok = tok[src]
-    new_tok = np.where(fl & (new_tok >= 0), (-new_tok) % n2, new_tok)
-    nxt_pos = np.where(j + 1 < k, np.arange(len(tok)) + 1, offs[crow])
+    back = new_tok[t]
+    new_tok[t] = np.where(back >= 0, (-back) % (2 * n), back)
+    nxt_pos = np.arange(1, len(tok) + 1)
+    nxt_pos[offs[1:] - 1] = offs[:-1]
     special = np.array(ch.special_xy, dtype=np.float64)
     special[flip, :, 0] *= -1.0
-    cxy = ch.child_xy[src].copy()
-    cxy[fl, 0] *= -1.0
+    cxy = ch.child_xy[src]
+    cxy[t, 0] *= -1.0
     return Children(new_tok, sizes, cpar, special, ch.chain[edge_src], new_tok[nxt_pos], ch.valid, cxy, ch.convex)
 
 
@@ -171,7 +177,10 @@ def _children_in_order(xy, lp, c, parea, reference):
             (tok, chain, nxt, sizes, cpar), (wtok, np.zeros(m * lp, bool), wnxt, np.full(m, lp), np.arange(m)), m
         )
     child_xy = _token_xy(xy, special, tok, sizes, cpar, ext)
-    star = convex_polygons(xy)
+    star = geometry.is_convex(xy.reshape(-1, 2), np.arange(0, m * n + 1, n))
+    if not star.all():  # a hanging node rounded off its edge (far from the origin) keeps the cell convex
+        nc = np.flatnonzero(~star)
+        star[nc] = convex_polygons(xy[nc])
     skip = None
     nc = np.flatnonzero(~star)
     if len(nc):

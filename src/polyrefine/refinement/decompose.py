@@ -63,7 +63,7 @@ TIE_ULPS = 16.0
 """Ulps of the coordinates' magnitude added to the tie length (:func:`tie_length`): far from the origin
 rounding, not the cell, limits what can be told apart."""
 
-_SIGNATURE_ROWS = 3  # vertices whose distances to all others name a cell's direction
+_SIGNATURE_ROWS = 2  # vertices whose distances to all others name a cell's direction
 
 
 def tie_length(xy):
@@ -74,7 +74,7 @@ def tie_length(xy):
     if xy.shape[0] == 0 or xy.shape[1] == 0:
         return np.zeros(xy.shape[0])
     d = xy - xy[:, :1]
-    size = np.sqrt((d * d).sum(-1).max(axis=1))
+    size = np.sqrt((d[..., 0] ** 2 + d[..., 1] ** 2).max(axis=1))
     mag = np.abs(xy).max(axis=(1, 2))
     return TIE_RTOL * size + TIE_ULPS * np.finfo(np.float64).eps * mag
 
@@ -98,7 +98,7 @@ def mirror_first(xy):
     A mirror of the mesh reverses each cell's vertex order (keeping its first vertex), so a choice
     broken by the cell's own order (first subset, first candidate) would follow the other direction.
     Each cell is therefore handled in a *canonical direction*: the squared distances from vertices
-    0, 1, 2 to every vertex, read forward, against those from vertices 0, -1, -2 read backward (the
+    0 and 1 to every vertex, read forward, against those from vertices 0 and -1 read backward (the
     same numbers for the mirror image read forward), compared lexicographically up to ties
     (:func:`tie_length`); the polygon is mirrored when the backward reading is the smaller. Similar
     cells get the same answer, a mirrored cell the opposite one, and a cell equal to its own mirror
@@ -122,7 +122,7 @@ def mirror_first(xy):
 
     def sig(rows):
         d = rel[:, rows[:, None], :] - rel[:, None, :, :]  # (m, R, n, 2)
-        return (d * d).sum(-1)
+        return d[..., 0] ** 2 + d[..., 1] ** 2
 
     fwd = sig(r).reshape(m, -1)
     bwd = sig((-r) % n)[:, :, (-j) % n].reshape(m, -1)
