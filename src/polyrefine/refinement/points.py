@@ -15,7 +15,9 @@ Two steps:
    ``b``: the vertices strictly inside the chain and the midpoints of its
    edges. The chosen candidate is the one nearest to the point where the ray
    from the centre through the midpoint of ``(a, b)`` first meets the chain
-   (nearest to the midpoint itself if the ray misses the chain).
+   (nearest to the midpoint itself if the ray misses the chain, or if the
+   midpoint is the centre). Ties (:func:`.decompose.tie_length`) go to the
+   first position in the polygon's order.
 
 Points on the boundary are named by their position on the *extended
 boundary*: ``2 n`` positions, ``2 k`` being vertex ``k`` and ``2 k + 1`` the
@@ -31,6 +33,7 @@ from math import comb
 import numpy as np
 
 from ..errors import InputError
+from .decompose import coordinate_ulp, first_best, tie_length
 
 __all__ = [
     "EXACT_LIMIT",
@@ -82,7 +85,8 @@ def subset_score(xy, idx):
 
 
 #: A vertex is straight (a hanging node: interior angle 180 degrees) when the cross product of its two edges
-#: is at most this fraction of the product of their lengths, the edges pointing the same way.
+#: is at most this fraction of the product of their lengths (plus the coordinates' rounding,
+#: :func:`.decompose.coordinate_ulp`, times the edges' lengths), the edges pointing the same way.
 STRAIGHT_TOL = 1e-9
 
 
@@ -103,7 +107,9 @@ def straight_vertices(xy):
     cross = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
     dot = (a * b).sum(axis=-1)
     la, lb = np.hypot(a[..., 0], a[..., 1]), np.hypot(b[..., 0], b[..., 1])
-    return (np.abs(cross) <= STRAIGHT_TOL * la * lb) & (dot > 0)
+    # plus the rounding of the coordinates: a hanging node off its edge by a few ulps is straight
+    ulp = coordinate_ulp(xy)
+    return (np.abs(cross) <= STRAIGHT_TOL * la * lb + ulp[:, None] * (la + lb)) & (dot > 0)
 
 
 def approximating_polygon(xy, L, method="auto", corners=True):
@@ -154,19 +160,26 @@ def approximating_polygon(xy, L, method="auto", corners=True):
             out = np.empty((m, lp), dtype=np.int64)
             rest = np.flatnonzero(~reduce)
             if len(rest):
-                out[rest] = approximating_polygon(xy[rest], lp, method, corners=False)
+                out[rest] = _search(xy[rest], lp, method)
             # the corners of each polygon, in cyclic order (a stable sort puts them first)
             order = np.argsort(straight, axis=1, kind="stable")
             for kk in np.unique(k[reduce]):  # a few distinct corner counts per batch
                 rows = np.flatnonzero(reduce & (k == kk))
                 idx = order[rows, :kk]
-                sub = approximating_polygon(
-                    np.take_along_axis(xy[rows], idx[:, :, None], axis=1), lp, method, corners=False
-                )
+                sub = _search(np.take_along_axis(xy[rows], idx[:, :, None], axis=1), lp, method, idx, n)
                 out[rows] = np.take_along_axis(idx, sub, axis=1)
             return out
+    return _search(xy, lp, method)
+
+
+def _search(xy, lp, method, pos=None, n_full=None):
+    """The subset search on polygons ``xy`` (m, n, 2), whose vertex ``j`` is vertex ``pos[:, j]`` of a
+    polygon of ``n_full`` vertices (default: the polygons themselves)."""
+    m, n, _ = xy.shape
+    if lp == n:
+        return np.broadcast_to(np.arange(lp), (m, lp)).copy()
     if method == "exact" or (method == "auto" and comb(n, lp) <= EXACT_LIMIT):
-        return _exact(xy, lp)
+        return _exact(xy, lp, pos, n_full)
     return _heuristic(xy, lp)
 
 
@@ -182,16 +195,33 @@ def _subsets(n, lp):
     return subsets, rank
 
 
-def _exact(xy, lp):
+def _exact(xy, lp, pos=None, n_full=None):
+    """Exhaustive search. Subsets within the tie length of the best (a symmetric cell, or round-off of a
+    similar one) are tied: the first of them in the cell's order that is its own mirror image through
+    the first vertex (positions ``p -> -p mod n_full``) wins, else the first of them. A cell equal to its
+    own mirror image through its first vertex thus gets a symmetric choice wherever there is one, which a
+    mirror of the mesh (reversing the cell's order) leaves the same."""
     m, n, _ = xy.shape
     subsets, pairs = _subsets(n, lp)
+    n_full = n if n_full is None else n_full
     ia, ib = np.triu_indices(n, 1)
     out = np.empty((m, lp), dtype=np.int64)
     chunk = max(1, _CHUNK // max(1, pairs.size))
     for s in range(0, m, chunk):
         D = _pair_distances(xy[s : s + chunk], ia, ib)  # (c, n (n - 1) / 2)
         score = D[:, pairs].sum(-1)  # (c, C)
-        out[s : s + chunk] = subsets[np.argmax(score, axis=1)]
+        tol = pairs.shape[1] * tie_length(xy[s : s + chunk])
+        near = score >= (score.max(axis=1) - tol)[:, None]
+        pick = near.argmax(axis=1)
+        tied = np.flatnonzero(near.sum(axis=1) > 1)
+        rb = max(1, _CHUNK // max(1, subsets.size))
+        for t0 in range(0, len(tied), rb):
+            r = tied[t0 : t0 + rb]
+            P = np.broadcast_to(np.arange(n), (len(r), n)) if pos is None else pos[s + r]
+            S = np.take_along_axis(P[:, None, :], subsets[None], axis=2)  # (r, C, lp) positions, increasing
+            own = (np.sort((-S) % n_full, axis=2) == S).all(axis=2) & near[r]
+            pick[r] = np.where(own.any(axis=1), own.argmax(axis=1), pick[r])
+        out[s : s + chunk] = subsets[pick]
     return out
 
 
@@ -206,10 +236,11 @@ def _heuristic(xy, lp, starts=32):
     Cost O(R n lp) memory and O(R n lp) time per swap round (R = starts + 1
     problems per polygon): only the distances from the ``lp`` chosen vertices
     to all ``n`` are formed, never the (n, n) matrix per problem (the diameter
-    seed uses one (n, n) pass per polygon, chunked). The result is the one of
-    the former full-matrix search (same candidates in the same order, same
-    arithmetic, same tie-breaking: smallest chosen vertex, then smallest new
-    vertex); a 3000-vertex polygon with lp = 8 went from 85 s to under 0.2 s.
+    seed uses one (n, n) pass per polygon, chunked); a 3000-vertex polygon with
+    lp = 8 takes under 0.2 s. Values within the tie length
+    (:func:`.decompose.tie_length`, times the number of distances summed)
+    count as equal: a tie goes to the smallest chosen vertex, then the
+    smallest new vertex, and a swap must gain more than that.
     """
     m, n, _ = xy.shape
     x, y = xy[..., 0], xy[..., 1]
@@ -220,6 +251,7 @@ def _heuristic(xy, lp, starts=32):
     M = m * R
     rows = np.arange(M)
     poly = rows // R
+    tie = tie_length(xy)[poly]  # ties within this go to the first vertex in the cell's order
     seed = np.empty((m, R), dtype=np.int64)
     seed[:, 0] = _diameter_end(xy)
     seed[:, 1:] = first
@@ -238,7 +270,7 @@ def _heuristic(xy, lp, starts=32):
     Dsel[:, 0] = dist_from(seed)
     S = Dsel[:, 0].copy()
     for j in range(1, lp):
-        v = np.where(chosen, -np.inf, S).argmax(axis=1)
+        v = first_best(np.where(chosen, -np.inf, S), j * tie)
         chosen[rows, v] = True
         sel[:, j] = v
         Dsel[:, j] = dist_from(v)
@@ -250,9 +282,9 @@ def _heuristic(xy, lp, starts=32):
         Dx = np.take_along_axis(Dsel, order[:, :, None], axis=1)  # (M, lp, n)
         gain = S[:, None, :] - Dx - np.take_along_axis(S, xs, axis=1)[:, :, None]
         gain[np.broadcast_to(chosen[:, None, :], gain.shape)] = -np.inf
-        best = gain.reshape(M, -1).argmax(axis=1)
+        tol = 4 * lp * tie  # a gain must exceed the round-off of the sums it compares
+        best = first_best(gain.reshape(M, -1), tol)
         g = gain.reshape(M, -1)[rows, best]
-        tol = 1e-12 * np.maximum(1.0, S.max(axis=1))
         act = np.flatnonzero(g > tol)
         if len(act) == 0:
             break
@@ -266,7 +298,7 @@ def _heuristic(xy, lp, starts=32):
         sel[act, slot] = v
         Dsel[act, slot] = Dv
     score = np.where(chosen, S, 0.0).sum(axis=1).reshape(m, R)
-    pick = np.arange(m) * R + score.argmax(axis=1)
+    pick = np.arange(m) * R + first_best(score, lp * (lp - 1) * tie_length(xy))
     return np.sort(np.nonzero(chosen[pick])[1].reshape(m, lp), axis=1)
 
 
@@ -287,7 +319,7 @@ def _diameter_end(xy):
             p = xy[i, h]
             dx = p[:, None, 0] - p[None, :, 0]
             dy = p[:, None, 1] - p[None, :, 1]
-            out[i] = h[np.sqrt(dx * dx + dy * dy).max(axis=1).argmax()]
+            out[i] = h[first_best(np.sqrt(dx * dx + dy * dy).max(axis=1)[None], tie_length(xy[i : i + 1]))[0]]
         return out
     x, y = xy[..., 0], xy[..., 1]
     rowmax = np.empty((m, n))
@@ -296,7 +328,7 @@ def _diameter_end(xy):
         dx = x[:, r0 : r0 + rb, None] - x[:, None, :]
         dy = y[:, r0 : r0 + rb, None] - y[:, None, :]
         rowmax[:, r0 : r0 + rb] = np.sqrt(dx * dx + dy * dy).max(axis=2)
-    return rowmax.argmax(axis=1)
+    return first_best(rowmax, 2 * tie_length(xy))
 
 
 def refinement_points(xy, approx, center):
@@ -356,6 +388,10 @@ def _refinement_points(xy, approx, center):
         s_ray = (w[..., 0] * e[..., 1] - w[..., 1] * e[..., 0]) / den
         u = (w[..., 0] * dk[..., 1] - w[..., 1] * dk[..., 0]) / den
     hit = (den != 0) & (u >= 0) & (u <= 1) & (s_ray > 0) & np.isfinite(s_ray)
+    # a midpoint at the centre (within the tie length: the diagonal of a rectangle) gives no ray: its
+    # direction would be round-off
+    tie = tie_length(xy)
+    hit &= np.hypot(dk[..., 0], dk[..., 1]) > 4 * tie[:, None]
     s_ray = np.where(hit, s_ray, np.inf)
     # first hit along each chain's ray
     own = owner[:, None, :] == np.arange(lp)[None, :, None]  # (m, lp, n)
@@ -376,6 +412,8 @@ def _refinement_points(xy, approx, center):
     tgt = target[rows, ext_owner]  # (m, 2n, 2)
     dist = np.hypot(*(ext - tgt).transpose(2, 0, 1))
     dist[~cand] = np.inf
-    # per chain argmin: mask (m, lp, 2n)
+    # per chain argmin: mask (m, lp, 2n); candidates equally near (to the tie length) go to the first
+    # position in the cell's order
     full = np.where(np.repeat(own, 2, axis=2), dist[:, None, :], np.inf)
-    return full.argmin(axis=2)
+    tol = np.repeat(4 * tie, lp)
+    return first_best(full.reshape(m * lp, 2 * n), tol, largest=False).reshape(m, lp)
