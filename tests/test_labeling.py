@@ -346,8 +346,9 @@ def _real_alone(poly, label):
 
 
 def test_real_refinement_measures_the_cell_as_given():
-    """Not a rescaled copy: the thin 19:1 rectangle keeps a child of its whole diameter under label 3 (the
-    triangle rule never shortens the long side), and every cell's answer is the cell's own refined alone."""
+    """Not a rescaled copy: every cell's answer is the cell's own refined alone, and the thin 19:1 rectangle
+    gets one answer wherever it sits (label 3 halves it: no refinement ray leaves from the centre along the
+    diagonal, so the triangle rule cuts the long side too)."""
     rect = np.array(
         [
             [0.3, 0.02368421052631579],
@@ -356,9 +357,10 @@ def test_real_refinement_measures_the_cell_as_given():
             [0.3, 0.02631578947368421],
         ]
     )
-    assert not lb.real_refinement([rect], [3])[0]
-    assert not _real_alone(rect, 3)
-    assert lb.real_refinement([rect], [4])[0]
+    placed = [rect, 20 * rect + [3.0, -7.0], rect @ np.array([[0.6, -0.8], [0.8, 0.6]]).T * 1e-3]
+    for L in (3, 4):
+        answers = [bool(lb.real_refinement([q], [L])[0]) for q in placed]
+        assert answers == [_real_alone(q, L) for q in placed] == [True] * 3
     polys = _hard_cells()[::3]
     for L in (3, 4, 5):
         got = lb.real_refinement(polys, np.full(len(polys), L))
