@@ -50,8 +50,11 @@ import time
 import numpy as np
 
 from . import classify as _classify
+from . import geometry
+from . import quality as _quality
 from .errors import InputError
 from .mesh import PolyMesh
+from .refinement import CENTRES
 from .refinement import engine as _engine
 from .refinement.strategy import get_strategy
 
@@ -111,6 +114,7 @@ def local_cluster(n_workers: int = 2, threads_per_worker: int = 1, processes: bo
     With ``processes=True`` each worker gets ``POLYREFINE_THREADS=threads_per_worker`` (rasterizer and
     ONNX Runtime threads), so that the workers share the cores instead of each taking all of them.
     """
+    # optional dependency (extra 'distributed')
     from distributed import Client, LocalCluster
 
     if processes:
@@ -240,7 +244,6 @@ def refine(
         workers), ``"refine"`` (the slowest worker's children building plus the merge), ``"workers"``
         (wall time of the parallel part, payloads included) and ``"merge"`` (driver).
     """
-    from .refinement import CENTRES
 
     _check_client(client)
     strategy = get_strategy(strategy)
@@ -285,7 +288,6 @@ def refine(
 
 # ----------------------------------------------------------------------------- quality
 def _quality_block(data, rtol):
-    from . import quality as _quality
 
     xy, offsets = data
     m = _quality.metrics((xy, offsets), rtol=rtol)
@@ -300,15 +302,12 @@ def quality(mesh, *, client, n_blocks=None, rtol: float = 1e-7) -> dict:
     the largest diameter of the whole mesh, as in :func:`polyrefine.quality.metrics`, whose result this
     equals bitwise.
     """
-    from . import geometry
 
     _check_client(client)
     xy, offsets = geometry.ragged(mesh)
     n = len(offsets) - 1
     nb = max(1, min(int(n_blocks if n_blocks is not None else _n_workers(client)), max(n, 1)))
     if n == 0:
-        from . import quality as _quality
-
         return _quality.metrics(mesh, rtol=rtol)
     cuts = np.linspace(0, n, nb + 1).round().astype(np.int64)
     futures = []
@@ -341,6 +340,7 @@ def run_tasks(tasks, client, done_callback=None) -> dict:
     tasks = list(tasks)
     if not tasks:
         return {}
+    # optional dependency (extra 'distributed')
     from distributed import as_completed
 
     order = sorted(range(len(tasks)), key=lambda i: -tasks[i].cost)

@@ -37,8 +37,20 @@ names the file and the problem.
 from __future__ import annotations
 
 import contextlib
+import contextlib as _cl
+import ctypes
+import errno
+import hashlib
+import logging
 import os
+import re
+import shutil
+import signal
+import socket
+import sys
 import tempfile
+import threading
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -46,6 +58,7 @@ import numpy as np
 from .errors import InputError, MeshError
 from .mesh import PolyMesh
 from .ragged import offsets_from_sizes
+from .validation import count_holes
 from .version import __version__
 
 __all__ = [
@@ -133,7 +146,6 @@ def sweep_temporaries(path) -> list:
     list of Path
         The files removed.
     """
-    import re
 
     path = Path(path)
     pattern = re.compile(rf"^\.{re.escape(path.stem)}\.(\d+)-[A-Za-z0-9_]{{8}}\.tmp{re.escape(path.suffix)}$")
@@ -240,7 +252,6 @@ def read(path, validate: bool = True, *, allow_holes: bool = False) -> PolyMesh:
         points, conn, offsets, cell_data, point_data = _read_meshio(path, fmt)
         parent = None
     points = _planar(points, path)
-    from .validation import count_holes
 
     try:
         mesh = PolyMesh(points, (conn, offsets), parent=parent, cell_data=cell_data, point_data=point_data)
@@ -272,6 +283,7 @@ def _planar(points, path):
 
 
 def _read_meshio(path, fmt):
+    # deferred: meshio's import cost, for VTU/VTK only
     import meshio
 
     reader = {"vtu": meshio.vtu.read, "vtk": meshio.vtk.read}[fmt]
@@ -298,7 +310,6 @@ def _read_meshio(path, fmt):
 
 
 def _read_npz(path):
-    import zipfile
 
     if not zipfile.is_zipfile(path):
         raise InputError(f"{path}: not a .npz archive (not a zip file)")
@@ -474,6 +485,7 @@ def _write_off(tmp, mesh):
 
 
 def _write_meshio(tmp, mesh, cell_data, point_data, fmt, path):
+    # deferred: meshio's import cost, for VTU/VTK only
     import meshio
 
     sizes = mesh.cell_sizes
@@ -520,9 +532,6 @@ def _host_tag() -> str:
     """8 hex digits of this machine's name: temporary names of another machine (shared disk) are never swept."""
     global _HOST
     if _HOST is None:
-        import hashlib
-        import socket
-
         _HOST = hashlib.sha256(socket.gethostname().encode()).hexdigest()[:8]
     return _HOST
 
@@ -581,6 +590,7 @@ class _FolderLock:
 
     def __enter__(self):
         try:
+            # POSIX only
             import fcntl
         except ImportError:  # pragma: no cover (not POSIX)
             return self
@@ -588,8 +598,6 @@ class _FolderLock:
         try:
             fcntl.flock(self.fd, fcntl.LOCK_EX)
         except OSError as exc:  # a file system without flock on folders (some NFS): go on unlocked
-            import logging
-
             logging.getLogger(__name__).warning(
                 "cannot lock %s (%s); concurrent runs into it are not serialized", self.parent, exc
             )
@@ -617,8 +625,6 @@ class deferred_signals:
     SIGNALS = DEFERRED_SIGNALS
 
     def __enter__(self):
-        import signal
-        import threading
 
         self.mask = None
         if hasattr(signal, "pthread_sigmask") and threading.current_thread() is threading.main_thread():
@@ -627,14 +633,11 @@ class deferred_signals:
 
     def __exit__(self, *exc):
         if self.mask is not None:
-            import signal
-
             signal.pthread_sigmask(signal.SIG_SETMASK, self.mask)
 
 
 def _temp_names(out: Path):
     """``(temporary-folder regex, backup regex)`` of this machine for output folder ``out``."""
-    import re
 
     base = re.escape(f".{out.name}.")
     host = re.escape(_host_tag())
@@ -653,7 +656,6 @@ def _sweep(out: Path, kind: str) -> list:
     list of str
         What was removed or recovered (for the log).
     """
-    import shutil
 
     tmp_re, old_re = _temp_names(out)
     done = []
@@ -698,9 +700,6 @@ _RENAME_EXCHANGE = 2
 
 def _exchange(a: Path, b: Path) -> bool:
     """Swap two folders atomically (Linux ``renameat2(RENAME_EXCHANGE)``); False where not supported."""
-    import ctypes
-    import errno
-    import sys
 
     if not sys.platform.startswith("linux"):
         return False
@@ -726,7 +725,6 @@ def _replace_folder(tmp: Path, out: Path, kind: str, option: str) -> None:
     can (Linux), else the old one is renamed to ``.NAME.old-PID@HOST`` first, which a later run puts back
     if this one is killed between the two renames.
     """
-    import shutil
 
     _check_target(out, kind, option)  # again, under the lock: the folder may have changed meanwhile
     (tmp / folder_marker(kind)).write_text(f"{FOLDER_SIGNATURE.format(kind=kind)}\nversion: {__version__}\n")
@@ -771,9 +769,6 @@ def publish_folder(out, build, kind: str, option: str = "-o"):
     -------
     What ``build`` returned.
     """
-    import contextlib as _cl
-    import logging
-    import shutil
 
     out = _check_out(out, kind, option)
     with _FolderLock(out.parent) if out.parent.is_dir() else _cl.nullcontext():

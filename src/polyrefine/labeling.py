@@ -57,11 +57,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import quality, raster
+from . import meshes, quality, raster
 from .errors import InputError
 from .mesh import PolyMesh
 from .ragged import Ragged
 from .ragged import polygons as _polygons
+from .refinement import refine
+from .shapes import Dataset
 
 __all__ = [
     "BETA",
@@ -265,7 +267,6 @@ def _children(mesh, label, strategy, marked=None):
     """(child mesh, k, rho, largest child diameter) of every cell of ``mesh`` refined with one rule (the
     cells ``marked``, default all): ``k`` children, ``rho`` the largest child's diameter over the cell's.
     The engine's guard is off: this measures the rule itself."""
-    from .refinement import refine
 
     res = refine(
         mesh,
@@ -589,7 +590,6 @@ def _rectangles(aspect, nx=3, ny=3):
 
 
 def _base_meshes(p, rng):
-    from . import meshes
 
     out = []
     for n in p["triangles"]:
@@ -648,7 +648,6 @@ def real_cells(params=None, rng=0):
             raise InputError(f"unknown dataset parameters {sorted(unknown)}; valid: {sorted(p)}")
         p.update(params)
     rng = np.random.default_rng(rng)
-    from .refinement import refine
 
     polys, source = [], []
 
@@ -709,7 +708,6 @@ def dataset(labels=(3, 4, 5, 6), per_class=3000, params=None, rng=0, size=64, ra
     info : dict
         Counts before and after each step, per source and per label, the parameters.
     """
-    from .shapes import Dataset
 
     rng = np.random.default_rng(rng)
     xy, offsets, source = real_cells(params, rng)

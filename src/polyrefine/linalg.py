@@ -55,6 +55,7 @@ import numpy as np
 import scipy.sparse.linalg as spla
 
 try:
+    # deferred: only where BLAS threads are limited
     from threadpoolctl import threadpool_limits
 except ImportError:  # pragma: no cover - a declared dependency, but the solvers work without it
     threadpool_limits = None

@@ -310,6 +310,7 @@ class PolyMesh:
 
     def to_shapely(self) -> np.ndarray:
         """Every cell as a shapely Polygon, an object ndarray of shape (n_cells,) (built without a per-cell loop)."""
+        # deferred: shapely costs ~25 ms at import, and most calls never need it
         import shapely
 
         # shapely's ragged polygons need closed rings: repeat each cell's first vertex at its end
@@ -531,6 +532,7 @@ class PolyMesh:
         -------
         bool
         """
+        # validation is listed before mesh but imported here to keep `mesh` light at import
         from . import validation
 
         found = validation.defects(self, allow_holes=allow_holes, limit=1)

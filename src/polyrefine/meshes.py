@@ -38,9 +38,10 @@ import logging
 import numbers
 
 import numpy as np
+from scipy import sparse
 
 from . import geometry
-from .errors import InputError
+from .errors import InputError, MeshError
 from .mesh import PolyMesh
 from .ragged import Ragged
 
@@ -140,6 +141,7 @@ def domain(name="square"):
     >>> domain("lshape").area
     3.0
     """
+    # deferred: shapely costs ~25 ms at import, and most calls never need it
     import shapely
 
     key = str(name).lower().replace("_", "-")
@@ -160,6 +162,7 @@ def _as_domain(dom):
     4-vertex polygon: those meshes use the square's own constructions.
     The polygon is oriented (exterior counter-clockwise, holes clockwise).
     """
+    # deferred: shapely costs ~25 ms at import, and most calls never need it
     import shapely
 
     if dom is None:
@@ -268,6 +271,7 @@ def _grid_triangles(nx, ny, bounds, diagonal, poly):
     a = j * (nx + 1) + i  # lower-left corner of square (i, j)
     b, c, d = a + 1, a + nx + 2, a + nx + 1
     if poly is not None:
+        # deferred: shapely costs ~25 ms at import, and most calls never need it
         import shapely
 
         centre = 0.5 * (points[a] + points[c])
@@ -316,10 +320,11 @@ def _boundary_samples(poly, h):
 
 def _delaunay_triangles(poly, h):
     """Delaunay triangles of boundary samples and interior grid points, restricted to ``poly`` (checked)."""
+    # deferred: shapely costs ~25 ms at import, and most calls never need it
     import shapely
-    from scipy.spatial import Delaunay
 
-    from .errors import MeshError
+    # deferred: scipy.spatial costs ~50 ms at import
+    from scipy.spatial import Delaunay
 
     bnd = _boundary_samples(poly, h)
     x0, y0, x1, y1 = poly.bounds
@@ -434,6 +439,7 @@ def nonconvex(n=3, rows=None, amplitude=0.5):
 
 def _seeds(n_cells, rng):
     """``n_cells`` distinct uniform points strictly inside (0, 1)^2."""
+    # deferred: scipy.spatial costs ~50 ms at import
     from scipy.spatial import cKDTree
 
     seeds = rng.random((n_cells, 2))
@@ -486,6 +492,7 @@ def _clipped_voronoi(seeds):
         Ragged cells, cell i being the clipped cell of ``seeds[i]``,
         counter-clockwise. Coincident vertices (cocircular seeds) may remain.
     """
+    # deferred: scipy.spatial costs ~50 ms at import
     from scipy.spatial import Delaunay
 
     n = len(seeds)
@@ -558,7 +565,10 @@ def _clipped_voronoi(seeds):
 
 def _domain_seeds(n_cells, rng, poly):
     """``n_cells`` distinct uniform points strictly inside ``poly`` (rejection from its bounding box)."""
+    # deferred: shapely costs ~25 ms at import, and most calls never need it
     import shapely
+
+    # deferred: scipy.spatial costs ~50 ms at import
     from scipy.spatial import cKDTree
 
     x0, y0, x1, y1 = poly.bounds
@@ -610,6 +620,7 @@ def _corner_seeds(seeds, poly):
     (the random ones first, in their order, then the pairs), the mask of the
     fixed ones, the reflex corners and their ``rho``.
     """
+    # deferred: shapely costs ~25 ms at import, and most calls never need it
     import shapely
 
     v, start, wedge = _reflex_corners(poly)
@@ -663,7 +674,10 @@ def _domain_voronoi(seeds, poly):
     a collection with lower-dimensional pieces where a cell touches the
     boundary)
     """
+    # deferred: shapely costs ~25 ms at import, and most calls never need it
     import shapely
+
+    # deferred: scipy.spatial costs ~50 ms at import
     from scipy.spatial import Delaunay
 
     n = len(seeds)
@@ -697,6 +711,7 @@ def _domain_cells(clipped, poly, n_seeds):
     counter-clockwise and coincident vertices of neighbouring cells merged
     (1e-11 of the domain size).
     """
+    # deferred: shapely costs ~25 ms at import, and most calls never need it
     import shapely
 
     parts = shapely.get_parts(clipped)
@@ -729,6 +744,7 @@ def _domain_cells(clipped, poly, n_seeds):
 def _snap_to_domain(pts, poly, tol):
     """In place: points within ``tol`` of a domain corner become it; points within ``tol`` of an
     axis-parallel domain edge get its constant coordinate exactly (no round-off off the boundary)."""
+    # deferred: scipy.spatial costs ~50 ms at import
     from scipy.spatial import cKDTree
 
     corners = _domain_corners(poly)
@@ -899,6 +915,7 @@ def smoothed_voronoi(n_cells, rng=None, iterations=100, tol=5e-6, *, collapse=0.
             areas = geometry.signed_area(xy, offsets)
             cent = geometry.centroid(xy, offsets)
         else:
+            # deferred: shapely costs ~25 ms at import, and most calls never need it
             import shapely
 
             areas = shapely.area(raw)
@@ -965,7 +982,6 @@ def collapse_short_edges(mesh, fraction=0.1, min_length=0.0, max_rounds=20):
         A new mesh with unused points removed and the ``n_holes`` of
         ``mesh`` (or ``mesh`` itself when no edge is short).
     """
-    from scipy import sparse
 
     fraction = _nonnegative_float(fraction, "fraction")
     min_length = _nonnegative_float(min_length, "min_length")

@@ -47,6 +47,7 @@ __all__ = ["PaperCNN", "Canonical", "train", "RECIPES", "split_indices", "confus
 log = logging.getLogger(__name__)
 
 try:
+    # optional dependency (extra 'train')
     import torch
     from torch import nn
 except ImportError as exc:  # pragma: no cover - exercised only without the extra

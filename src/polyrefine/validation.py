@@ -104,6 +104,7 @@ and the coordinates in the incidence tolerance), which only grow far from the or
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
@@ -439,6 +440,7 @@ def _t_hits(s, edges, edge_ids, candidates):
     ``edges`` (k, 2) are the point pairs of the edges ``edge_ids``; ``candidates``
     the points searched. Sorted by (first cell of the edge, point, edge).
     """
+    # deferred: scipy.spatial costs ~50 ms at import
     from scipy.spatial import cKDTree
 
     m = s.mesh
@@ -455,7 +457,6 @@ def _t_hits(s, edges, edge_ids, candidates):
     cand_e = Ragged.from_sizes(lens).owner
     if len(cand_e) == 0:
         return np.zeros((0, 2), dtype=np.int64)
-    import itertools
 
     cand_p = candidates[np.fromiter(itertools.chain.from_iterable(hits), dtype=np.int64, count=len(cand_e))]
     keep = (cand_p != edges[cand_e, 0]) & (cand_p != edges[cand_e, 1])
@@ -658,6 +659,7 @@ class _Loops:
         return self._signed
 
     def rings(self):
+        # deferred: shapely costs ~25 ms at import, and most calls never need it
         import shapely
 
         if self._rings is None:
@@ -705,6 +707,7 @@ def _loops(be, coords):
 
 def _loops_simple(s, loops):
     """Whether each loop is a simple ring (shapely, exact predicates)."""
+    # deferred: shapely costs ~25 ms at import, and most calls never need it
     import shapely
 
     return shapely.is_simple(loops.rings())
@@ -712,6 +715,7 @@ def _loops_simple(s, loops):
 
 def _loops_disjoint(s, loops, pairs=False):
     """Whether the (simple) loops are pairwise disjoint; with ``pairs``, the sorted pairs of loops that meet."""
+    # deferred: shapely costs ~25 ms at import, and most calls never need it
     import shapely
 
     rings = loops.rings()
@@ -734,6 +738,7 @@ def _right_winding(loops, areas=False):
     With ``areas``, also the sum of the cells' areas (the integral of the winding
     number) and the area they cover (where it is at least 1), from the nesting of the loops.
     """
+    # deferred: shapely costs ~25 ms at import, and most calls never need it
     import shapely
 
     signed = loops.signed()

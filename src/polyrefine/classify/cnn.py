@@ -180,6 +180,7 @@ class CNNClassifier:
             self._session, self._input = self._onnx_session()
 
     def _onnx_session(self):
+        # deferred: ONNX Runtime's import cost, for the reference backend only
         import onnxruntime as ort
 
         opts = ort.SessionOptions()
@@ -209,6 +210,7 @@ class CNNClassifier:
         """``fn`` over chunks, on ``threads`` workers for the native and fast backends (BLAS single-threaded)."""
         if self._kernel is None:
             return map(fn, chunks)
+        # deferred: only where BLAS threads are limited
         from threadpoolctl import threadpool_limits
 
         with threadpool_limits(1, user_api="blas"):

@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError, ModelError
+from .kernel import first_block_table
 
 __all__ = ["available", "variant", "VARIANTS", "library_path", "NativeCNN", "pack_params", "canonical_rows"]
 
@@ -138,7 +139,6 @@ def pack_params(convs, fc):
         order, blocks 4-6 as (3, 3, C_in, C_out), each followed by its bias; the
         dense layer and its bias (the layout ``_cnn.c`` documents).
     """
-    from .kernel import first_block_table
 
     if tuple(w.shape[0] for w, _ in convs) != _CHANNELS or fc[0].shape[1] != 256:
         raise ModelError(

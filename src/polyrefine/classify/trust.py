@@ -173,6 +173,7 @@ def read_metadata(json_path):
 
 def open_session(onnx_path, options):
     """An ONNX Runtime session of ``onnx_path``; :class:`ModelError` naming the file if it is not a model."""
+    # deferred: ONNX Runtime's import cost, for the reference backend only
     import onnxruntime as ort
 
     try:

@@ -101,6 +101,7 @@ def progress(iterable, total=None, description="working", enabled=None):
         yield from iterable
         return
     # lazy: rich.progress takes 40-45 ms to import, and only a run on a terminal shows a bar
+    # deferred: rich's import cost, only when a progress bar is shown
     from rich.console import Console
     from rich.progress import track
 

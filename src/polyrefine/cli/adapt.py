@@ -160,6 +160,7 @@ def run(args):
     bar = None
     if show:
         # lazy: rich.progress takes 40-45 ms to import, and only a run on a terminal shows a bar
+        # deferred: rich's import cost, only when a progress bar is shown
         from rich.console import Console
         from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 

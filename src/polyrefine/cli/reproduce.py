@@ -53,6 +53,7 @@ def register(subparsers) -> None:
 
 
 def _run(args) -> int:
+    # deferred: matplotlib's import cost (~0.5 s)
     import matplotlib
 
     # the report's figures are files: the CLI, not the library, picks the non-interactive backend, before

@@ -34,6 +34,9 @@ import heapq
 
 import numpy as np
 
+from .. import geometry
+from ..ragged import Ragged
+
 __all__ = [
     "convex_pieces",
     "convex_pieces_batch",
@@ -165,6 +168,7 @@ def triangulate_indices(polys):
         corner that is not a vertex, or not ``n_i - 2`` triangles of positive
         area (the caller then keeps the polygon whole).
     """
+    # deferred: shapely costs ~25 ms at import, and most calls never need it
     import shapely
 
     m = len(polys)
@@ -424,6 +428,7 @@ def convex_pieces_batch(polys):
 def hull_vertices(xy):
     """Indices (increasing) of the vertices of one polygon (n, 2) on its convex hull (aligned ones
     included, scipy's Qhull with option ``Qc`` keeps coplanar points out, so they are added back)."""
+    # deferred: scipy.spatial costs ~50 ms at import
     from scipy.spatial import ConvexHull, QhullError
 
     try:
@@ -447,15 +452,12 @@ def diameters(xy, offsets):
     """Largest vertex distance of each polygon (ragged ``xy``, ``offsets``), like ``geometry.diameter``
     but through the convex hull for polygons of more than :data:`HULL_MIN` vertices (the diameter is
     attained at hull vertices): 3000 vertices in 2 ms instead of 1.4 s."""
-    from .. import geometry
 
     offsets = np.asarray(offsets, dtype=np.int64)
     sizes = np.diff(offsets)
     out = np.zeros(len(sizes))
     small = np.flatnonzero(sizes <= HULL_MIN)
     if len(small):
-        from ..ragged import Ragged
-
         sub, idx = Ragged(offsets, check=False).take(small)
         out[small] = geometry.diameter(xy[idx], sub.offsets)
     for i in np.flatnonzero(sizes > HULL_MIN):  # few: only cells of many vertices

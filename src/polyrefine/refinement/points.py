@@ -33,7 +33,7 @@ from math import comb
 import numpy as np
 
 from ..errors import InputError
-from .decompose import coordinate_ulp, first_best, tie_length
+from .decompose import HULL_MIN, coordinate_ulp, first_best, hull_vertices, tie_length
 
 __all__ = [
     "EXACT_LIMIT",
@@ -310,7 +310,6 @@ def _diameter_end(xy):
     ends are hull vertices), which gives the same vertex.
     """
     m, n, _ = xy.shape
-    from .decompose import HULL_MIN, hull_vertices
 
     if n > HULL_MIN:
         out = np.empty(m, dtype=np.int64)

@@ -218,6 +218,7 @@ def _cluster(scheduler, n_jobs: int):
         yield None
         return
     try:  # Dask is an optional dependency (extra "distributed"): imported for --scheduler only
+        # optional dependency (extra 'distributed')
         from distributed import Client
     except ImportError as exc:
         raise InputError(f"--scheduler needs Dask: pip install 'polyrefine[distributed]' ({exc})") from None
