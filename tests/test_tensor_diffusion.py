@@ -51,6 +51,32 @@ def test_vem_reproduces_linear_solutions_with_constant_anisotropic_K(voronoi):
     assert pr.solve(voronoi, left, "vem").errors(left)["h1"] < 1e-11
 
 
+@pytest.mark.parametrize("c", [0.01, 0.5, 3.0, 30.0])
+def test_vem_stabilization_factor_keeps_the_patch_test_and_scales_only_the_stabilization(voronoi, c):
+    """Any positive factor reproduces linear solutions; the matrix is affine in it, the consistency part
+    (c -> 0) the same for every c; with K = I the factor acts as without K."""
+    prob = _poly_problem(1, K_ANISO)
+    e = pr.solve(voronoi, prob, "vem", stabilization=c).errors(prob)
+    assert e["l2"] < 1e-12 and e["h1"] < 1e-11
+    A = {s: pr.vem.assemble(voronoi, K=K_ANISO, stabilization=s).K.toarray() for s in (1.0, 2.0, c)}
+    np.testing.assert_allclose(A[c], A[1.0] + (c - 1.0) * (A[2.0] - A[1.0]), atol=1e-12 * np.abs(A[1.0]).max())
+    stab = A[2.0] - A[1.0]
+    assert np.abs(stab).max() > 1e-3  # the stabilization is not zero
+    # the stabilization vanishes on linear functions: its kernel holds 1, x, y at the vertices
+    pts = voronoi.points
+    for v in (np.ones(len(pts)), pts[:, 0], pts[:, 1]):
+        assert np.abs(stab @ v).max() < 1e-12 * np.abs(stab).max() * len(pts)
+    plain = pr.vem.assemble(voronoi, stabilization=c).K.toarray()
+    unit = pr.vem.assemble(voronoi, K=np.eye(2), stabilization=c).K.toarray()
+    np.testing.assert_allclose(plain, unit, atol=1e-12 * np.abs(unit).max())
+
+
+@pytest.mark.parametrize("c", [0.0, -1.0, float("nan")])
+def test_vem_stabilization_factor_must_be_positive(voronoi, c):
+    with pytest.raises(pr.InputError, match="stabilization"):
+        pr.vem.assemble(voronoi, stabilization=c)
+
+
 @pytest.mark.parametrize("degree", [1, 2, 3])
 def test_dg_reproduces_degree_p_polynomials_with_constant_anisotropic_K(voronoi, degree):
     prob = _poly_problem(degree, K_ANISO)

@@ -368,19 +368,23 @@ def convergence(problem, meshes, method="vem", degree=1, labels=None, penalty=No
     return _rates(rows)
 
 
-def energy_table(problem, meshes, method="vem", degree=1, labels=None, penalty=None, flux="trace") -> list:
+def energy_table(
+    problem, meshes, method="vem", degree=1, labels=None, penalty=None, flux="trace", stabilization=None
+) -> list:
     """One row of :func:`energies` per mesh (with its ``level`` label); ``penalty`` as :func:`convergence`,
-    ``flux`` as :func:`energies`."""
+    ``flux`` as :func:`energies`, ``stabilization`` the VEM's factor on its stabilization (None: 1)."""
     problem = solvers.as_problem(problem)
     out = []
     for i, mesh in enumerate(meshes):
-        sol = solvers.solve(mesh, problem, method, degree=degree, **_options(method, penalty))
+        sol = solvers.solve(mesh, problem, method, degree=degree, **_options(method, penalty, stabilization))
         out.append({"level": labels[i] if labels else i + 1, **energies(sol, problem, flux)})
     return out
 
 
-def _options(method, penalty):
-    return {"penalty": float(penalty)} if method == "dg" and penalty is not None else {}
+def _options(method, penalty, stabilization=None):
+    if method == "dg":
+        return {"penalty": float(penalty)} if penalty is not None else {}
+    return {"stabilization": float(stabilization)} if stabilization is not None else {}
 
 
 def _goal(degree):

@@ -153,7 +153,7 @@ class VEMSystem:
     diameters: np.ndarray
 
 
-def _local_matrices(P, xc, h, Kc=None):
+def _local_matrices(P, xc, h, Kc=None, stabilization=1.0):
     """Batched local VEM matrices of m cells with k vertices.
 
     Parameters
@@ -168,6 +168,8 @@ def _local_matrices(P, xc, h, Kc=None):
         The cells' diffusion tensors (means over the cells): the consistency
         term becomes ``|E| grad Pi phi_i . K_E grad Pi phi_j`` and the
         stabilization is scaled by ``tr(K_E) / 2``; None: ``K = I``.
+    stabilization : float, default 1
+        A factor on the stabilization (on ``tr(K_E) / 2``, or on 1 without ``Kc``).
 
     Returns
     -------
@@ -201,13 +203,15 @@ def _local_matrices(P, xc, h, Kc=None):
     Pi = D @ pistar
     Q = np.swapaxes(D, 1, 2) @ D
     diag = np.arange(k)
-    if Kc is None:
+    if Kc is None and stabilization == 1.0:
         Q[:, 1:] += G[:, 1:]  # G~: G with its first row zeroed
         K = np.swapaxes(pistar, 1, 2) @ (Q @ pistar) - Pi - np.swapaxes(Pi, 1, 2)
         K[:, diag, diag] += 1.0
         return K, pistar
     # G~[1:, 1:] = |E| / h^2 I (the gradients of m_2, m_3), weighted by K_E; G~[1:, 0] = 0 (closed boundary)
-    s = 0.5 * (Kc[:, 0, 0] + Kc[:, 1, 1])
+    if Kc is None:
+        Kc = np.broadcast_to(np.eye(2), (m, 2, 2))
+    s = stabilization * 0.5 * (Kc[:, 0, 0] + Kc[:, 1, 1])
     GK = G[:, 1:, 1:] @ Kc
     Q *= s[:, None, None]
     Q[:, 1:, 1:] += 0.5 * (GK + np.swapaxes(GK, 1, 2))
@@ -253,7 +257,7 @@ def _monomial_moments(mesh, f, centroids, diameters, degree):
     return out
 
 
-def assemble(mesh, f=None, *, quad_degree: int = 2, K=None) -> VEMSystem:
+def assemble(mesh, f=None, *, quad_degree: int = 2, K=None, stabilization: float = 1.0) -> VEMSystem:
     """Assemble the k = 1 VEM stiffness matrix and load vector.
 
     Parameters
@@ -270,12 +274,18 @@ def assemble(mesh, f=None, *, quad_degree: int = 2, K=None) -> VEMSystem:
         Diffusion tensor (:mod:`polyrefine.coefficients`), projected onto
         constants per cell (its cell mean, with the sub-triangle quadrature
         of degree ``quad_degree``); None: ``-Lap u``.
+    stabilization : float, default 1
+        A positive factor on the "dofi-dofi" stabilization (scaled by ``tr(K_E) / 2`` with ``K``): any
+        positive value gives a convergent method; 1 is the standard choice.
 
     Returns
     -------
     VEMSystem
     """
     check_mesh(mesh)
+    stabilization = float(stabilization)
+    if not (np.isfinite(stabilization) and stabilization > 0):
+        raise InputError(f"stabilization must be a positive number, not {stabilization!r}")
     tensor = coefficients.resolve(K, mesh)
     Kcells = None if tensor is None else tensor.cell_means(quad_degree)
     xy, offsets, conn = mesh.xy, mesh.offsets, mesh.connectivity
@@ -294,7 +304,7 @@ def assemble(mesh, f=None, *, quad_degree: int = 2, K=None) -> VEMSystem:
             ids = ids_all[s : s + step]
             idx = offsets[ids][:, None] + np.arange(k)  # (m, k) ragged entries
             Kc = None if Kcells is None else Kcells[ids]
-            Ke, pe = _local_matrices(xy[idx], centroids[ids], diameters[ids], Kc)
+            Ke, pe = _local_matrices(xy[idx], centroids[ids], diameters[ids], Kc, stabilization)
             pistar[idx] = np.swapaxes(pe, 1, 2)
             g = conn[idx].astype(itype)
             rows.append(np.repeat(g, k, axis=1).ravel())
@@ -323,6 +333,7 @@ def solve_poisson(
     K=None,
     neumann=None,
     g_N=None,
+    stabilization: float = 1.0,
 ) -> VEMSolution:
     """Solve ``-div(K grad u) = f`` (``-Lap u = f`` without ``K``), ``u = g`` on the Dirichlet boundary, with the k = 1 VEM.
 
@@ -357,6 +368,8 @@ def solve_poisson(
         ``int Pi^nabla u_h = 0`` (a Lagrange multiplier).
     g_N : callable ``g_N(x, y, nx, ny)`` or float
         The outward flux ``K grad u . n`` on the Neumann edges (required with ``neumann``).
+    stabilization : float, default 1
+        Factor on the stabilization (:func:`assemble`).
 
     Returns
     -------
@@ -366,7 +379,7 @@ def solve_poisson(
     f = _as_field(f, "f")
     g = _as_field(g, "g")
     t0 = time.perf_counter()
-    system = assemble(mesh, f, quad_degree=quad_degree, K=K)
+    system = assemble(mesh, f, quad_degree=quad_degree, K=K, stabilization=stabilization)
     ne = coefficients.neumann_edges(mesh, neumann)
     if len(ne):
         if g_N is None:
