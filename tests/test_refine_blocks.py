@@ -38,6 +38,9 @@ def assert_same(a, b):
 MESHES = {
     "voronoi": lambda: pr.meshes.voronoi(120, rng=3),
     "voronoi600": lambda: pr.meshes.voronoi(600, rng=5),  # cells the guard rebuilds under cnn4 and cnn4-ranked
+    # rebuilt cells of one creation key with different first labels in different blocks (cnn4-ranked): the
+    # merge orders them by the first label too, as one engine does
+    "voronoi1500": lambda: pr.meshes.voronoi(1500, rng=11),
     "nonconvex": lambda: pr.meshes.paper_meshes()["nonconvex"],
     "horseshoes": horseshoes,
 }
@@ -47,13 +50,15 @@ MESHES = {
 @pytest.mark.parametrize("order", ["sequential", "simultaneous"])
 @pytest.mark.parametrize("strategy", ["mp", "cnn-mp", "cnn-rp"])
 def test_creation_keys_sort_one_block_in_creation_order(name, order, strategy):
-    """The creation keys (then the owner) of a block's interior points are non-decreasing: sorting
-    by them, as the merge of several blocks does, is the engine's own creation order."""
+    """The creation keys (then the first label and the owner) of a block's interior points are non-decreasing:
+    sorting by them, as the merge of several blocks does, is the engine's own creation order."""
     blk = block_of(MESHES[name](), strategy, order)
     assert isinstance(blk, BlockResult)
     assert len(blk.interior) == len(blk.interior_owner) == len(blk.interior_batch) > 0
     b = blk.interior_batch
-    perm = np.lexsort((blk.interior_owner, b[:, 3], b[:, 2], b[:, 1], b[:, 0]))
+    l0 = blk.interior_l0
+    assert len(l0) == len(b)
+    perm = np.lexsort((blk.interior_owner, l0, b[:, 3], b[:, 2], b[:, 1], b[:, 0]))
     assert np.array_equal(perm, np.arange(len(perm)))
     # interior keys run over the block's interior points, each point used
     mesh = MESHES[name]()

@@ -245,7 +245,7 @@ class BlockResult:
         Creation key of each interior point: (wave, pass, vertex count, effective label), pass 0 for
         a cell's first rule, ``r`` for the guard's ``r``-th next rule, then the guard's fallback strategy
         and the convex pieces (vertex count and label 0 there). Points are created in the order of
-        (creation key, owner), and in the order of ``interior`` for one owner.
+        (creation key, ``interior_l0``, owner), and in the order of ``interior`` for one owner.
     labels : ndarray of shape (b,), int
         Label used for each cell (-1 where unmarked).
     fallback, fallback_mp, kept, guarded : ndarray of shape (b,), bool
@@ -258,6 +258,10 @@ class BlockResult:
         Seconds inside the classifier (the cells' labels and the fallback's pieces).
     n_classified : int
         Polygons passed to the classifier.
+    interior_l0 : ndarray of shape (k,), int, optional
+        The owner's first effective label for the points of passes up to the guard's MP rebuild (0 after
+        them): the key between the creation key and the owner that orders the guard's rebuilds (None:
+        zeros).
     """
 
     cells: np.ndarray
@@ -280,6 +284,7 @@ class BlockResult:
     n_built: int = 0
     classify_s: float = 0.0
     n_classified: int = 0
+    interior_l0: np.ndarray | None = None
 
 
 def key_coords(
@@ -516,7 +521,14 @@ class Engine:
             n_built=self.n_built,
             classify_s=self.labeler.seconds if isinstance(self.labeler, TimedLabeler) else 0.0,
             n_classified=self.labeler.n_polygons if isinstance(self.labeler, TimedLabeler) else 0,
+            interior_l0=self._interior_l0() if n_int else np.zeros(0, dtype=np.int64),
         )
+
+    def _interior_l0(self):
+        """``interior_l0`` of :class:`BlockResult`: the sort key of :func:`_creation_perm` after the creation key."""
+        owner = np.concatenate(self.interior_owner)
+        batch = np.concatenate(self.interior_batch)
+        return np.where(batch[:, 1] > _PASS_MP, 0, self._l0[owner])
 
     def _run(self, marked, labels, order):
         mesh = self.mesh
@@ -1735,8 +1747,15 @@ def merge_blocks(mesh: PolyMesh, blocks: Sequence[BlockResult]) -> RefineResult:
         n_int = len(owners)
         if n_int:
             batch = np.concatenate([blk.interior_batch for blk in blocks])
-            # stable: the points of one owner come from one block, in its creation order
-            gorder = np.lexsort((owners, batch[:, 3], batch[:, 2], batch[:, 1], batch[:, 0]))
+            l0 = np.concatenate(
+                [
+                    blk.interior_l0 if blk.interior_l0 is not None else np.zeros(len(blk.interior_owner), np.int64)
+                    for blk in blocks
+                ]
+            )
+            # the single engine's order (:func:`_creation_perm`); stable: the points of one owner come from
+            # one block, in its creation order
+            gorder = _creation_perm(batch, l0, owners)
             newpos = np.empty(n_int, dtype=np.int64)
             newpos[gorder] = np.arange(n_int)
             allint = np.concatenate([blk.interior for blk in blocks])[gorder]
