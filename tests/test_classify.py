@@ -380,3 +380,21 @@ def test_cnn_decision_rule_on_cells_with_hanging_nodes():
     changed = by_rule != by_label
     assert np.all((n[changed] <= 6) & (by_rule[changed] == n[changed]))  # only ever to the vertex count's rule
     assert np.all(np.asarray(classify.load("cnn4-ranked", decision="label").predict(polys)) == by_label)
+
+
+def test_model_names_its_rasterization(tmp_path):
+    """cnn4-ranked (canonical pose) reads symmetric images, the paper's cnn4 plain ones; a model naming an
+    unknown rasterization is refused with the key named."""
+    from polyrefine.errors import ModelError
+
+    assert classify.load("cnn4-ranked").symmetric_raster
+    assert not classify.load("cnn4").symmetric_raster
+    src = classify.trust.MODELS_DIR
+    for suffix in ("json", "onnx"):
+        shutil.copy(src / f"cnn4-ranked.{suffix}", tmp_path / f"m.{suffix}")
+    meta = json.loads((tmp_path / "m.json").read_text())
+    meta["onnx_file"] = "m.onnx"
+    meta["raster"] = "antialiased"
+    (tmp_path / "m.json").write_text(json.dumps(meta))
+    with pytest.raises(ModelError, match="raster"):
+        classify.load(tmp_path / "m.json")

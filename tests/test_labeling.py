@@ -288,10 +288,49 @@ def test_sheared_grids_give_thin_parallelograms():
     assert np.all(lb.rank_cells(cells).labels == 4)
 
 
+def test_thin_parallelogram_source_has_the_asked_corners_and_ratios():
+    """The opt-in source: for each corner angle t and ratio r, grids of 6 x 6 parallelograms with corners near
+    t and 180 - t (node noise 0.1 of the spacing) and long / short sides near r, the long side slanted and
+    not; none without ``thin_angles``."""
+    xy, off, src = lb.real_cells(dict(SMALL, refiners=()), rng=0)
+    assert "thin_parallelograms" not in set(src)
+    xy, off, src = lb.real_cells(dict(SMALL, refiners=(), thin_angles=(12.5,), thin_ratios=(1.0, 4.0)), rng=0)
+    ang, q = _angles(xy, off)
+    base = src[q] == "thin_parallelograms"
+    assert base.sum() == 3 * 36  # ratio 1 once, ratio 4 with either side slanted
+    cells = xy[off[q[base]][:, None] + np.arange(4)]
+    side = np.linalg.norm(np.roll(cells, -1, axis=1) - cells, axis=2)
+    ratio = side.max(axis=1) / side.min(axis=1)
+    # the grid's boundary nodes are not moved: the corner cells are exact
+    assert np.isclose(np.median(ang.min(axis=1)[base]), 12.5, atol=1.5)
+    assert np.all(ang.min(axis=1)[base] < 25) and np.all(ang.max(axis=1)[base] > 155)
+    assert np.sum(ratio < 1.6) >= 30 and np.sum(ratio > 3.0) >= 60
+
+
+def test_turned_sources_are_turned_copies_with_the_same_labels():
+    """``turned``: each grid of the named sources enters again turned by an angle strictly between the axes
+    (its own source, name + "_turned"), cell for cell congruent to the original, the labeler's labels equal."""
+    params = dict(SMALL, refiners=(), aspects=(3.0,), distorted=(), turned=("rectangles", "sheared_quads"))
+    xy, off, src = lb.real_cells(params, rng=0)
+    for name in ("rectangles", "sheared_quads"):
+        a, b = np.flatnonzero(src == name), np.flatnonzero(src == name + "_turned")
+        assert len(a) == len(b) > 0
+        pa = xy[off[a][:, None] + np.arange(4)]
+        pb = xy[off[b][:, None] + np.arange(4)]
+        ea, eb = np.roll(pa, -1, axis=1) - pa, np.roll(pb, -1, axis=1) - pb
+        np.testing.assert_allclose(np.linalg.norm(ea, axis=2), np.linalg.norm(eb, axis=2), rtol=1e-12)
+        turn = np.arctan2(eb[:, 0, 1], eb[:, 0, 0]) - np.arctan2(ea[:, 0, 1], ea[:, 0, 0])
+        turn = np.mod(turn, 2 * np.pi)
+        assert np.ptp(turn) < 1e-9 and np.min(np.abs(np.mod(turn[0], np.pi / 2))) > 1e-3
+        assert np.array_equal(lb.rank_cells(list(pa)).labels, lb.rank_cells(list(pb)).labels)
+
+
 def test_shipped_ranked_model_labels_thin_parallelograms_four():
-    """Thin parallelograms and trapezoids (corners of 10-40 degrees, sides 1:1 to 8:1): the labeler gives 4 to
-    all 210 (the 3-rule cuts them into triangles with a 150-170 degree angle); the shipped cnn4-ranked to
-    at least 85% (0.4's model: 70%; trained without the sheared source: 31%)."""
+    """Thin parallelograms and trapezoids (corners of 10-40 degrees, sides 1:1 to 8:1), as drawn and turned by
+    random angles: the labeler gives 4 to all 210 (the 3-rule cuts them into triangles with a 150-170 degree
+    angle) and to every turned copy (it is similarity-invariant); the shipped cnn4-ranked to at least 95% of
+    them on the axes and 85% turned (0.9.2's model: 89% and 65%, trained on grids with sides on the axes
+    only; 0.4's: 70% on the axes)."""
     polys = []
     for ang in (10, 13, 16, 20, 25, 30, 40):
         a = np.radians(ang)
@@ -299,9 +338,12 @@ def test_shipped_ranked_model_labels_thin_parallelograms_four():
             for shrink in np.linspace(0, 0.5, 6):
                 top = ratio * (1 - shrink)
                 polys.append(np.array([[0, 0], [ratio, 0], [np.cos(a) + top, np.sin(a)], [np.cos(a), np.sin(a)]]))
-    assert np.all(lb.rank_cells(polys).labels == 4)
-    got = pr.classify.load("cnn4-ranked").predict(polys)
-    assert np.mean(got == 4) >= 0.85, np.mean(got == 4)
+    turns = np.random.default_rng(0).uniform(0, np.pi / 2, len(polys))
+    turned = [p @ np.array([[np.cos(t), np.sin(t)], [-np.sin(t), np.cos(t)]]) for p, t in zip(polys, turns)]
+    assert np.all(lb.rank_cells(polys).labels == 4) and np.all(lb.rank_cells(turned).labels == 4)
+    net = pr.classify.load("cnn4-ranked")
+    on_axes, off_axes = np.mean(net.predict(polys) == 4), np.mean(net.predict(turned) == 4)
+    assert on_axes >= 0.95 and off_axes >= 0.85, (on_axes, off_axes)
 
 
 def _hard_cells():
@@ -385,19 +427,24 @@ def test_guarded_choice_against_a_loop():
 
 
 def test_shipped_ranked_model_never_picks_a_rule_that_does_not_refine():
-    """On the paper's Voronoi grid, cnn4-ranked's most probable rule for some cells is the 3-rule, whose largest
-    child keeps more than 0.75 of the cell's diameter; the engine's guard (cnn4-ranked's decision "guarded")
-    rebuilds exactly those cells with another rule, and every child shrinks."""
-    m = pr.meshes.paper_meshes()["voronoi"]
+    """On the paper's Voronoi grid and a Voronoi mesh of 600 cells, cnn4-ranked's most probable rule for some
+    cells is one whose largest child keeps more than 0.75 of the cell's diameter; the
+    engine's guard (cnn4-ranked's decision "guarded") rebuilds exactly those cells with another rule, and
+    every child shrinks."""
     net = pr.classify.load("cnn4-ranked")
     assert net.decision == "guarded"
-    rule = pr.classify.load("cnn4-ranked", decision="rule").predict(m)
-    np.testing.assert_array_equal(net.predict(m), rule)  # the classifier gives the rule; the engine guards
-    bad = ~lb.real_refinement(m, rule)
-    assert bad.any() and np.all(rule[bad] == 3)
-    guarded = np.zeros(m.n_cells, dtype=bool)
-    for s in lb.STRATEGIES:
-        res = pr.refine(m, s, classifier=net, order="simultaneous", result=True)
-        assert np.all(res.mesh.diameters <= 0.75 * m.diameters[res.mesh.parent])
-        guarded |= res.guarded
-    np.testing.assert_array_equal(guarded, bad)
+    rule_net = pr.classify.load("cnn4-ranked", decision="rule")
+    coarse = pr.meshes.paper_meshes()["voronoi"]
+    n_bad = 0
+    for m in (coarse, pr.meshes.voronoi(600, rng=1)):
+        rule = rule_net.predict(m)
+        np.testing.assert_array_equal(net.predict(m), rule)  # the classifier gives the rule; the engine guards
+        bad = ~lb.real_refinement(m, rule)
+        n_bad += int(bad.sum())
+        guarded = np.zeros(m.n_cells, dtype=bool)
+        for s in lb.STRATEGIES:
+            res = pr.refine(m, s, classifier=net, order="simultaneous", result=True)
+            assert np.all(res.mesh.diameters <= 0.75 * m.diameters[res.mesh.parent])
+            guarded |= res.guarded
+        np.testing.assert_array_equal(guarded, bad)
+    assert n_bad > 0  # the guard had work

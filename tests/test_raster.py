@@ -158,3 +158,118 @@ def test_bad_input_raises(bad):
 def test_bad_size_raises():
     with pytest.raises(ValueError, match="size"):
         rasterize([regular(3)], size=0)
+
+
+def _d4(poly, t):
+    """The cell turned by t x 90 degrees counter-clockwise, mirrored (x -> -x) first for t >= 4."""
+    q = np.array(poly, float)
+    if t >= 4:
+        q[:, 0] = -q[:, 0]
+    for _ in range(t % 4):
+        q = np.stack([-q[:, 1], q[:, 0]], axis=1)
+    return q
+
+
+def _d4_image(im, t):
+    """The image of ``_d4(poly, t)`` from the image of ``poly`` (row 0 at the top)."""
+    if t >= 4:
+        im = im[..., ::-1]
+    return np.rot90(im, t % 4, axes=(-2, -1))
+
+
+def _structured_cells():
+    """Cells with edges through pixel centres or vertices on them once normalized: the triangles of a square
+    split by its diagonals, squares, a regular hexagon, a 2:1 rectangle, lattice polygons; and Voronoi cells."""
+    import polyrefine as pr
+
+    s3 = np.sqrt(3.0)
+    cells = [
+        np.array([[0, 0], [1, 0], [0, 1.0]]),
+        np.array([[0, 0], [1, 0], [0.5, 0.5]]),
+        np.array([[0, 0], [1, 0], [1, 1], [0, 1.0]]),
+        np.array([[0, 0], [2, 0], [3, s3], [2, 2 * s3], [0, 2 * s3], [-1, s3]]),
+        np.array([[0, 0], [2, 0], [2, 1], [0, 1.0]]),
+        np.array([[0, 0], [3, 0], [3, 1], [1, 3], [0, 2.0]]) / 3,
+        np.array([[0, 0], [4, 1], [5, 5], [1, 3.0]]),
+    ]
+    cells += pr.meshes.triangles(3).polygons()[:12] + pr.meshes.voronoi(40, rng=2).polygons()
+    return cells
+
+
+def test_symmetric_images_follow_the_squares_symmetries_and_similarities_exactly():
+    """symmetric=True: the image of a turned or mirrored cell is the turned or mirrored image, and a cell
+    moved by a similarity (scale 1e-6..1e6, shift up to 1e7 of its size) has the same image, bit for bit;
+    the plain rule misses on the structured cells (so the test can fail)."""
+    cells = _structured_cells()
+    for symmetric in (True, False):
+        base = rasterize(cells, symmetric=symmetric)
+        miss = 0
+        for t in range(8):
+            got = rasterize([_d4(c, t) for c in cells], symmetric=symmetric)
+            miss += int(np.sum(np.any(got != _d4_image(base, t), axis=(1, 2))))
+        for scale, shift in ((1e-6, 0.3), (1e6, -2e5), (np.pi, 1e7), (1e-3, 1e4 * np.e)):
+            got = rasterize([scale * c + shift for c in cells], symmetric=symmetric)
+            miss += int(np.sum(np.any(got != base, axis=(1, 2))))
+        if symmetric:
+            assert miss == 0
+        else:
+            assert miss > 0
+
+
+def test_symmetric_rule_counts_boundary_centres_inside_and_matches_the_rows():
+    """The right triangle x + y <= 1 covers the centres with c <= r, its hypotenuse's included: n (n + 1) / 2;
+    every pixel where the plain and symmetric images differ has its centre within 2^-16 pixel of an edge;
+    rasterize_rows gives the same bits."""
+    for n in (8, 13, 64):
+        im = rasterize([np.array([[0, 0], [1, 0], [0, 1.0]])], size=n, symmetric=True)[0]
+        assert im.sum() == n * (n + 1) // 2
+    cells = _structured_cells()
+    sym, plain = rasterize(cells, symmetric=True), rasterize(cells)
+    xy, rag = ragged.polygons(cells, check=True)
+    norm = normalize(xy, rag.offsets)
+    centres = pixel_centres(64)
+    for i in np.flatnonzero(np.any(sym != plain, axis=(1, 2))):
+        p = norm[rag.offsets[i] : rag.offsets[i + 1]]
+        a, b = p, np.roll(p, -1, axis=0)
+        for k in np.flatnonzero((sym[i] != plain[i]).ravel()):
+            q = centres[k]
+            t = np.clip(np.sum((q - a) * (b - a), axis=1) / np.sum((b - a) ** 2, axis=1), 0, 1)
+            dist = np.min(np.linalg.norm(a + t[:, None] * (b - a) - q, axis=1)) * 64
+            assert dist < 2.0**-15
+    rows = raster.rasterize_rows(cells, symmetric=True)
+    bits = ((rows[:, :, None] >> np.arange(64, dtype=np.uint64)) & np.uint64(1)).astype(np.uint8)
+    np.testing.assert_array_equal(bits, sym)
+
+
+def _exact_closed_image(poly, size):
+    """Independent reference of symmetric=True: vertices snapped to the 2^-16-pixel lattice, every pixel centre
+    tested in integers: on an edge (zero cross product, inside the edge's box) or inside by even-odd."""
+    xy, rag = ragged.polygons([poly], check=True)
+    p = normalize(xy, rag.offsets)
+    n_side = size * 2**raster.SNAP_BITS
+    P = [(int(round(x * n_side)), int(round(y * n_side))) for x, y in p]
+    half, unit = 2 ** (raster.SNAP_BITS - 1), 2**raster.SNAP_BITS
+    im = np.zeros((size, size), dtype=np.uint8)
+    for r in range(size):
+        for c in range(size):
+            qx, qy = c * unit + half, n_side - (r * unit + half)
+            inside = on = False
+            for (ax, ay), (bx, by) in zip(P, P[1:] + P[:1]):
+                if (bx - ax) * (qy - ay) - (by - ay) * (qx - ax) == 0 and min(ax, bx) <= qx <= max(ax, bx):
+                    if min(ay, by) <= qy <= max(ay, by):
+                        on = True
+                if (ay > qy) != (by > qy):  # half-open crossing of the horizontal ray to the right
+                    x_cross = Fraction(bx - ax) * (qy - ay) / (by - ay) + ax
+                    if x_cross > qx:
+                        inside = not inside
+            im[r, c] = on or inside
+    return im
+
+
+def test_symmetric_rule_matches_an_exact_integer_reference():
+    cells = _structured_cells()[:7] + _structured_cells()[-3:]
+    rng = np.random.default_rng(5)
+    cells.append(regular(7, 0.2) + rng.normal(0, 0.05, (7, 2)))
+    got = rasterize(cells, size=16, symmetric=True)
+    for c, im in zip(cells, got):
+        np.testing.assert_array_equal(im, _exact_closed_image(c, 16))

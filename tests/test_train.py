@@ -77,23 +77,28 @@ def test_training_is_deterministic(tiny, tmp_path):
 
 def test_training_and_inference_share_the_rasterizer(monkeypatch, tmp_path):
     """Training rasterizes with raster.rasterize; inference with it or with its bit-packed twin
-    raster.rasterize_rows (the same pixels bit for bit: tests/test_classify_fast.py), at the same size."""
+    raster.rasterize_rows (the same pixels bit for bit: tests/test_classify_fast.py), at the same size and
+    with the same rule: plain for a model without a canonical pose, symmetric (metadata "raster") with one."""
     calls = []
     for name in ("rasterize", "rasterize_rows"):
         original = getattr(raster, name)
 
-        def spy(polygons, size=64, _original=original, _name=name):
-            calls.append((_name, size))
-            return _original(polygons, size=size)
+        def spy(polygons, size=64, symmetric=False, _original=original, _name=name):
+            calls.append((_name, size, symmetric))
+            return _original(polygons, size=size, symmetric=symmetric)
 
         monkeypatch.setattr(raster, name, spy)
-    T.train(tmp_path, labels=(3, 4), per_class=10, max_epochs=1, name="m", seed=0)
-    assert calls == [("rasterize", 64)]
     poly = [shapes.regular_polygon(3)]
-    classify.load(tmp_path).predict(poly)
-    assert calls[1:] == [("rasterize_rows", 64)]
-    classify.load(tmp_path, packed=False).predict(poly)
-    assert calls[2:] == [("rasterize", 64)]
+    for canonical in (False, True):
+        out = tmp_path / str(canonical)
+        calls.clear()
+        T.train(out, labels=(3, 4), per_class=10, max_epochs=1, name="m", seed=0, canonical=canonical)
+        assert calls == [("rasterize", 64, canonical)]
+        assert classify.load(out).metadata["raster"] == ("symmetric" if canonical else "plain")
+        classify.load(out).predict(poly)
+        assert calls[1:] == [("rasterize_rows", 64, canonical)]
+        classify.load(out, packed=False).predict(poly)
+        assert calls[2:] == [("rasterize", 64, canonical)]
 
 
 def test_cli_train(tmp_path, capsys):

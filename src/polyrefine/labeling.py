@@ -533,6 +533,15 @@ DATASET_DEFAULTS = dict(
     # 1.8:1, which the network labelled 3 before they were in the data (docs/design.md#corners-first)
     sheared_aspects=(0.5, 1.0, 2.0, 4.0),
     sheared_skews=(2.0, 3.5, 6.0),
+    # thin parallelograms as a source of their own (opt-in): corner angles (degrees) x ratios of the long side
+    # to the short one, the long side slanted or not, e.g. (8, 10, 12.5, 15, 20) x (1, 2, 4, 6)
+    thin_angles=(),
+    thin_ratios=(1.0, 2.0, 4.0, 6.0),
+    # sources whose grids also enter turned by a random angle (their own source, name + "_turned"): the grids'
+    # sides are otherwise on the axes, and a 64-pixel image of a thin cell changes with its direction more
+    # than the eight symmetries of the square cover (opt-in, e.g. ("quads", "skewed_quads", "sheared_quads",
+    # "rectangles", "thin_parallelograms"))
+    turned=(),
     distorted=(),  # opt-in, e.g. (4, 8, 16) with distortion (0.08, 0.12, 0.15): measured worse (docs/design.md#error-per-unknown)
     distortion=(0.08, 0.12, 0.15),
     large_voronoi=(2000, 2000, 2000),
@@ -617,11 +626,25 @@ def _base_meshes(p, rng):
                 for a in p["sheared_aspects"]:
                     for sk in p["sheared_skews"]:
                         out.append(("sheared_quads", _quad_grid(n, noise, sk, rng, aspect=a)))
+        for theta in p["thin_angles"]:
+            t = np.radians(theta)
+            for r in p["thin_ratios"]:
+                # _quad_grid's cells: bottom side aspect / n, slanted side 1 / (n sin t), corner t
+                for aspect in (1.0 / (r * np.sin(t)), r / np.sin(t)) if r != 1.0 else (1.0 / np.sin(t),):
+                    out.append(("thin_parallelograms", _quad_grid(6, 0.1, 1.0 / np.tan(t), rng, aspect=aspect)))
         for n in p["distorted"]:
             for a in p["distortion"]:
                 m = _distorted_grid(n, a, rng)
                 if m is not None:
                     out.append(("distorted_quads", m))
+    turned = set(p["turned"])
+    for name, mesh in [o for o in out if o[0] in turned]:
+        # the labeler is similarity-invariant (its labels of a turned cell are those of the cell)
+        t = rng.uniform(0.0, 0.5 * np.pi)
+        c, s = np.cos(t), np.sin(t)
+        out.append(
+            (name + "_turned", PolyMesh(mesh.points @ np.array([[c, s], [-s, c]]), (mesh.connectivity, mesh.offsets)))
+        )
     return out
 
 
@@ -690,7 +713,9 @@ def _canonical_keys(images):
     return best
 
 
-def dataset(labels=(3, 4, 5, 6), per_class=3000, params=None, rng=0, size=64, rank_kwargs=None, balance="drop"):
+def dataset(
+    labels=(3, 4, 5, 6), per_class=3000, params=None, rng=0, size=64, rank_kwargs=None, balance="drop", symmetric=False
+):
     """The outcome-ranked dataset: real cells, labelled by :func:`rank_cells`, deduplicated, balanced.
 
     Duplicates are cells with the same image up to the eight symmetries of the square (the images the
@@ -699,7 +724,8 @@ def dataset(labels=(3, 4, 5, 6), per_class=3000, params=None, rng=0, size=64, ra
     each label then keeps ``min(per_class, count of the rarest label)`` cells drawn at random (seeded);
     with ``balance="repeat"`` each label keeps at most ``per_class`` cells and the rarer labels are
     balanced later by repeating their training cells (:func:`polyrefine.train.train` does).
-    A cell whose best label beats every other rule by less than ``params["min_margin"]`` (:attr:`Ranking.margin`,
+    ``symmetric``: the images of the dedupe are :func:`polyrefine.raster.rasterize`'s with ``symmetric=True``
+    (those a model trained with them sees). A cell whose best label beats every other rule by less than ``params["min_margin"]`` (:attr:`Ranking.margin`,
     default 0: keep all) is left out: near-ties are labels the network cannot learn and that matter little.
 
     Returns
@@ -730,7 +756,7 @@ def dataset(labels=(3, 4, 5, 6), per_class=3000, params=None, rng=0, size=64, ra
 
     pre = per_source(np.arange(n_raw), 3 * cap)
     sub0, rows0 = rag.take(pre)
-    images = raster.rasterize((xy[rows0], sub0.offsets), size=size)
+    images = raster.rasterize((xy[rows0], sub0.offsets), size=size, symmetric=symmetric)
     keys = _canonical_keys(images)
     del images
     _, first = np.unique(keys, axis=0, return_index=True)

@@ -19,6 +19,13 @@ row to the left of it; the toggles are gathered with one ``np.bincount`` per
 batch and turned into the image by a cumulative XOR along the rows. The work
 is proportional to the number of crossings plus the number of pixels, with no
 Python loop per polygon.
+
+``symmetric=True`` makes the image a function of the polygon's shape alone, exactly: the normalized
+vertices are snapped to a lattice of ``2^-16`` pixel (far above the round-off of any placement, far below
+a pixel), where every test is exact, and a pixel whose centre lies on the boundary is inside (the half-open
+rule decides such a pixel by the edge's direction). Then a polygon moved by a similarity gives the same
+image, and one turned by 90 degrees or mirrored gives that image turned or mirrored, bit for bit (the
+classifiers with a canonical pose read them, docs/design.md#rasterization).
 """
 
 from __future__ import annotations
@@ -34,6 +41,9 @@ from .errors import InputError
 from .ragged import Ragged
 
 __all__ = ["rasterize", "rasterize_rows", "normalize"]
+
+#: Lattice of the symmetric rasterization: ``2**SNAP_BITS`` points per pixel.
+SNAP_BITS = 16
 
 #: Polygons rasterized per internal batch; bounds the temporary memory to
 #: about ``_BATCH * size * (size + 1) * 8`` bytes (35 MB at size 64).
@@ -88,6 +98,59 @@ def normalize(xy, offsets):
     return xy * scale[owner][:, None] + shift[owner]
 
 
+def _snap(xy, size):
+    """Normalized coordinates on the lattice of ``2^-SNAP_BITS`` pixel, and the integer lattice coordinates
+    ``(X, Y)`` in the pixel frame (X along the columns, Y down the rows: ``Y = N - y N``, N the lattice side)."""
+    n_side = size << SNAP_BITS
+    X = np.rint(xy[:, 0] * n_side).astype(np.int64)
+    Yup = np.rint(xy[:, 1] * n_side).astype(np.int64)
+    snapped = np.stack([X, Yup], axis=1).astype(np.float64) / n_side  # exact: integers below 2^53 over 2^k
+    return snapped, X, n_side - Yup
+
+
+def _inverse_mod(a, bits):
+    """The inverse of odd integers ``a`` modulo ``2^bits`` (Newton's iteration: each step doubles the bits)."""
+    m = (1 << bits) - 1
+    a = a & m
+    x = a.copy()  # a * a = 1 mod 8 for odd a: three bits right
+    for _ in range(3):
+        x = (x * ((2 - a * x) & m)) & m
+    return x
+
+
+def _on_boundary(X, Y, rag, size):
+    """Pixels whose centre lies on a polygon's boundary, ``(polygon, row, column)``, exactly (integer lattice
+    coordinates of :func:`_snap`).
+
+    The lattice points of an edge are ``P0 + t (dx, dy) / g`` for ``t = 0..g``, ``g = gcd(dx, dy)``; a pixel
+    centre is one whose coordinates are ``half`` modulo ``unit``. One coordinate's step is odd, so the
+    congruence fixes ``t`` modulo ``unit``: an edge has at most ``g / unit + 1`` candidates (0 or 1 unless it
+    is longer than a pixel in lattice steps), each checked exactly.
+    """
+    unit = 1 << SNAP_BITS
+    half = unit >> 1
+    nxt = rag.next
+    X0, Y0 = X, Y
+    dx, dy = X[nxt] - X0, Y[nxt] - Y0
+    g = np.gcd(dx, dy)
+    keep = np.flatnonzero(g > 0)  # snapping may merge two vertices: no edge, no centre
+    X0, Y0, dx, dy, g = X0[keep], Y0[keep], dx[keep], dy[keep], g[keep]
+    sx, sy = dx // g, dy // g
+    by_x = (sx & 1) == 1  # else sy is odd (the steps are coprime)
+    step = np.where(by_x, sx, sy)
+    base = np.where(by_x, X0, Y0)
+    t0 = (((half - base) & (unit - 1)) * _inverse_mod(step, SNAP_BITS)) & (unit - 1)
+    count = np.where(t0 <= g, (g - t0) // unit + 1, 0)
+    cand = Ragged.from_sizes(count)
+    e = cand.owner
+    t = t0[e] + cand.local * unit
+    px, py = X0[e] + t * sx[e], Y0[e] + t * sy[e]
+    hit = ((px - half) & (unit - 1) == 0) & ((py - half) & (unit - 1) == 0)
+    col, row = (px - half) >> SNAP_BITS, (py - half) >> SNAP_BITS
+    hit &= (col >= 0) & (col < size) & (row >= 0) & (row < size)
+    return rag.owner[keep[e[hit]]], row[hit], col[hit]
+
+
 def _toggle(buf, flat, owner):
     """XOR 1 into ``buf[flat]`` counting repeated indices (parity of their count).
 
@@ -129,15 +192,17 @@ def _crossings(xy, rag, size):
     return rag.owner[edge], k, col
 
 
-def _rasterize_ragged(xy, offsets, size, out, buf, owner):
+def _rasterize_ragged(xy, offsets, size, out, buf, owner, symmetric=False):
     """Rasterize normalized ragged polygons into ``out`` of shape (n, size, size).
 
     ``buf`` (uint8) and ``owner`` (int32) are scratch arrays of at least
     ``n * (size + 1) * size`` entries, reused across batches so that their
-    pages are touched once.
+    pages are touched once. ``symmetric``: the module docstring.
     """
     rag = Ragged(offsets, check=False)
     n = rag.n
+    if symmetric:
+        xy, X, Y = _snap(xy, size)
     poly, k, col = _crossings(xy, rag, size)
     buf = buf[: n * (size + 1) * size]
     buf[:] = 0
@@ -148,9 +213,12 @@ def _rasterize_ragged(xy, offsets, size, out, buf, owner):
         np.bitwise_xor.accumulate(buf.view(np.uint64), axis=1, out=out.view(np.uint64))
     else:
         np.bitwise_xor.accumulate(buf, axis=1, out=out)
+    if symmetric:
+        bp, br, bc = _on_boundary(X, Y, rag, size)
+        out[bp, br, bc] = 1
 
 
-def rasterize(polygons, size=64):
+def rasterize(polygons, size=64, symmetric=False):
     """Binary images of polygons, one per polygon.
 
     Parameters
@@ -160,6 +228,9 @@ or object with a ``polygons()`` method (e.g. :class:`~polyrefine.mesh.PolyMesh`)
         Simple polygons (either orientation; the even-odd rule ignores it).
     size : int, default 64
         Image side in pixels.
+    symmetric : bool, default False
+        Snap to the lattice and count boundary centres inside (module docstring): the image is then exactly
+        invariant under similarities and equivariant under the square's eight symmetries.
 
     Returns
     -------
@@ -200,7 +271,9 @@ or object with a ``polygons()`` method (e.g. :class:`~polyrefine.mesh.PolyMesh`)
         b1 = min(n, b0 + _BATCH)
         sub_off = offsets[b0 : b1 + 1] - offsets[b0]
         sub_xy = xy[offsets[b0] : offsets[b1]]
-        _rasterize_ragged(normalize(sub_xy, sub_off), sub_off, size, out[b0:b1], local.buf, local.owner)
+        _rasterize_ragged(
+            normalize(sub_xy, sub_off), sub_off, size, out[b0:b1], local.buf, local.owner, symmetric=symmetric
+        )
 
     if workers == 1:
         for b0 in starts:
@@ -212,7 +285,7 @@ or object with a ``polygons()`` method (e.g. :class:`~polyrefine.mesh.PolyMesh`)
     return out
 
 
-def rasterize_rows(polygons, size=64):
+def rasterize_rows(polygons, size=64, symmetric=False):
     """The images of :func:`rasterize`, bit-packed: one 64-bit word per pixel row.
 
     Same pixels, same rules (scan-line parity, half-open crossings); the
@@ -227,6 +300,8 @@ def rasterize_rows(polygons, size=64):
     polygons : as for :func:`rasterize`
     size : int, default 64
         Image side, at most 64.
+    symmetric : bool, default False
+        As for :func:`rasterize`.
 
     Returns
     -------
@@ -247,9 +322,15 @@ def rasterize_rows(polygons, size=64):
     if n == 0:
         return np.zeros((0, size), dtype=np.uint64)
     xy = normalize(xy, offsets)
+    rag = Ragged(offsets, check=False)
+    if symmetric:
+        xy, X, Y = _snap(xy, size)
     # the crossings of _rasterize_ragged, each toggling its column from row k down
-    poly, k, col = _crossings(xy, Ragged(offsets, check=False), size)
+    poly, k, col = _crossings(xy, rag, size)
     words = np.zeros(n * (size + 1), dtype=np.uint64)
     np.bitwise_xor.at(words, poly * (size + 1) + k, np.left_shift(np.uint64(1), col.astype(np.uint64)))
     words = np.bitwise_xor.accumulate(words.reshape(n, size + 1), axis=1)
+    if symmetric:
+        bp, br, bc = _on_boundary(X, Y, rag, size)
+        np.bitwise_or.at(words.reshape(-1), bp * (size + 1) + br, np.left_shift(np.uint64(1), bc.astype(np.uint64)))
     return np.ascontiguousarray(words[:, :size])

@@ -71,7 +71,7 @@ RECIPES = {
     ),
     # outcome-ranked labels on real cells (polyrefine.labeling); canonical pose layer: exactly invariant
     # under the eight symmetries of the square; soft targets from the ranking scores (docs/design.md#error-per-unknown).
-    # About 9 minutes on 2 idle cores.
+    # About 21 minutes on 2 idle cores (dataset 18, training 3).
     "cnn4-ranked": dict(
         labels=(3, 4, 5, 6),
         source="ranked",
@@ -82,7 +82,14 @@ RECIPES = {
         eval_every=120,
         canonical=True,
         temperature=0.05,
-        ranked_params={"max_per_source": 8000},
+        # thin parallelograms of 8-20 degrees as a source, and the grid sources again turned by a random angle:
+        # trained on axis-aligned grids only, the network read turned thin cells (FVCA5 mesh4_1's rhombi) as
+        # triangles (docs/notes/2026-12-25-turned-thin-cells.md)
+        ranked_params={
+            "max_per_source": 8000,
+            "thin_angles": (8.0, 10.0, 12.5, 15.0, 20.0),
+            "turned": ("quads", "skewed_quads", "sheared_quads", "rectangles", "thin_parallelograms"),
+        },
         decision="guarded",
     ),
 }
@@ -275,6 +282,7 @@ def train(
     rank_kwargs=None,
     temperature=None,
     decision="label",
+    symmetric_raster=None,
 ):
     """Generate the dataset, train the paper's CNN, export and test it.
 
@@ -321,6 +329,10 @@ def train(
         graph): the output is then exactly invariant under rotations by multiples of 90 degrees and
         mirrors of the image, and the random turns of ``augment`` are a no-op (every turned copy of an
         image has the same canonical image), so they are skipped.
+    symmetric_raster : bool, optional
+        Rasterize with ``symmetric=True`` (:func:`polyrefine.raster.rasterize`: the image exactly a
+        function of the cell's shape, turned and mirrored with it), recorded in the metadata as
+        ``"raster": "symmetric"`` so that the classifier rasterizes the same way. Default: ``canonical``.
     ranked_params : dict, optional
         Overrides of :data:`polyrefine.labeling.DATASET_DEFAULTS` (``source="ranked"``).
     rank_kwargs : dict, optional
@@ -358,6 +370,7 @@ def train(
     torch.manual_seed(seed)
     gen = torch.Generator().manual_seed(seed)
     rng = np.random.default_rng(seed)
+    symmetric_raster = bool(canonical) if symmetric_raster is None else bool(symmetric_raster)
     t_start = time.perf_counter()
     cpu_start = time.process_time()
 
@@ -370,7 +383,14 @@ def train(
         }
     elif source == "ranked":
         data, dataset_meta = labeling.dataset(
-            labels, per_class, params=ranked_params, rng=rng, size=size, rank_kwargs=rank_kwargs, balance="repeat"
+            labels,
+            per_class,
+            params=ranked_params,
+            rng=rng,
+            size=size,
+            rank_kwargs=rank_kwargs,
+            balance="repeat",
+            symmetric=symmetric_raster,
         )
         missing = sorted(set(labels) - set(np.unique(data.labels).tolist()))
         if missing or min(dataset_meta["label_counts"].values()) < 5:
@@ -380,7 +400,7 @@ def train(
             )
     else:
         raise ValueError(f"source must be 'synthetic' or 'ranked', got {source!r}")
-    images = torch.from_numpy(raster.rasterize(data.ragged(), size=size))
+    images = torch.from_numpy(raster.rasterize(data.ragged(), size=size, symmetric=symmetric_raster))
     y = torch.from_numpy(np.searchsorted(labels, data.labels))
     tr, va, te = (torch.from_numpy(i) for i in split_indices(data.labels, rng=rng))
     canon = Canonical(size) if canonical else None
@@ -545,6 +565,7 @@ def train(
             "shape": ["batch", size, size],
             "meaning": "polyrefine.raster.rasterize images, 1 inside",
         },
+        "raster": "symmetric" if symmetric_raster else "plain",
         "output": {"name": "probabilities", "shape": ["batch", len(labels)]},
         "architecture": "paper CNN: 6 x (Conv3x3-BatchNorm-ReLU), MaxPool2x2 after blocks 1-5, "
         "features 2-4-8-16-32-64, Linear, Softmax",

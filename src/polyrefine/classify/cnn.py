@@ -163,6 +163,8 @@ class CNNClassifier:
                 f"{self.name}: unknown decision {self.decision!r}: use one of {', '.join(DECISIONS)}"
             )
         self.image_size = int(self.metadata["image_size"])
+        # the rasterization the model was trained with (metadata "raster"; before it: "plain")
+        self.symmetric_raster = self.metadata.get("raster", "plain") == "symmetric"
         self.pipeline = bool(pipeline)
         self.packed = bool(packed)
         if backend not in BACKENDS:
@@ -269,14 +271,16 @@ class CNNClassifier:
         def images(chunk):
             b0, b1 = chunk
             sub = (xy[offsets[b0] : offsets[b1]], offsets[b0 : b1 + 1] - offsets[b0])
-            return raster.rasterize(sub, size=self.image_size)
+            return raster.rasterize(sub, size=self.image_size, symmetric=self.symmetric_raster)
 
         def run(chunk):
             if self.packed and self._kernel is not None and self.image_size == 64:
                 # bit-packed rows straight from the scan lines: no uint8 images at all
                 b0, b1 = chunk
                 rows = raster.rasterize_rows(
-                    (xy[offsets[b0] : offsets[b1]], offsets[b0 : b1 + 1] - offsets[b0]), size=64
+                    (xy[offsets[b0] : offsets[b1]], offsets[b0 : b1 + 1] - offsets[b0]),
+                    size=64,
+                    symmetric=self.symmetric_raster,
                 )
                 if self._native is not None:
                     out[b0:b1] = softmax(self._native.logits_rows(rows), axis=1)

@@ -16,6 +16,7 @@ metadata only. Every model, trusted or not, must
   re-sorted: the order is the order of the network's outputs);
 - give a positive integer ``image_size`` equal to the ONNX input's image size,
   and as many outputs as labels;
+- name its rasterization, if at all, as one of :data:`RASTERS`;
 - be an ONNX file polyrefine's kernels (the paper's architecture) or ONNX
   Runtime (any graph; optional, extra ``onnx``) can load.
 
@@ -33,6 +34,7 @@ from ..errors import ModelError
 
 __all__ = [
     "PINNED",
+    "RASTERS",
     "MODELS_DIR",
     "FORMAT",
     "read_metadata",
@@ -44,6 +46,10 @@ __all__ = [
     "sha256_file",
 ]
 
+#: Rasterizations a model may name in its metadata ``"raster"`` (absent: "plain"):
+#: :func:`polyrefine.raster.rasterize` with ``symmetric=False`` or True.
+RASTERS = ("plain", "symmetric")
+
 #: Folder of the shipped models.
 MODELS_DIR = Path(__file__).resolve().parent / "models"
 
@@ -54,7 +60,7 @@ FORMAT = "polyrefine-cnn/1"
 #: its new line here (``sha256sum src/polyrefine/classify/models/*.onnx``).
 PINNED = {
     "cnn4": ("4df8b0c82bade5c2b54d77e87e6c8ba7e85b3842b8c36e7ab39e3010ebe67368", (3, 4, 5, 6), 64),
-    "cnn4-ranked": ("988204ad476782529c819d0ea7c43af7d2cd19dcd25511d64c0ef1d94a31cbee", (3, 4, 5, 6), 64),
+    "cnn4-ranked": ("d4a11626e4c025fc66f2af880637b8b37034149384ab3836cf51824b19bef809", (3, 4, 5, 6), 64),
     "cnn4-weak": ("db042c0cb12c68e12124897e3a31e36cb8b05f1f8424da71d1d68cf43721178a", (3, 4, 5, 6), 64),
     "cnn6": ("a3c66ac59e7f79f3ac153a6d30957c19ffd5000571c34764fa7a5a824b539047", (3, 4, 5, 6, 7, 8), 64),
 }
@@ -145,6 +151,10 @@ def read_metadata(json_path):
     size = meta["image_size"]
     if not _is_int(size) or size < 1:
         raise ModelError(f"model metadata {json_path}: image_size must be a positive integer, got {size!r}")
+    if meta.get("raster", "plain") not in RASTERS:
+        raise ModelError(
+            f"model metadata {json_path}: raster must be one of {', '.join(RASTERS)}, got {meta['raster']!r}"
+        )
     onnx_path = _onnx_path(meta, json_path)
     if not onnx_path.is_file():
         raise ModelError(f"model file {onnx_path} (named in {json_path.name}) does not exist")
