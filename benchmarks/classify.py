@@ -29,7 +29,8 @@ Prints
 4. the cost of the engine's guard: one CNN-RP step with cnn4-ranked and cnn4,
    guard on and off (``guard=False``), and the ratio, on Voronoi meshes of
    ``--cells`` cells and on the paper's four grids (three steps each), alone
-   with ``--only-guard`` (``--repeat`` times, best kept).
+   with ``--only-guard`` (``--repeat`` times: best kept, and the median and quartiles of the ratios of
+   adjacent on / off runs, which a drifting machine load moves far less than the ratio of the bests).
 
 PyTorch is needed only for the baseline (the extra ``train``).
 """
@@ -204,7 +205,8 @@ def refined_cells(n_voronoi, rng):
 def compare_guard(n, repeat=3, paper_steps=3):
     """The cost of the engine's guard (docs/design.md#rule-guard): one CNN-RP step (classification included)
     with the guard and with it off (``guard=False``), for cnn4-ranked and cnn4 and both orders, interleaved
-    in this process, best of ``repeat``; the ratio on versus off is the guard's cost.
+    in this process, ``repeat`` times; the ratio on versus off is the guard's cost: of the best times, and the
+    median (quartiles) of the ratios of adjacent on / off runs.
 
     Meshes: ``voronoi(n)`` for two seeds, and the paper's four grids, each through ``paper_steps`` uniform
     CNN-RP steps (the Table 1 workload: the step count is summed over the grids and steps). Guard on and
@@ -225,8 +227,10 @@ def compare_guard(n, repeat=3, paper_steps=3):
                         mesh = pr.refine(mesh, "cnn-rp", classifier=clf, order=order)
                 best = {g: [np.inf, np.inf] for g in (False, True)}
                 guarded = cells = 0
-                for _ in range(repeat):
-                    for guard in (False, True):
+                pairs = []  # on / off of adjacent runs: the machine's drifts cancel in each pair
+                for rep in range(repeat):
+                    walls = {}
+                    for guard in (False, True) if rep % 2 == 0 else (True, False):  # alternated: no order bias
                         wall = cpu = 0.0
                         g_cells = n_cells = 0
                         for mesh in inputs:
@@ -237,12 +241,16 @@ def compare_guard(n, repeat=3, paper_steps=3):
                             n_cells += mesh.n_cells
                             g_cells += int(r.guarded.sum()) if r.guarded is not None else 0
                         best[guard] = [min(best[guard][0], wall), min(best[guard][1], cpu)]
+                        walls[guard] = wall
                         if guard:
                             guarded, cells = g_cells, n_cells
+                    pairs.append(walls[True] / walls[False])
                 (w0, c0), (w1, c1) = best[False], best[True]
+                q1, med, q3 = np.percentile(pairs, [25, 50, 75])
                 print(
                     f"{name:12s} {label:22s} {order:12s} CNN-RP: guard off {w0:7.3f} s ({c0:6.3f}), on {w1:7.3f} s "
-                    f"({c1:6.3f}), ratio x{w1 / w0:.3f} (CPU x{c1 / c0:.3f}); {guarded} of {cells} cells guarded "
+                    f"({c1:6.3f}), ratio x{w1 / w0:.3f} (CPU x{c1 / c0:.3f}), paired median x{med:.3f} [{q1:.3f}, {q3:.3f}]; "
+                    f"{guarded} of {cells} cells guarded "
                     f"({guarded / max(cells, 1):.2%})",
                     flush=True,
                 )
@@ -260,7 +268,9 @@ def main():
         help="only the cost of the engine's guard (one CNN-RP step, cnn4-ranked and cnn4) on --cells Voronoi cells "
         "and the paper's grids",
     )
-    ap.add_argument("--repeat", type=int, default=3, help="repeats of the guard's timings (best kept)")
+    ap.add_argument(
+        "--repeat", type=int, default=3, help="repeats of the guard's timings (best and paired median reported)"
+    )
     args = ap.parse_args()
     n = 2000 if args.quick else args.cells
     rng = np.random.default_rng(0)
