@@ -71,10 +71,26 @@ def test_vem_stabilization_factor_keeps_the_patch_test_and_scales_only_the_stabi
     np.testing.assert_allclose(plain, unit, atol=1e-12 * np.abs(unit).max())
 
 
-@pytest.mark.parametrize("c", [0.0, -1.0, float("nan")])
+@pytest.mark.parametrize("c", [0.0, -1.0, float("nan"), float("inf"), "abc", None])
 def test_vem_stabilization_factor_must_be_positive(voronoi, c):
     with pytest.raises(pr.InputError, match="stabilization"):
         pr.vem.assemble(voronoi, stabilization=c)
+
+
+def test_vem_estimator_weighs_the_stabilization_by_the_solves_factor(voronoi):
+    """The estimator's stabilization term is the method's: c times the dofi-dofi sum of the solution."""
+    import dataclasses
+
+    from polyrefine import estimators
+
+    sol = pr.solve(voronoi, "sine", "vem", stabilization=4.0)
+    assert sol.system.stabilization == 4.0
+    plain = dataclasses.replace(sol, system=dataclasses.replace(sol.system, stabilization=1.0))
+    got = estimators.residual(sol, pr.problems.get("sine")).terms
+    ref = estimators.residual(plain, pr.problems.get("sine")).terms
+    assert ref["stabilization"].max() > 0
+    np.testing.assert_allclose(got["stabilization"], 4.0 * ref["stabilization"], rtol=1e-12)
+    np.testing.assert_array_equal(got["residual"], ref["residual"])
 
 
 @pytest.mark.parametrize("degree", [1, 2, 3])

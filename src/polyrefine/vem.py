@@ -144,6 +144,8 @@ class VEMSystem:
         of ``Pi^nabla phi_i`` in the scaled monomials of that cell.
     centroids : ndarray of shape (n_cells, 2)
     diameters : ndarray of shape (n_cells,)
+    stabilization : float
+        The factor on the stabilization it was assembled with (:func:`assemble`).
     """
 
     K: sp.csr_matrix
@@ -151,6 +153,7 @@ class VEMSystem:
     pistar: np.ndarray
     centroids: np.ndarray
     diameters: np.ndarray
+    stabilization: float = 1.0
 
 
 def _local_matrices(P, xc, h, Kc=None, stabilization=1.0):
@@ -283,9 +286,13 @@ def assemble(mesh, f=None, *, quad_degree: int = 2, K=None, stabilization: float
     VEMSystem
     """
     check_mesh(mesh)
-    stabilization = float(stabilization)
-    if not (np.isfinite(stabilization) and stabilization > 0):
+    try:
+        c = float(stabilization)
+    except (TypeError, ValueError):
+        c = np.nan
+    if not (np.isfinite(c) and c > 0):
         raise InputError(f"stabilization must be a positive number, not {stabilization!r}")
+    stabilization = c
     tensor = coefficients.resolve(K, mesh)
     Kcells = None if tensor is None else tensor.cell_means(quad_degree)
     xy, offsets, conn = mesh.xy, mesh.offsets, mesh.connectivity
@@ -318,7 +325,7 @@ def assemble(mesh, f=None, *, quad_degree: int = 2, K=None, stabilization: float
         cidx = mesh.cell_index
         local = (pistar * mom[cidx]).sum(axis=1)  # int f Pi^0 phi_i, per ragged entry
         F = np.bincount(conn, weights=local, minlength=n)
-    return VEMSystem(K=K, F=F, pistar=pistar, centroids=centroids, diameters=diameters)
+    return VEMSystem(K=K, F=F, pistar=pistar, centroids=centroids, diameters=diameters, stabilization=stabilization)
 
 
 # ------------------------------------------------------------------ solvers
@@ -653,12 +660,12 @@ def residual_estimate(
     jn = np.einsum("ea,ea->e", grads[L] - grads[R], mesh.edge_normals[inner])
     jj = mesh.edge_lengths[inner] * jn**2  # ||[[grad Pi . n]]||_e^2
     jump = np.bincount(L, weights=0.5 * h[L] * jj, minlength=n) + np.bincount(R, weights=0.5 * h[R] * jj, minlength=n)
-    # stabilization: S_E(u_h - Pi, u_h - Pi) = sum_i ((u_h - Pi)(v_i))^2 (dofi-dofi)
+    # stabilization: S_E(u_h - Pi, u_h - Pi) = c sum_i ((u_h - Pi)(v_i))^2 (dofi-dofi, the solve's factor c)
     cidx = mesh.cell_index
     coef = sol.coefficients
     s = (mesh.xy - sol.system.centroids[cidx]) / sol.system.diameters[cidx, None]
     r = sol.u[mesh.connectivity] - (coef[cidx, 0] + coef[cidx, 1] * s[:, 0] + coef[cidx, 2] * s[:, 1])
-    stab = geometry.segment_sum(r * r, mesh.offsets)
+    stab = sol.system.stabilization * geometry.segment_sum(r * r, mesh.offsets)
     return estimators.Estimate.from_terms({"residual": res, "flux_jump": jump, "stabilization": stab}, osc)
 
 
